@@ -1,1 +1,4 @@
-//! x
+//! The workspace's integration tests: one binary, one module per area.
+
+mod alloc;
+mod pipeline;

@@ -28,16 +28,12 @@ impl ModelingCamera {
             Vec4::new(0.0, 0.0, d, -1.0),
             Vec4::new(0.0, 0.0, 0.0, d),
         );
-        ModelingCamera {
-            matrix: m.to_cols_array(),
-        }
+        ModelingCamera { matrix: m.to_cols_array() }
     }
 
     /// From a matrix; `None` when it has a non-finite entry or is not invertible.
     pub fn try_from_mat4(m: Mat4) -> Option<ModelingCamera> {
-        let cam = ModelingCamera {
-            matrix: m.to_cols_array(),
-        };
+        let cam = ModelingCamera { matrix: m.to_cols_array() };
         cam.is_valid().then_some(cam)
     }
 
@@ -75,10 +71,8 @@ impl ModelingCamera {
     pub fn mm_per_u_at(&self, x: Vec3) -> f32 {
         let (u, depth) = self.project(x);
         let eps = 1e-2;
-        let dx = self.unproject(u + Vec2::new(eps, 0.0), depth)
-            - self.unproject(u - Vec2::new(eps, 0.0), depth);
-        let dy = self.unproject(u + Vec2::new(0.0, eps), depth)
-            - self.unproject(u - Vec2::new(0.0, eps), depth);
+        let dx = self.unproject(u + Vec2::new(eps, 0.0), depth) - self.unproject(u - Vec2::new(eps, 0.0), depth);
+        let dy = self.unproject(u + Vec2::new(0.0, eps), depth) - self.unproject(u - Vec2::new(0.0, eps), depth);
         (dx.length() * dy.length()).sqrt() / (2.0 * eps)
     }
 }
@@ -91,11 +85,7 @@ mod tests {
     fn project_and_unproject_are_inverse() {
         let cam = ModelingCamera::facing_head(600.0);
         assert!(cam.is_valid());
-        for x in [
-            Vec3::new(31.5, 2.0, 12.0),
-            Vec3::new(-50.0, 30.0, -20.0),
-            Vec3::ZERO,
-        ] {
+        for x in [Vec3::new(31.5, 2.0, 12.0), Vec3::new(-50.0, 30.0, -20.0), Vec3::ZERO] {
             let (u, d) = cam.project(x);
             assert!(cam.unproject(u, d).abs_diff_eq(x, 1e-3), "{x}");
         }

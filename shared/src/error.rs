@@ -30,10 +30,7 @@ pub struct FormatError {
 impl FormatError {
     /// A new error; `message` is lower case with no trailing period and says what to do about it.
     pub fn new(kind: FormatErrorKind, message: impl Into<String>) -> FormatError {
-        FormatError {
-            kind,
-            message: message.into(),
-        }
+        FormatError { kind, message: message.into() }
     }
 
     /// What kind of problem this is.

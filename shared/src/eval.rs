@@ -2,7 +2,7 @@
 //!
 //! Two paths from g to skin positions u (modeling-camera coordinates, interleaved per vertex):
 //! - reduced (what the client runs): `e = W g`, `u = u0 + U e`;
-//! - full (unreduced): `l = l0 + L g`, `u = u_c + M l`.
+//! - full (unreduced): `l = l0 + L g`, `u = u_c + M [l; a]` with `a` the action units of g.
 //!
 //! Both have `*_into` forms that write into caller-provided buffers and allocate nothing; the evaluators copy
 //! the matrices at construction into the layout their inner loops stream through (columns of U and M as
@@ -27,26 +27,14 @@ pub struct BufferLenError {
 
 impl fmt::Display for BufferLenError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "{} buffer has {} values, the model needs {}",
-            self.what, self.got, self.expected
-        )
+        write!(f, "{} buffer has {} values, the model needs {}", self.what, self.got, self.expected)
     }
 }
 
 impl std::error::Error for BufferLenError {}
 
 fn check(what: &'static str, got: usize, expected: usize) -> Result<(), BufferLenError> {
-    if got == expected {
-        Ok(())
-    } else {
-        Err(BufferLenError {
-            what,
-            got,
-            expected,
-        })
-    }
+    if got == expected { Ok(()) } else { Err(BufferLenError { what, got, expected }) }
 }
 
 /// `out = base + sum_j cols[j] * x[j]`, columns contiguous; the inner loop of both paths.
@@ -88,12 +76,7 @@ impl ReducedEvaluator {
                 row
             })
             .collect();
-        ReducedEvaluator {
-            n_components: k,
-            u0: reduced.u0.clone(),
-            u_cols: reduced.u.data.clone(),
-            w_rows,
-        }
+        ReducedEvaluator { n_components: k, u0: reduced.u0.clone(), u_cols: reduced.u.data.clone(), w_rows }
     }
 
     /// Number of principal components k.
@@ -120,11 +103,7 @@ impl ReducedEvaluator {
     }
 
     /// `u = u0 + U e` into `u` (length 2 n_v); `e` holds k weights.
-    pub fn positions_from_weights_into(
-        &self,
-        e: &[f32],
-        u: &mut [f32],
-    ) -> Result<(), BufferLenError> {
+    pub fn positions_from_weights_into(&self, e: &[f32], u: &mut [f32]) -> Result<(), BufferLenError> {
         check("e", e.len(), self.n_components)?;
         check("u", u.len(), self.u0.len())?;
         affine_combination(&self.u0, &self.u_cols, e, u);
@@ -132,12 +111,7 @@ impl ReducedEvaluator {
     }
 
     /// The whole reduced path for one frame, into `u`; `e` is scratch of length k.
-    pub fn positions_into(
-        &self,
-        g: &Gaze,
-        e: &mut [f32],
-        u: &mut [f32],
-    ) -> Result<(), BufferLenError> {
+    pub fn positions_into(&self, g: &Gaze, e: &mut [f32], u: &mut [f32]) -> Result<(), BufferLenError> {
         self.weights_into(g, e)?;
         self.positions_from_weights_into(e, u)
     }
@@ -152,7 +126,10 @@ impl ReducedEvaluator {
     }
 }
 
-/// Full path `l = l0 + L g`, `u = u_c + M l`.
+/// Full path `l = l0 + L g`, `u = u_c + M [l; a]`.
+///
+/// Its scratch buffer is the skin model's input `[l; a]` ([`FullEvaluator::n_skin_inputs`] long): the lid
+/// coordinates followed by the six action-unit strengths.
 #[derive(Clone, Debug)]
 pub struct FullEvaluator {
     l0: Vec<f32>,
@@ -177,40 +154,42 @@ impl FullEvaluator {
         self.l0.len()
     }
 
+    /// Length of the skin model's input `[l; a]`: n_l plus the six action units.
+    pub fn n_skin_inputs(&self) -> usize {
+        self.l0.len() + ActionUnit::COUNT
+    }
+
     /// Length of u (twice the number of vertices).
     pub fn n_u(&self) -> usize {
         self.u_c.len()
     }
 
-    /// `l = l0 + L g` into `l`.
+    /// `[l; a]` with `l = l0 + L g` and `a` the action units of g, into `l` (length [`Self::n_skin_inputs`]).
     pub fn lids_into(&self, g: &Gaze, l: &mut [f32]) -> Result<(), BufferLenError> {
-        check("l", l.len(), self.l0.len())?;
-        affine_combination(&self.l0, &self.l_cols, g.as_array(), l);
+        check("l", l.len(), self.n_skin_inputs())?;
+        let (lids, aus) = l.split_at_mut(self.l0.len());
+        affine_combination(&self.l0, &self.l_cols, g.as_array(), lids);
+        aus.copy_from_slice(&g.action_units());
         Ok(())
     }
 
-    /// `u = u_c + M l` into `u`.
+    /// `u = u_c + M [l; a]` into `u`; `l` is the skin model's input (length [`Self::n_skin_inputs`]).
     pub fn positions_from_lids_into(&self, l: &[f32], u: &mut [f32]) -> Result<(), BufferLenError> {
-        check("l", l.len(), self.l0.len())?;
+        check("l", l.len(), self.n_skin_inputs())?;
         check("u", u.len(), self.u_c.len())?;
         affine_combination(&self.u_c, &self.m_cols, l, u);
         Ok(())
     }
 
-    /// The whole full path for one frame, into `u`; `l` is scratch of length n_l.
-    pub fn positions_into(
-        &self,
-        g: &Gaze,
-        l: &mut [f32],
-        u: &mut [f32],
-    ) -> Result<(), BufferLenError> {
+    /// The whole full path for one frame, into `u`; `l` is scratch of length [`Self::n_skin_inputs`].
+    pub fn positions_into(&self, g: &Gaze, l: &mut [f32], u: &mut [f32]) -> Result<(), BufferLenError> {
         self.lids_into(g, l)?;
         self.positions_from_lids_into(l, u)
     }
 
     /// The full path into new buffers (convenience; allocates).
     pub fn positions(&self, g: &Gaze) -> Vec<f32> {
-        let mut l = vec![0.0; self.l0.len()];
+        let mut l = vec![0.0; self.n_skin_inputs()];
         let mut u = vec![0.0; self.u_c.len()];
         let _ = self.positions_into(g, &mut l, &mut u);
         u
@@ -234,17 +213,10 @@ impl ApertureModel {
     pub fn apertures_mm(&self, g: &Gaze, eye: Eye, closing: f32) -> (f32, f32) {
         let a = aperture_inputs(g, eye);
         let m = &self.eyes[eye.idx()];
-        let c = if closing.is_finite() {
-            closing.max(0.0)
-        } else {
-            1.0
-        };
+        let c = if closing.is_finite() { closing.max(0.0) } else { 1.0 };
         let mut out = [0.0f32; 2];
         for (r, o) in out.iter_mut().enumerate() {
-            *o = c
-                * (0..APERTURE_INPUTS)
-                    .map(|j| m.get(r, j) * a[j])
-                    .sum::<f32>();
+            *o = c * (0..APERTURE_INPUTS).map(|j| m.get(r, j) * a[j]).sum::<f32>();
         }
         (out[0], out[1])
     }
@@ -287,20 +259,12 @@ mod tests {
     /// Straightforward f64 evaluation of `base + A x` for a column-major A.
     fn naive(base: &[f32], a: &crate::Matrix, x: &[f32]) -> Vec<f64> {
         (0..a.n_rows())
-            .map(|r| {
-                base[r] as f64
-                    + (0..a.n_cols())
-                        .map(|c| a.get(r, c) as f64 * x[c] as f64)
-                        .sum::<f64>()
-            })
+            .map(|r| base[r] as f64 + (0..a.n_cols()).map(|c| a.get(r, c) as f64 * x[c] as f64).sum::<f64>())
             .collect()
     }
 
     fn max_diff(a: &[f32], b: &[f64]) -> f64 {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (*x as f64 - y).abs())
-            .fold(0.0, f64::max)
+        a.iter().zip(b).map(|(x, y)| (*x as f64 - y).abs()).fold(0.0, f64::max)
     }
 
     #[test]
@@ -328,11 +292,12 @@ mod tests {
         let ev = m.full_evaluator().unwrap();
         for s in 0..10 {
             let g = gaze(100 + s);
-            let mut l = vec![0.0; ev.n_l()];
+            let mut l = vec![0.0; ev.n_skin_inputs()];
             let mut u = vec![0.0; ev.n_u()];
             ev.positions_into(&g, &mut l, &mut u).unwrap();
             let l_ref = naive(&full.lids.l0, &full.lids.l, g.as_array());
-            assert!(max_diff(&l, &l_ref) < 1e-5);
+            assert!(max_diff(&l[..ev.n_l()], &l_ref) < 1e-5);
+            assert_eq!(&l[ev.n_l()..], &g.action_units());
             let u_ref = naive(&full.skin_motion.u_c, &full.skin_motion.m, &l);
             assert!(max_diff(&u, &u_ref) < 1e-4, "{}", max_diff(&u, &u_ref));
         }
@@ -345,22 +310,10 @@ mod tests {
         let mut e = [0.0; 3];
         let mut u = vec![0.0; 200];
         let err = ev.positions_into(&Gaze::ZERO, &mut e, &mut u).unwrap_err();
-        assert_eq!(
-            err,
-            BufferLenError {
-                what: "e",
-                got: 3,
-                expected: 4
-            }
-        );
+        assert_eq!(err, BufferLenError { what: "e", got: 3, expected: 4 });
         let mut e = [0.0; 4];
-        let err = ev
-            .positions_into(&Gaze::ZERO, &mut e, &mut u[..199])
-            .unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "u buffer has 199 values, the model needs 200"
-        );
+        let err = ev.positions_into(&Gaze::ZERO, &mut e, &mut u[..199]).unwrap_err();
+        assert_eq!(err.to_string(), "u buffer has 199 values, the model needs 200");
         let fe = m.full_evaluator().unwrap();
         assert!(fe.lids_into(&Gaze::ZERO, &mut [0.0; 5]).is_err());
     }
@@ -381,9 +334,6 @@ mod tests {
         let mut g2 = g;
         m.aperture.apply(&mut g2, [1.0, 1.0]);
         assert!((g2.lower_aperture_mm(Eye::Right) - expect).abs() < 1e-6);
-        assert_eq!(
-            g2.horizontal_radians(Eye::Right),
-            g.horizontal_radians(Eye::Right)
-        );
+        assert_eq!(g2.horizontal_radians(Eye::Right), g.horizontal_radians(Eye::Right));
     }
 }

@@ -10,9 +10,7 @@ use glam::{Quat, Vec3};
 
 /// The globe's rotation for Fick angles (radians), as a unit quaternion from globe frame to head frame.
 pub fn fick_to_quat(horizontal: f32, vertical: f32, torsion: f32) -> Quat {
-    Quat::from_rotation_y(horizontal)
-        * Quat::from_rotation_x(-vertical)
-        * Quat::from_rotation_z(torsion)
+    Quat::from_rotation_y(horizontal) * Quat::from_rotation_x(-vertical) * Quat::from_rotation_z(torsion)
 }
 
 /// Fick angles `(horizontal, vertical, torsion)` in radians of a rotation; the inverse of
@@ -68,8 +66,7 @@ mod tests {
         let vs = [-35.0, -10.0, 0.0, 12.0, 30.0];
         let ts = [-10.0, 0.0, 3.0, 15.0];
         hs.into_iter().flat_map(move |h| {
-            vs.into_iter()
-                .flat_map(move |v| ts.into_iter().map(move |t| (h * DEG, v * DEG, t * DEG)))
+            vs.into_iter().flat_map(move |v| ts.into_iter().map(move |t| (h * DEG, v * DEG, t * DEG)))
         })
     }
 
@@ -90,10 +87,7 @@ mod tests {
         let (h, v) = (30.0 * DEG, 20.0 * DEG);
         let d = fick_to_quat(h, v, 0.25) * Vec3::Z;
         assert!(d.abs_diff_eq(gaze_direction(h, v), 1e-6));
-        assert!(
-            (d.y - v.sin()).abs() < 1e-6,
-            "latitude is the vertical angle"
-        );
+        assert!((d.y - v.sin()).abs() < 1e-6, "latitude is the vertical angle");
         // The other order (vertical about the fixed X axis first, then horizontal) points elsewhere.
         let other = Quat::from_rotation_x(-v) * Quat::from_rotation_y(h) * Vec3::Z;
         assert!(other.distance(d) > 0.05);
@@ -109,10 +103,7 @@ mod tests {
     fn quat_to_fick_inverts_fick_to_quat() {
         for (h, v, t) in angles() {
             let (h2, v2, t2) = quat_to_fick(fick_to_quat(h, v, t));
-            assert!(
-                (h - h2).abs() < 1e-5 && (v - v2).abs() < 1e-5 && (t - t2).abs() < 1e-5,
-                "{h} {v} {t}"
-            );
+            assert!((h - h2).abs() < 1e-5 && (v - v2).abs() < 1e-5 && (t - t2).abs() < 1e-5, "{h} {v} {t}");
         }
     }
 
@@ -146,9 +137,7 @@ mod tests {
             if angle.abs() > 1e-4 {
                 assert!(axis.z.abs() < 1e-4, "axis {axis} for {h} {v}");
             }
-            assert!(
-                q.abs_diff_eq(listing_quat(h, v), 1e-5) || q.abs_diff_eq(-listing_quat(h, v), 1e-5)
-            );
+            assert!(q.abs_diff_eq(listing_quat(h, v), 1e-5) || q.abs_diff_eq(-listing_quat(h, v), 1e-5));
         }
     }
 }

@@ -41,23 +41,18 @@ impl Header {
     fn read(bytes: &[u8]) -> Result<Header, String> {
         let mut rd = bytes;
         let n = rmp::decode::read_map_len(&mut rd).map_err(|e| format!("{e}"))?;
-        let mut h = Header {
-            magic: None,
-            format_version: None,
-        };
+        let mut h = Header { magic: None, format_version: None };
         for _ in 0..n.min(2) {
             let (key, rest) = rmp::decode::read_str_from_slice(rd).map_err(|e| format!("{e}"))?;
             rd = rest;
             match key {
                 "magic" => {
-                    let (value, rest) =
-                        rmp::decode::read_str_from_slice(rd).map_err(|e| format!("{e}"))?;
+                    let (value, rest) = rmp::decode::read_str_from_slice(rd).map_err(|e| format!("{e}"))?;
                     h.magic = Some(value.to_string());
                     rd = rest;
                 }
                 "format_version" => {
-                    h.format_version =
-                        Some(rmp::decode::read_int(&mut rd).map_err(|e| format!("{e}"))?);
+                    h.format_version = Some(rmp::decode::read_int(&mut rd).map_err(|e| format!("{e}"))?);
                 }
                 _ => break,
             }
@@ -77,17 +72,9 @@ struct Envelope {
 
 /// Encodes a model as a model document.
 pub fn encode_model(model: &SubjectModel) -> Result<Vec<u8>, FormatError> {
-    let env = EnvelopeRef {
-        magic: MODEL_MAGIC,
-        format_version: MODEL_FORMAT_VERSION,
-        model,
-    };
-    rmp_serde::to_vec_named(&env).map_err(|e| {
-        FormatError::new(
-            FormatErrorKind::Malformed,
-            format!("cannot encode model: {e}"),
-        )
-    })
+    let env = EnvelopeRef { magic: MODEL_MAGIC, format_version: MODEL_FORMAT_VERSION, model };
+    rmp_serde::to_vec_named(&env)
+        .map_err(|e| FormatError::new(FormatErrorKind::Malformed, format!("cannot encode model: {e}")))
 }
 
 /// Decodes and validates a model document.
@@ -117,9 +104,7 @@ pub fn decode_model(bytes: &[u8]) -> Result<SubjectModel, FormatError> {
             };
             return Err(FormatError::new(
                 FormatErrorKind::NotAModel,
-                format!(
-                    "not a gazeskin model: magic is {other:?}, expected {MODEL_MAGIC:?}; {hint}"
-                ),
+                format!("not a gazeskin model: magic is {other:?}, expected {MODEL_MAGIC:?}; {hint}"),
             ));
         }
         None => {
@@ -157,10 +142,7 @@ pub fn decode_model(bytes: &[u8]) -> Result<SubjectModel, FormatError> {
         };
         FormatError::new(
             FormatErrorKind::Malformed,
-            format!(
-                "model document {what}: {}; download or export it again",
-                e.detail()
-            ),
+            format!("model document {what}: {}; download or export it again", e.detail()),
         )
     })?;
     env.model.validate()?;
@@ -195,10 +177,7 @@ fn decode_all<'de, T: Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, DecodeFai
     })?;
     let used = de.position();
     if used != bytes.len() as u64 {
-        return Err(DecodeFailure::Trailing(format!(
-            "{} bytes after byte {used}",
-            bytes.len() as u64 - used
-        )));
+        return Err(DecodeFailure::Trailing(format!("{} bytes after byte {used}", bytes.len() as u64 - used)));
     }
     Ok(value)
 }
@@ -222,24 +201,15 @@ impl SizeReport {
 /// Sizes of `model` encoded as a document.
 pub fn size_report(model: &SubjectModel) -> Result<SizeReport, FormatError> {
     let encoded_bytes = encode_model(model)?.len();
-    let mut floats =
-        model.skin.rest_u.len() + model.skin.rest_x_mm.len() + model.skin.atlas_uv.len();
-    floats += model
-        .aperture
-        .eyes
-        .iter()
-        .map(|m| m.data.len())
-        .sum::<usize>();
+    let mut floats = model.skin.rest_u.len() + model.skin.rest_x_mm.len() + model.skin.atlas_uv.len();
+    floats += model.aperture.eyes.iter().map(|m| m.data.len()).sum::<usize>();
     floats += model.reduced.u0.len() + model.reduced.u.data.len() + model.reduced.w.data.len();
     if let Some(full) = &model.full {
         floats += full.lids.l0.len() + full.lids.l.data.len();
         floats += full.skin_motion.u_c.len() + full.skin_motion.m.data.len();
         floats += full.skull.positions_mm.len();
     }
-    Ok(SizeReport {
-        encoded_bytes,
-        f32_payload_bytes: 4 * floats,
-    })
+    Ok(SizeReport { encoded_bytes, f32_payload_bytes: 4 * floats })
 }
 
 #[cfg(test)]
@@ -258,22 +228,13 @@ mod tests {
             Ok(_) => panic!("decoded a bad document (expected {kind:?}: {needle})"),
             Err(e) => {
                 assert_eq!(e.kind(), kind, "{e}");
-                assert!(
-                    e.message().contains(needle),
-                    "message {:?} lacks {needle:?}",
-                    e.message()
-                );
+                assert!(e.message().contains(needle), "message {:?} lacks {needle:?}", e.message());
             }
         }
     }
 
     fn encode_with(magic: &str, version: u32, model: &SubjectModel) -> Vec<u8> {
-        rmp_serde::to_vec_named(&EnvelopeRef {
-            magic,
-            format_version: version,
-            model,
-        })
-        .unwrap()
+        rmp_serde::to_vec_named(&EnvelopeRef { magic, format_version: version, model }).unwrap()
     }
 
     #[test]
@@ -282,10 +243,7 @@ mod tests {
         let bytes = encode_model(&m).unwrap();
         assert_eq!(decode_model(&bytes).unwrap(), m);
         let reduced = m.to_reduced();
-        assert_eq!(
-            decode_model(&encode_model(&reduced).unwrap()).unwrap(),
-            reduced
-        );
+        assert_eq!(decode_model(&encode_model(&reduced).unwrap()).unwrap(), reduced);
     }
 
     #[test]
@@ -320,44 +278,19 @@ mod tests {
     #[test]
     fn wrong_magic_and_other_formats_are_not_models() {
         let m = sample();
-        check_rejected(
-            &encode_with("gazeskin-capture", 1, &m),
-            FormatErrorKind::NotAModel,
-            "capture set",
-        );
-        check_rejected(
-            &encode_with("hello", 1, &m),
-            FormatErrorKind::NotAModel,
-            "magic is \"hello\"",
-        );
+        check_rejected(&encode_with("gazeskin-capture", 1, &m), FormatErrorKind::NotAModel, "capture set");
+        check_rejected(&encode_with("hello", 1, &m), FormatErrorKind::NotAModel, "magic is \"hello\"");
         check_rejected(b"", FormatErrorKind::NotAModel, "empty");
-        check_rejected(
-            b"{\"magic\": 1}",
-            FormatErrorKind::NotAModel,
-            "not a MessagePack map",
-        );
-        check_rejected(
-            &rmp_serde::to_vec(&[1, 2, 3]).unwrap(),
-            FormatErrorKind::NotAModel,
-            "MessagePack map",
-        );
-        let no_magic =
-            rmp_serde::to_vec_named(&serde_json::json!({ "format_version": 1 })).unwrap();
-        check_rejected(
-            &no_magic,
-            FormatErrorKind::NotAModel,
-            "does not start with a \"magic\" field",
-        );
+        check_rejected(b"{\"magic\": 1}", FormatErrorKind::NotAModel, "not a MessagePack map");
+        check_rejected(&rmp_serde::to_vec(&[1, 2, 3]).unwrap(), FormatErrorKind::NotAModel, "MessagePack map");
+        let no_magic = rmp_serde::to_vec_named(&serde_json::json!({ "format_version": 1 })).unwrap();
+        check_rejected(&no_magic, FormatErrorKind::NotAModel, "does not start with a \"magic\" field");
     }
 
     #[test]
     fn unknown_version_is_rejected_before_the_body() {
         let m = sample();
-        check_rejected(
-            &encode_with(MODEL_MAGIC, 2, &m),
-            FormatErrorKind::UnsupportedVersion,
-            "version 2",
-        );
+        check_rejected(&encode_with(MODEL_MAGIC, 2, &m), FormatErrorKind::UnsupportedVersion, "version 2");
         // A future version may change the body entirely; the version is still reported, not a shape error.
         let future = rmp_serde::to_vec_named(&serde_json::json!({
             "magic": MODEL_MAGIC, "format_version": 9, "model": "something else"
@@ -366,11 +299,7 @@ mod tests {
         check_rejected(&future, FormatErrorKind::UnsupportedVersion, "version 9");
         let mut layout = m.clone();
         layout.gaze_layout_version = 3;
-        check_rejected(
-            &encode_model(&layout).unwrap(),
-            FormatErrorKind::UnsupportedVersion,
-            "gaze_layout_version",
-        );
+        check_rejected(&encode_model(&layout).unwrap(), FormatErrorKind::UnsupportedVersion, "gaze_layout_version");
     }
 
     #[test]
@@ -379,19 +308,9 @@ mod tests {
         // Every prefix must fail cleanly; sample the lengths to keep the test quick.
         for len in (1..bytes.len()).step_by(97).chain([bytes.len() - 1]) {
             let e = decode_model(&bytes[..len]).unwrap_err();
-            assert!(
-                matches!(
-                    e.kind(),
-                    FormatErrorKind::Malformed | FormatErrorKind::NotAModel
-                ),
-                "len {len}: {e}"
-            );
+            assert!(matches!(e.kind(), FormatErrorKind::Malformed | FormatErrorKind::NotAModel), "len {len}: {e}");
         }
-        check_rejected(
-            &bytes[..bytes.len() - 1],
-            FormatErrorKind::Malformed,
-            "truncated",
-        );
+        check_rejected(&bytes[..bytes.len() - 1], FormatErrorKind::Malformed, "truncated");
     }
 
     #[test]
@@ -410,11 +329,7 @@ mod tests {
         }
         // Deep nesting and a declared huge array fail cleanly.
         check_rejected(&[0x91; 4096], FormatErrorKind::NotAModel, "");
-        check_rejected(
-            &[0xdd, 0xff, 0xff, 0xff, 0xff],
-            FormatErrorKind::NotAModel,
-            "",
-        );
+        check_rejected(&[0xdd, 0xff, 0xff, 0xff, 0xff], FormatErrorKind::NotAModel, "");
     }
 
     #[test]
@@ -422,54 +337,26 @@ mod tests {
         let m = sample();
         let mut a = m.clone();
         a.reduced.u0.pop();
-        check_rejected(
-            &encode_model(&a).unwrap(),
-            FormatErrorKind::Shape,
-            "reduced.u0",
-        );
+        check_rejected(&encode_model(&a).unwrap(), FormatErrorKind::Shape, "reduced.u0");
         let mut b = m.clone();
         b.reduced.w.cols = 15;
-        check_rejected(
-            &encode_model(&b).unwrap(),
-            FormatErrorKind::Shape,
-            "reduced.w",
-        );
+        check_rejected(&encode_model(&b).unwrap(), FormatErrorKind::Shape, "reduced.w");
         let mut c = m.clone();
         c.reduced.u.data.truncate(10);
-        check_rejected(
-            &encode_model(&c).unwrap(),
-            FormatErrorKind::Shape,
-            "reduced.u",
-        );
+        check_rejected(&encode_model(&c).unwrap(), FormatErrorKind::Shape, "reduced.u");
         let mut d = m.clone();
         d.skin.triangles[4] = 1_000_000;
-        check_rejected(
-            &encode_model(&d).unwrap(),
-            FormatErrorKind::OutOfRange,
-            "skin.triangles",
-        );
+        check_rejected(&encode_model(&d).unwrap(), FormatErrorKind::OutOfRange, "skin.triangles");
         let mut e = m.clone();
         e.full.as_mut().unwrap().skin_motion.m.cols += 1;
-        check_rejected(
-            &encode_model(&e).unwrap(),
-            FormatErrorKind::Shape,
-            "full.skin_motion.m",
-        );
+        check_rejected(&encode_model(&e).unwrap(), FormatErrorKind::Shape, "full.skin_motion.m");
         let mut f = m.clone();
         f.skin.n_vertices = 0;
-        check_rejected(
-            &encode_model(&f).unwrap(),
-            FormatErrorKind::OutOfRange,
-            "skin.n_vertices",
-        );
+        check_rejected(&encode_model(&f).unwrap(), FormatErrorKind::OutOfRange, "skin.n_vertices");
         // A bin whose length is not a multiple of 4 cannot be f32s.
         // Patch the bin16 of u0 in place: one byte shorter, the document otherwise intact.
         let bytes = encode_model(&m.to_reduced()).unwrap();
-        let at = bytes
-            .windows(4)
-            .position(|w| w == b"\xa2u0\xc5")
-            .expect("u0 is a bin16")
-            + 3;
+        let at = bytes.windows(4).position(|w| w == b"\xa2u0\xc5").expect("u0 is a bin16") + 3;
         let len = u16::from_be_bytes([bytes[at + 1], bytes[at + 2]]);
         let mut patched = bytes[..at + 1].to_vec();
         patched.extend((len - 1).to_be_bytes());
@@ -482,35 +369,15 @@ mod tests {
     fn non_finite_numbers_are_rejected() {
         let m = sample();
         for (path, set) in [
-            (
-                "reduced.u",
-                Box::new(|m: &mut SubjectModel| m.reduced.u.data[3] = f32::NAN)
-                    as Box<dyn Fn(&mut _)>,
-            ),
-            (
-                "reduced.w",
-                Box::new(|m: &mut SubjectModel| m.reduced.w.data[0] = f32::INFINITY),
-            ),
-            (
-                "skin.rest_x_mm",
-                Box::new(|m: &mut SubjectModel| m.skin.rest_x_mm[5] = f32::NEG_INFINITY),
-            ),
-            (
-                "aperture.eyes[1]",
-                Box::new(|m: &mut SubjectModel| m.aperture.eyes[1].data[2] = f32::NAN),
-            ),
-            (
-                "full.lids.l",
-                Box::new(|m: &mut SubjectModel| m.full.as_mut().unwrap().lids.l.data[1] = f32::NAN),
-            ),
+            ("reduced.u", Box::new(|m: &mut SubjectModel| m.reduced.u.data[3] = f32::NAN) as Box<dyn Fn(&mut _)>),
+            ("reduced.w", Box::new(|m: &mut SubjectModel| m.reduced.w.data[0] = f32::INFINITY)),
+            ("skin.rest_x_mm", Box::new(|m: &mut SubjectModel| m.skin.rest_x_mm[5] = f32::NEG_INFINITY)),
+            ("aperture.eyes[1]", Box::new(|m: &mut SubjectModel| m.aperture.eyes[1].data[2] = f32::NAN)),
+            ("full.lids.l", Box::new(|m: &mut SubjectModel| m.full.as_mut().unwrap().lids.l.data[1] = f32::NAN)),
         ] {
             let mut bad = m.clone();
             set(&mut bad);
-            check_rejected(
-                &encode_model(&bad).unwrap(),
-                FormatErrorKind::NonFinite,
-                path,
-            );
+            check_rejected(&encode_model(&bad).unwrap(), FormatErrorKind::NonFinite, path);
         }
     }
 
@@ -522,10 +389,7 @@ mod tests {
         // Framing (names, shapes, triangles) is small next to the payload for a real-sized model.
         let big = synthetic::model(1000, 6, 19, 1).to_reduced();
         let sb = size_report(&big).unwrap();
-        assert!(
-            sb.encoded_bytes - sb.f32_payload_bytes < sb.encoded_bytes / 2,
-            "{sb:?}"
-        );
+        assert!(sb.encoded_bytes - sb.f32_payload_bytes < sb.encoded_bytes / 2, "{sb:?}");
         assert_eq!(sb.f16_saving_bytes(), sb.f32_payload_bytes / 2);
     }
 }

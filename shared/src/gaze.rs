@@ -275,18 +275,8 @@ pub enum Expression {
 
 /// The paper's Table 1 (right) as data: each expression with the action units it is made of.
 pub const EXPRESSION_TABLE: [(Expression, &[ActionUnit]); 6] = [
-    (
-        Expression::Surprise,
-        &[
-            ActionUnit::InnerBrowRaiser,
-            ActionUnit::OuterBrowRaiser,
-            ActionUnit::UpperLidRaiser,
-        ],
-    ),
-    (
-        Expression::Anger,
-        &[ActionUnit::BrowLowerer, ActionUnit::UpperLidRaiser],
-    ),
+    (Expression::Surprise, &[ActionUnit::InnerBrowRaiser, ActionUnit::OuterBrowRaiser, ActionUnit::UpperLidRaiser]),
+    (Expression::Anger, &[ActionUnit::BrowLowerer, ActionUnit::UpperLidRaiser]),
     (
         Expression::Fear,
         &[
@@ -296,15 +286,9 @@ pub const EXPRESSION_TABLE: [(Expression, &[ActionUnit]); 6] = [
             ActionUnit::UpperLidRaiser,
         ],
     ),
-    (
-        Expression::Sadness,
-        &[ActionUnit::InnerBrowRaiser, ActionUnit::BrowLowerer],
-    ),
+    (Expression::Sadness, &[ActionUnit::InnerBrowRaiser, ActionUnit::BrowLowerer]),
     (Expression::Squint, &[ActionUnit::Squint]),
-    (
-        Expression::Blink,
-        &[ActionUnit::UpperLidRaiser, ActionUnit::EyesClosed],
-    ),
+    (Expression::Blink, &[ActionUnit::UpperLidRaiser, ActionUnit::EyesClosed]),
 ];
 
 impl Expression {
@@ -320,11 +304,7 @@ impl Expression {
 
     /// The action units this expression is made of (from [`EXPRESSION_TABLE`]).
     pub fn action_units(self) -> &'static [ActionUnit] {
-        EXPRESSION_TABLE
-            .iter()
-            .find(|(e, _)| *e == self)
-            .map(|(_, aus)| *aus)
-            .unwrap_or(&[])
+        EXPRESSION_TABLE.iter().find(|(e, _)| *e == self).map(|(_, aus)| *aus).unwrap_or(&[])
     }
 
     /// Lower-case name, as used in the client and the HTTP API.
@@ -347,11 +327,7 @@ impl Expression {
     /// Action-unit strengths (gaze-vector order) for this expression at `intensity` (clamped to [0, 1]):
     /// each of its action units gets the intensity, the others 0.
     pub fn to_action_units(self, intensity: f32) -> [f32; ActionUnit::COUNT] {
-        let s = if intensity.is_finite() {
-            intensity.clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        let s = if intensity.is_finite() { intensity.clamp(0.0, 1.0) } else { 0.0 };
         let mut out = [0.0; ActionUnit::COUNT];
         for au in self.action_units() {
             out[au.idx()] = s;
@@ -400,9 +376,7 @@ mod tests {
 
     #[test]
     fn expression_table_matches_paper_table_1() {
-        let facs = |e: Expression| -> Vec<u32> {
-            e.action_units().iter().map(|au| au.facs_number()).collect()
-        };
+        let facs = |e: Expression| -> Vec<u32> { e.action_units().iter().map(|au| au.facs_number()).collect() };
         assert_eq!(facs(Expression::Surprise), [1, 2, 5]);
         assert_eq!(facs(Expression::Anger), [4, 5]);
         assert_eq!(facs(Expression::Fear), [1, 2, 4, 5]);

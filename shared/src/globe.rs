@@ -23,21 +23,13 @@ impl GlobeShape {
     /// An adult globe with the typical figures of `FACTS.md`: sclera 12 mm, cornea 7.8 mm, limbus 5.9 mm.
     /// With these the corneal apex stands 2.6 mm above the limbus plane (the corneal sagittal height,
     /// `FACTS.md`'s "2.5 to 3 mm") and 1.1 mm beyond the scleral sphere.
-    pub const ADULT: GlobeShape = GlobeShape {
-        sclera_radius_mm: 12.0,
-        cornea_radius_mm: 7.8,
-        limbus_radius_mm: 5.9,
-    };
+    pub const ADULT: GlobeShape = GlobeShape { sclera_radius_mm: 12.0, cornea_radius_mm: 7.8, limbus_radius_mm: 5.9 };
 
     /// True when the numbers describe a globe with a cornea that bulges out of the sclera.
     pub fn is_valid(&self) -> bool {
-        let finite = [
-            self.sclera_radius_mm,
-            self.cornea_radius_mm,
-            self.limbus_radius_mm,
-        ]
-        .iter()
-        .all(|v| v.is_finite() && *v > 0.0);
+        let finite = [self.sclera_radius_mm, self.cornea_radius_mm, self.limbus_radius_mm]
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0);
         finite
             && self.limbus_radius_mm < self.cornea_radius_mm
             && self.limbus_radius_mm < self.sclera_radius_mm
@@ -70,11 +62,7 @@ impl GlobeShape {
         let rc = self.cornea_radius_mm;
         let (s, co) = a.sin_cos();
         let disc = rc * rc - c * c * s * s;
-        let cornea = if disc > 0.0 && co > 0.0 {
-            c * co + disc.sqrt()
-        } else {
-            0.0
-        };
+        let cornea = if disc > 0.0 && co > 0.0 { c * co + disc.sqrt() } else { 0.0 };
         smooth_max(self.sclera_radius_mm, cornea, 0.3)
     }
 
@@ -104,11 +92,7 @@ mod tests {
         // Apex: radius at the axis is the sclera plus the protrusion; FACTS.md: axial length about 24 mm.
         let apex = g.radius_mm_at(0.0);
         assert!((apex - (12.0 + g.cornea_apex_protrusion_mm())).abs() < 1e-4);
-        assert!(
-            apex + 12.0 > 24.0 && apex + 12.0 < 26.0,
-            "axial length {}",
-            apex + 12.0
-        );
+        assert!(apex + 12.0 > 24.0 && apex + 12.0 < 26.0, "axial length {}", apex + 12.0);
         // Corneal sagittal height above the limbus plane: 2.5 to 3 mm (FACTS.md).
         let limbus_z = (12.0f32 * 12.0 - 5.9 * 5.9).sqrt();
         let sag = apex - limbus_z;

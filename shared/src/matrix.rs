@@ -18,11 +18,7 @@ pub struct Matrix {
 impl Matrix {
     /// A rows x cols matrix of zeros.
     pub fn zeros(rows: usize, cols: usize) -> Matrix {
-        Matrix {
-            rows: rows as u32,
-            cols: cols as u32,
-            data: vec![0.0; rows * cols],
-        }
+        Matrix { rows: rows as u32, cols: cols as u32, data: vec![0.0; rows * cols] }
     }
 
     /// A matrix from a function of (row, column).
@@ -69,12 +65,16 @@ impl Matrix {
     }
 }
 
-/// Serde adapter that stores a `Vec<f32>` as little-endian bytes (4 per value) in a MessagePack `bin`.
+/// Serde adapter that stores a `Vec<f32>` as little-endian bytes (4 per value) in a MessagePack `bin`, and
+/// as a plain array of numbers in human-readable formats (JSON), so the same types serve both.
 pub mod f32_bytes {
     use super::*;
 
-    /// Serializes the values as little-endian bytes.
+    /// Serializes the values as little-endian bytes (a number array when human-readable).
     pub fn serialize<S: Serializer>(values: &[f32], s: S) -> Result<S::Ok, S::Error> {
+        if s.is_human_readable() {
+            return values.serialize(s);
+        }
         let mut bytes = Vec::with_capacity(values.len() * 4);
         for v in values {
             bytes.extend_from_slice(&v.to_le_bytes());
@@ -84,16 +84,16 @@ pub mod f32_bytes {
 
     /// Deserializes little-endian bytes; fails when the length is not a multiple of 4.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
+        if d.is_human_readable() {
+            return Vec::<f32>::deserialize(d);
+        }
         let bytes = serde_bytes::ByteBuf::deserialize(d)?;
-        if bytes.len() % 4 != 0 {
+        if !bytes.len().is_multiple_of(4) {
             return Err(serde::de::Error::custom(format_args!(
                 "f32 array of {} bytes is not a multiple of 4 bytes long",
                 bytes.len()
             )));
         }
-        Ok(bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect())
+        Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
     }
 }

@@ -7,10 +7,14 @@
 //! - aperture model (eq. 1 with its affine and action-unit terms): `[g4, g5] = c * A_eye * a(g)`; the first
 //!   two columns of `A_eye` are the paper's A; `c = 0` puts both lid margins on the closed-lid plane;
 //! - eyelid shape model (eq. 2 with an intercept): `l = l0 + L g`;
-//! - skin motion model (eq. 3 with an intercept): `u = u_c + M l`;
-//! - reduced form (eq. 4): `e = W g`, `u = u0 + U e`, where U holds the leading principal directions of
-//!   `M L` under the capture's distribution of g, `W = U^T M L`, and `u0 = u_c + M l0 + (I - U U^T) M L g_mean`
-//!   absorbs every affine term, so that the client's `u = u0 + U W g` has exactly the paper's form.
+//! - skin motion model (eq. 3 with an intercept and blend-shape terms): `u = u_c + M [l; a]`, where `a` are
+//!   the six action-unit strengths of g. The paper's M acts on l alone; the six extra columns are what its
+//!   section 4.1 describes ("AUs are used in a similar way as blend shapes"): brow motion of AU1, AU2 and AU4
+//!   barely changes the lid margins, so no function of l alone can carry it;
+//! - reduced form (eq. 4): `e = W g`, `u = u0 + U e`. With `L~ = [L; S]` (S selects the action units of g),
+//!   U holds the leading principal directions of `M L~` under the capture's distribution of g,
+//!   `W = U^T M L~`, and `u0 = u_c + M [l0; 0] + (I - U U^T) M L~ g_mean` absorbs every affine term, so that
+//!   the client's `u = u0 + U W g` has exactly the paper's form.
 //!
 //! Layouts: u is interleaved per vertex `(u_x0, u_y0, u_x1, ...)` in modeling-camera coordinates; l is
 //! lid-major in [`Lid::ALL`] order, then control point (medial canthus first), then (x, y), also in
@@ -48,12 +52,7 @@ pub enum Lid {
 
 impl Lid {
     /// All lids in l order.
-    pub const ALL: [Lid; 4] = [
-        Lid::LeftUpper,
-        Lid::LeftLower,
-        Lid::RightUpper,
-        Lid::RightLower,
-    ];
+    pub const ALL: [Lid; 4] = [Lid::LeftUpper, Lid::LeftLower, Lid::RightUpper, Lid::RightLower];
 
     /// Position in l order.
     pub fn idx(self) -> usize {
@@ -158,13 +157,16 @@ impl LidShapeModel {
     }
 }
 
+/// Inputs of the skin motion model besides the lid coordinates: the action-unit strengths.
+pub const SKIN_AU_INPUTS: usize = ActionUnit::COUNT;
+
 /// The skin motion model (eq. 3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SkinMotionModel {
     /// u_c, `2 n_v`.
     #[serde(with = "f32_bytes")]
     pub u_c: Vec<f32>,
-    /// M, `2 n_v x n_l`.
+    /// M, `2 n_v x (n_l + 6)`: columns for the lid coordinates l, then for AU1, AU2, AU4, AU5, AU43, AU44.
     pub m: Matrix,
 }
 
@@ -203,6 +205,17 @@ pub struct PcaReport {
     pub gaze_aperture_only_explained_at_4: f32,
 }
 
+/// Held-out errors of the frames of one kind (what the subject was asked to do).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct KindError {
+    /// The frame kind as the capture set names it (`Gaze`, `Blink`, `Pose`).
+    pub kind: String,
+    /// Held-out frames of this kind.
+    pub n_frames: u32,
+    /// Reduced path `u0 + U W g` vs measured skin, over these frames.
+    pub reduced_path: ErrorStat,
+}
+
 /// The fit report: how well the model predicts frames held out from the fit.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FitReport {
@@ -226,6 +239,8 @@ pub struct FitReport {
     pub full_path: ErrorStat,
     /// Reduced path `u0 + U W g` vs measured skin.
     pub reduced_path: ErrorStat,
+    /// The reduced-path error split by frame kind.
+    pub reduced_path_by_kind: Vec<KindError>,
     /// Principal components.
     pub pca: PcaReport,
 }
@@ -263,10 +278,7 @@ impl SubjectModel {
 
     /// The same model without the unreduced part: what the browser client downloads.
     pub fn to_reduced(&self) -> SubjectModel {
-        SubjectModel {
-            full: None,
-            ..self.clone()
-        }
+        SubjectModel { full: None, ..self.clone() }
     }
 
     /// Checks every shape, range and number; the decoder runs this, so a decoded model is always valid.
@@ -282,11 +294,7 @@ impl SubjectModel {
             ));
         }
         if !self.camera.is_valid() {
-            return Err(bad(
-                FormatErrorKind::OutOfRange,
-                "camera.matrix",
-                "P must be finite and invertible",
-            ));
+            return Err(bad(FormatErrorKind::OutOfRange, "camera.matrix", "P must be finite and invertible"));
         }
         let n = self.skin.n_vertices;
         if n == 0 || n > MAX_VERTICES {
@@ -316,22 +324,11 @@ impl SubjectModel {
                 ));
             }
         }
-        if !(self.lid_skin_thickness_mm.is_finite()
-            && (0.0..=10.0).contains(&self.lid_skin_thickness_mm))
-        {
-            return Err(bad(
-                FormatErrorKind::OutOfRange,
-                "lid_skin_thickness_mm",
-                "must be in [0, 10] mm",
-            ));
+        if !(self.lid_skin_thickness_mm.is_finite() && (0.0..=10.0).contains(&self.lid_skin_thickness_mm)) {
+            return Err(bad(FormatErrorKind::OutOfRange, "lid_skin_thickness_mm", "must be in [0, 10] mm"));
         }
         for (i, a) in self.aperture.eyes.iter().enumerate() {
-            check_matrix(
-                &format!("aperture.eyes[{i}]"),
-                a,
-                Some(2),
-                Some(APERTURE_INPUTS),
-            )?;
+            check_matrix(&format!("aperture.eyes[{i}]"), a, Some(2), Some(APERTURE_INPUTS))?;
         }
         let r = &self.reduced;
         check_len("reduced.u0", r.u0.len(), 2 * n)?;
@@ -361,19 +358,10 @@ impl SubjectModel {
             check_matrix("full.lids.l", &full.lids.l, Some(n_l), Some(GAZE_LEN))?;
             check_len("full.skin_motion.u_c", full.skin_motion.u_c.len(), 2 * n)?;
             check_finite("full.skin_motion.u_c", &full.skin_motion.u_c)?;
-            check_matrix(
-                "full.skin_motion.m",
-                &full.skin_motion.m,
-                Some(2 * n),
-                Some(n_l),
-            )?;
+            check_matrix("full.skin_motion.m", &full.skin_motion.m, Some(2 * n), Some(n_l + SKIN_AU_INPUTS))?;
             let p = &full.skull.positions_mm;
-            if p.len() % 3 != 0 {
-                return Err(bad(
-                    FormatErrorKind::Shape,
-                    "full.skull.positions_mm",
-                    "length is not a multiple of 3",
-                ));
+            if !p.len().is_multiple_of(3) {
+                return Err(bad(FormatErrorKind::Shape, "full.skull.positions_mm", "length is not a multiple of 3"));
             }
             check_finite("full.skull.positions_mm", p)?;
             check_triangles("full.skull.triangles", &full.skull.triangles, p.len() / 3)?;
@@ -390,11 +378,7 @@ fn check_len(path: &str, got: usize, expect: usize) -> Result<(), FormatError> {
     if got == expect {
         Ok(())
     } else {
-        Err(bad(
-            FormatErrorKind::Shape,
-            path,
-            &format!("has {got} values, the shapes around it need {expect}"),
-        ))
+        Err(bad(FormatErrorKind::Shape, path, &format!("has {got} values, the shapes around it need {expect}")))
     }
 }
 
@@ -404,66 +388,38 @@ fn check_finite(path: &str, values: &[f32]) -> Result<(), FormatError> {
         Some(i) => Err(bad(
             FormatErrorKind::NonFinite,
             path,
-            &format!(
-                "value {i} is {}; every number in a model must be finite",
-                values[i]
-            ),
+            &format!("value {i} is {}; every number in a model must be finite", values[i]),
         )),
     }
 }
 
-fn check_matrix(
-    path: &str,
-    m: &Matrix,
-    rows: Option<usize>,
-    cols: Option<usize>,
-) -> Result<(), FormatError> {
+fn check_matrix(path: &str, m: &Matrix, rows: Option<usize>, cols: Option<usize>) -> Result<(), FormatError> {
     if !m.has_consistent_shape() {
         return Err(bad(
             FormatErrorKind::Shape,
             path,
-            &format!(
-                "{} x {} matrix holds {} values",
-                m.rows,
-                m.cols,
-                m.data.len()
-            ),
+            &format!("{} x {} matrix holds {} values", m.rows, m.cols, m.data.len()),
         ));
     }
     if let Some(r) = rows.filter(|r| *r != m.n_rows()) {
-        return Err(bad(
-            FormatErrorKind::Shape,
-            path,
-            &format!("has {} rows, expected {r}", m.rows),
-        ));
+        return Err(bad(FormatErrorKind::Shape, path, &format!("has {} rows, expected {r}", m.rows)));
     }
     if let Some(c) = cols.filter(|c| *c != m.n_cols()) {
-        return Err(bad(
-            FormatErrorKind::Shape,
-            path,
-            &format!("has {} columns, expected {c}", m.cols),
-        ));
+        return Err(bad(FormatErrorKind::Shape, path, &format!("has {} columns, expected {c}", m.cols)));
     }
     check_finite(path, &m.data)
 }
 
 fn check_triangles(path: &str, triangles: &[u32], n_vertices: usize) -> Result<(), FormatError> {
-    if triangles.len() % 3 != 0 {
-        return Err(bad(
-            FormatErrorKind::Shape,
-            path,
-            "length is not a multiple of 3",
-        ));
+    if !triangles.len().is_multiple_of(3) {
+        return Err(bad(FormatErrorKind::Shape, path, "length is not a multiple of 3"));
     }
     match triangles.iter().position(|&i| i as usize >= n_vertices) {
         None => Ok(()),
         Some(i) => Err(bad(
             FormatErrorKind::OutOfRange,
             path,
-            &format!(
-                "index {} at position {i} is out of range for {n_vertices} vertices",
-                triangles[i]
-            ),
+            &format!("index {} at position {i} is out of range for {n_vertices} vertices", triangles[i]),
         )),
     }
 }

@@ -14,11 +14,7 @@ pub const DEGREE: usize = 3;
 pub fn basis(n_control_points: usize, t: f32) -> (usize, [f32; 4]) {
     let n = n_control_points.max(DEGREE + 1);
     let spans = n - DEGREE;
-    let x = if t.is_finite() {
-        t.clamp(0.0, 1.0)
-    } else {
-        0.0
-    } * spans as f32;
+    let x = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * spans as f32;
     let span = (x.floor() as usize).min(spans - 1);
     // Knot k (0-based) of the clamped uniform vector, in units of one span.
     let knot = |k: isize| -> f32 { (k - DEGREE as isize).clamp(0, spans as isize) as f32 };
@@ -71,9 +67,7 @@ mod tests {
 
     #[test]
     fn curve_is_clamped_to_end_points_and_reproduces_lines() {
-        let pts: Vec<Vec2> = (0..19)
-            .map(|i| Vec2::new(i as f32, 2.0 * i as f32 + 1.0))
-            .collect();
+        let pts: Vec<Vec2> = (0..19).map(|i| Vec2::new(i as f32, 2.0 * i as f32 + 1.0)).collect();
         assert!(evaluate(&pts, 0.0).abs_diff_eq(pts[0], 1e-5));
         assert!(evaluate(&pts, 1.0).abs_diff_eq(pts[18], 1e-5));
         // Collinear, evenly spaced control points of a clamped spline give a curve on the same line.

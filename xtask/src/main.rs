@@ -1,2 +1,86 @@
-//! placeholder
-fn main() {}
+//! Project automation (matklad's xtask pattern), run as `cargo xtask <task>`:
+//! - `test`: everything CI checks: the wasm32 build of `shared`, formatting, clippy, the whole test suite;
+//! - `run`: the main job: builds the default subject from the virtual actor and fits its model.
+
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."))
+}
+
+fn cargo() -> Command {
+    let mut c = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    c.current_dir(root());
+    c
+}
+
+/// Runs a command, echoing it; fails with its description when it fails.
+fn run(what: &str, mut cmd: Command) -> Result<(), String> {
+    eprintln!("xtask: {what}");
+    let status = cmd.status().map_err(|e| format!("{what}: cannot start: {e}"))?;
+    if status.success() { Ok(()) } else { Err(format!("{what}: failed ({status})")) }
+}
+
+fn ensure_wasm_target() -> Result<(), String> {
+    let out = Command::new("rustup").args(["target", "list", "--installed"]).output();
+    match out {
+        Ok(o) if String::from_utf8_lossy(&o.stdout).lines().any(|l| l.trim() == "wasm32-unknown-unknown") => Ok(()),
+        Ok(_) => {
+            let mut c = Command::new("rustup");
+            c.args(["target", "add", "wasm32-unknown-unknown"]);
+            run("rustup target add wasm32-unknown-unknown", c)
+        }
+        Err(e) => Err(format!("rustup is needed to add the wasm32 target: {e}")),
+    }
+}
+
+fn test() -> Result<(), String> {
+    ensure_wasm_target()?;
+    let mut c = cargo();
+    c.args(["build", "-p", "gazeskin-shared", "--target", "wasm32-unknown-unknown"]);
+    run("shared builds for wasm32", c)?;
+    let mut c = cargo();
+    c.args(["fmt", "--all", "--", "--check"]);
+    run("cargo fmt --check", c)?;
+    let mut c = cargo();
+    c.args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]);
+    run("cargo clippy", c)?;
+    let mut c = cargo();
+    c.args(["test", "--workspace"]);
+    run("cargo test --workspace", c)
+}
+
+fn main_job() -> Result<(), String> {
+    let data = root().join("data");
+    std::fs::create_dir_all(&data).map_err(|e| format!("cannot create {}: {e}", data.display()))?;
+    let capture = data.join("default-capture.gzc");
+    let model = data.join("default.gzm");
+    let mut c = cargo();
+    c.args(["run", "--release", "--quiet", "--bin", "gazeskin", "--", "capture", "--out"]).arg(&capture);
+    run("record the default subject (virtual actor, seed 1)", c)?;
+    let mut c = cargo();
+    c.args(["run", "--release", "--quiet", "--bin", "gazeskin", "--", "fit", "--capture"])
+        .arg(&capture)
+        .arg("--out")
+        .arg(&model)
+        .arg("--reduced-out")
+        .arg(data.join("default-reduced.gzm"));
+    run("fit the default subject's model", c)
+}
+
+fn main() -> ExitCode {
+    let task = std::env::args().nth(1).unwrap_or_default();
+    let result = match task.as_str() {
+        "test" => test(),
+        "run" => main_job(),
+        _ => Err("usage: cargo xtask test | cargo xtask run".to_string()),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
