@@ -82,9 +82,9 @@ fn main() {
     );
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for n in [1000usize, 25_000] {
-        // k = 6: what the fit of the virtual actor keeps at 99.5 % explained variance (see the fit report);
+        // k = 7: what the fit of the default virtual actor keeps at 99.5 % explained variance (its fit report);
         // 19 control points per lid as the actor captures.
-        let model = synthetic::model(n, 6, 19, 42);
+        let model = synthetic::model(n, 7, 19, 42);
         let reduced = model.reduced_evaluator();
         let full = model.full_evaluator().expect("synthetic models carry the full part");
         let k = reduced.n_components();
