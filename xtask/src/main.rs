@@ -48,7 +48,38 @@ fn test() -> Result<(), String> {
     run("cargo clippy", c)?;
     let mut c = cargo();
     c.args(["test", "--workspace"]);
-    run("cargo test --workspace", c)
+    run_tests("cargo test --workspace", c)
+}
+
+/// Runs a `cargo test` command, streaming its output, and closes with one line that totals every test
+/// binary's `test result:` line ("N passed, N failed"), so the last line speaks for the whole suite rather
+/// than for whichever binary (often an empty doc-test run) happened to run last.
+fn run_tests(what: &str, mut cmd: Command) -> Result<(), String> {
+    use std::io::{BufRead, BufReader};
+    eprintln!("xtask: {what}");
+    cmd.stdout(std::process::Stdio::piped());
+    let mut child = cmd.spawn().map_err(|e| format!("{what}: cannot start: {e}"))?;
+    let (mut passed, mut failed, mut ignored) = (0u64, 0u64, 0u64);
+    if let Some(out) = child.stdout.take() {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            println!("{line}");
+            if let Some(rest) = line.strip_prefix("test result: ") {
+                let count = |word: &str| -> u64 {
+                    rest.split(';')
+                        .find_map(|part| {
+                            part.trim().strip_suffix(word).and_then(|n| n.trim().rsplit(' ').next()?.parse().ok())
+                        })
+                        .unwrap_or(0)
+                };
+                passed += count(" passed");
+                failed += count(" failed");
+                ignored += count(" ignored");
+            }
+        }
+    }
+    let status = child.wait().map_err(|e| format!("{what}: {e}"))?;
+    println!("{passed} passed, {failed} failed, {ignored} skipped");
+    if status.success() { Ok(()) } else { Err(format!("{what}: failed ({status})")) }
 }
 
 fn main_job() -> Result<(), String> {
