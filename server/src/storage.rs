@@ -1,0 +1,1345 @@
+//! Durable storage: content-addressed immutable blobs plus subject and job metadata, behind one small
+//! [`ObjectStore`] interface (a local directory today, an S3-compatible object store later).
+//!
+//! Layout of the store (keys, not paths):
+//! - `blobs/<sha256>` the raw bytes, `blobs/<sha256>.gz` and `blobs/<sha256>.br` precompressed variants;
+//! - `subjects/<id>.json` one committed [`SubjectRecord`];
+//! - `jobs/<id>.json` one [`JobRecord`].
+//!
+//! **Invariant:** a subject record is written only after every blob it names is durable, and a blob's
+//! identity object is written only after its variants, so "the record exists" implies "its blobs exist" and
+//! "`blobs/<hash>` exists" implies "every variant it had exists". A crash at any point leaves the old state
+//! or the new one; blobs that no committed subject names are removed by [`Repository::open`].
+//!
+//! Everything here is synchronous; the HTTP layer calls it through `tokio::task::spawn_blocking`.
+
+use std::collections::BTreeSet;
+use std::fmt;
+use std::fs::{self, File};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::fsutil::write_atomic;
+
+/// Longest key, in bytes (all key characters are ASCII).
+const MAX_KEY_LEN: usize = 200;
+/// Longest subject or job id.
+const MAX_ID_LEN: usize = 64;
+/// Blobs shorter than this get no precompressed variants: the headers would eat most of the gain.
+const MIN_COMPRESS_LEN: usize = 1024;
+/// Brotli quality for the precompressed variants: 9 compresses within a few percent of 11 at several
+/// times the speed, which matters for multi-megabyte artifacts written inside a job.
+const BROTLI_QUALITY: i32 = 9;
+/// Brotli window, log2 bytes (22 = 4 MiB, the format's default).
+const BROTLI_LGWIN: i32 = 22;
+/// What [`Repository::open`] writes into jobs that were queued or running when the server stopped.
+pub const INTERRUPTED_MESSAGE: &str = "interrupted by a server restart; submit it again";
+
+// ---------------------------------------------------------------------------------------------------------
+// Errors
+
+/// What went wrong in the storage layer; see [`StorageError::kind`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum StorageErrorKind {
+    /// A store key or a blob hash is not well formed.
+    InvalidKey,
+    /// A subject or job id is not well formed.
+    InvalidId,
+    /// The filesystem (or, later, the object store) failed; the message names the path and the OS error.
+    Io,
+    /// Stored metadata could not be parsed or contradicts itself.
+    Corrupt,
+    /// A subject names a blob that is not in the store.
+    MissingBlob,
+    /// A fault injected by a test through [`Repository::with_fault`].
+    Injected,
+}
+
+/// A storage error: a kind to match on and a lower-case message with context and a hint.
+///
+/// `Io` messages carry paths and OS errors; they are for the log, not for HTTP clients.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct StorageError {
+    /// What went wrong.
+    pub kind: StorageErrorKind,
+    /// What went wrong, in words, with a hint how to fix it.
+    pub message: String,
+}
+
+impl StorageError {
+    fn new(kind: StorageErrorKind, message: impl Into<String>) -> StorageError {
+        StorageError { kind, message: message.into() }
+    }
+
+    fn io(what: &str, path: &Path, err: &io::Error) -> StorageError {
+        StorageError::new(
+            StorageErrorKind::Io,
+            format!("error {what} '{}': {err}; check that the data directory is writable and not full", path.display()),
+        )
+    }
+}
+
+/// Shows untrusted text in a message: escaped, and cut short so that a huge id cannot flood the log.
+fn shown(s: &str) -> String {
+    const MAX_CHARS: usize = 80;
+    let mut out: String = s.chars().take(MAX_CHARS).flat_map(char::escape_debug).collect();
+    if s.chars().count() > MAX_CHARS {
+        out.push_str("...");
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Keys and ids
+
+/// A validated store key: 1 to 200 characters of `a-z`, `0-9`, `.`, `_` and `-` in segments joined by
+/// `/`; no empty segment, no segment that begins with `.` (so no `.` or `..`, and no collision with the
+/// hidden temporary files of [`write_atomic`]).
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Key(String);
+
+impl Key {
+    /// Validates `s` as a key.
+    pub fn new(s: &str) -> Result<Key, StorageError> {
+        const RULE: &str = "keys are 1 to 200 characters of a-z, 0-9, '.', '_' and '-' in segments joined by '/', \
+                            and no segment may be empty or begin with '.'";
+        let bad = |why: String| {
+            StorageError::new(StorageErrorKind::InvalidKey, format!("invalid key '{}': {why}; {RULE}", shown(s)))
+        };
+        if s.is_empty() {
+            return Err(bad("it is empty".into()));
+        }
+        if s.len() > MAX_KEY_LEN {
+            return Err(bad(format!("it is {} bytes long", s.len())));
+        }
+        if let Some(c) = s.chars().find(|c| !matches!(c, 'a'..='z' | '0'..='9' | '.' | '_' | '-' | '/')) {
+            return Err(bad(format!("character '{}' is not allowed", c.escape_debug())));
+        }
+        for segment in s.split('/') {
+            if segment.is_empty() {
+                return Err(bad("it has an empty segment (a leading, trailing or doubled '/')".into()));
+            }
+            if segment.starts_with('.') {
+                return Err(bad(format!("segment '{segment}' begins with '.'")));
+            }
+        }
+        Ok(Key(s.to_owned()))
+    }
+
+    /// The key as text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for Key {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Checks a subject or job id: 1 to 64 characters of `a-z`, `0-9` and `-`, beginning with a letter or a
+/// digit (`^[a-z0-9][a-z0-9-]{0,63}$`).
+pub fn validate_id(id: &str) -> Result<(), StorageError> {
+    const RULE: &str = "ids are 1 to 64 characters of a-z, 0-9 and '-', beginning with a letter or a digit";
+    let bad = |why: String| {
+        StorageError::new(StorageErrorKind::InvalidId, format!("invalid id '{}': {why}; {RULE}", shown(id)))
+    };
+    let Some(first) = id.chars().next() else {
+        return Err(bad("it is empty".into()));
+    };
+    if id.len() > MAX_ID_LEN {
+        return Err(bad(format!("it is {} bytes long", id.len())));
+    }
+    if let Some(c) = id.chars().find(|c| !matches!(c, 'a'..='z' | '0'..='9' | '-')) {
+        return Err(bad(format!("character '{}' is not allowed", c.escape_debug())));
+    }
+    if first == '-' {
+        return Err(bad("it begins with '-'".into()));
+    }
+    Ok(())
+}
+
+/// Checks a blob hash: 64 lowercase hexadecimal digits (a SHA-256).
+pub fn validate_hash(hash: &str) -> Result<(), StorageError> {
+    if hash.len() == 64 && hash.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) {
+        return Ok(());
+    }
+    Err(StorageError::new(
+        StorageErrorKind::InvalidKey,
+        format!(
+            "invalid blob hash '{}': a blob hash is the sha-256 of its bytes as 64 lowercase hex digits",
+            shown(hash)
+        ),
+    ))
+}
+
+/// A fresh id: `prefix` followed by 16 lowercase hex digits derived from the time, the process id and a
+/// process-wide counter (unique within a process; across processes a collision is as likely as a 64-bit
+/// hash collision).
+///
+/// The result always passes [`validate_id`]: characters of `prefix` outside `a-z0-9-` are dropped, leading
+/// `-` removed and the prefix cut to 48 characters.
+pub fn new_id(prefix: &str) -> String {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let nanos = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let mut h = Sha256::new();
+    h.update(nanos.to_le_bytes());
+    h.update(std::process::id().to_le_bytes());
+    h.update(n.to_le_bytes());
+    let digest = h.finalize();
+    let clean: String = prefix.chars().filter(|c| matches!(c, 'a'..='z' | '0'..='9' | '-')).collect();
+    let clean = clean.trim_start_matches('-');
+    let clean = &clean[..clean.len().min(MAX_ID_LEN - 16)];
+    format!("{clean}{}", hex::encode(&digest[..8]))
+}
+
+/// Milliseconds since the Unix epoch (0 if the clock is set before 1970).
+pub fn now_unix_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// The object store interface and its local-directory implementation
+
+/// The one small interface an S3-compatible store could implement later. Every write is atomic (readers
+/// see the old object or the whole new one) and durable when it returns.
+pub trait ObjectStore: Send + Sync + fmt::Debug + 'static {
+    /// Writes `bytes` under `key`, replacing what was there.
+    fn put(&self, key: &Key, bytes: &[u8]) -> Result<(), StorageError>;
+    /// Writes `bytes` under `key` unless the key exists; returns `false` when it already existed (meant for
+    /// content-addressed objects, where existing means equal).
+    fn put_if_absent(&self, key: &Key, bytes: &[u8]) -> Result<bool, StorageError>;
+    /// The object under `key`, or `None` when there is none.
+    fn get(&self, key: &Key) -> Result<Option<Vec<u8>>, StorageError>;
+    /// The size of the object under `key` without reading it, or `None` when there is none.
+    fn len(&self, key: &Key) -> Result<Option<u64>, StorageError>;
+    /// Every key that starts with `prefix` (like `"subjects/"`), sorted.
+    fn list(&self, prefix: &str) -> Result<Vec<Key>, StorageError>;
+    /// Removes the object under `key`; an absent key is fine.
+    fn delete(&self, key: &Key) -> Result<(), StorageError>;
+}
+
+/// Number of lock stripes in [`LocalDirStore`]; writes to keys in different stripes run in parallel.
+const N_LOCK_STRIPES: usize = 64;
+
+/// An [`ObjectStore`] in a local directory: key `a/b` is the file `<root>/a/b`.
+///
+/// Writes go through [`write_atomic`]. Its temporary file name depends only on the target and the process
+/// id, so two threads of one process writing the same key at once would share a temporary file; a striped
+/// lock serialises writes per key to prevent that. One server process per data directory: [`open`] removes
+/// the temporary files another live process might be writing.
+///
+/// [`open`]: LocalDirStore::open
+pub struct LocalDirStore {
+    root: PathBuf,
+    stripes: Box<[Mutex<()>]>,
+}
+
+impl fmt::Debug for LocalDirStore {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("LocalDirStore").field("root", &self.root).finish_non_exhaustive()
+    }
+}
+
+impl LocalDirStore {
+    /// Opens (creating it if needed) the store in `root` and removes the temporary files that a crash in
+    /// the middle of a write left anywhere under it.
+    pub fn open(root: impl Into<PathBuf>) -> Result<LocalDirStore, StorageError> {
+        let root = root.into();
+        create_dirs_durably(&root)?;
+        let removed = remove_temp_files(&root)?;
+        if removed > 0 {
+            tracing::info!(root = %root.display(), removed, "removed temporary files left by an interrupted write");
+        }
+        let stripes = (0..N_LOCK_STRIPES).map(|_| Mutex::new(())).collect();
+        Ok(LocalDirStore { root, stripes })
+    }
+
+    /// The directory this store lives in.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    fn path(&self, key: &Key) -> PathBuf {
+        // Keys are validated: every segment is a plain file name, so this stays under `root`.
+        key.as_str().split('/').fold(self.root.clone(), |p, segment| p.join(segment))
+    }
+
+    fn lock(&self, key: &Key) -> std::sync::MutexGuard<'_, ()> {
+        let idx = key.as_str().bytes().fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(usize::from(b)));
+        // A panic while holding the guard leaves no broken state behind (the file write is atomic).
+        self.stripes[idx % N_LOCK_STRIPES].lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    fn write(&self, key: &Key, bytes: &[u8]) -> Result<(), StorageError> {
+        let path = self.path(key);
+        if let Some(parent) = path.parent() {
+            create_dirs_durably(parent)?;
+        }
+        write_atomic(&path, bytes).map_err(|e| StorageError::io("writing", &path, &e))
+    }
+}
+
+/// Creates `dir` and its missing ancestors, fsyncing the parent of each directory it created so the new
+/// directory entries survive a crash.
+fn create_dirs_durably(dir: &Path) -> Result<(), StorageError> {
+    if dir.is_dir() {
+        return Ok(());
+    }
+    let missing: Vec<&Path> = dir.ancestors().take_while(|a| !a.as_os_str().is_empty() && !a.exists()).collect();
+    fs::create_dir_all(dir).map_err(|e| StorageError::io("creating directory", dir, &e))?;
+    for created in missing.iter().rev() {
+        if let Some(parent) = created.parent() {
+            sync_dir(parent)?;
+        }
+    }
+    Ok(())
+}
+
+/// Fsyncs a directory; platforms that cannot open a directory are skipped, as in [`write_atomic`].
+fn sync_dir(dir: &Path) -> Result<(), StorageError> {
+    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    if let Ok(d) = File::open(dir) {
+        d.sync_all().map_err(|e| StorageError::io("syncing directory", dir, &e))?;
+    }
+    Ok(())
+}
+
+/// Whether `name` is a temporary file of [`write_atomic`] (`.<name>.tmp-<pid>`).
+fn is_temp_name(name: &str) -> bool {
+    name.starts_with('.') && name.contains(".tmp-")
+}
+
+/// Removes every temporary file under `dir`; returns how many.
+fn remove_temp_files(dir: &Path) -> Result<usize, StorageError> {
+    let mut removed = 0;
+    let entries = fs::read_dir(dir).map_err(|e| StorageError::io("reading directory", dir, &e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| StorageError::io("reading directory", dir, &e))?;
+        let path = entry.path();
+        let file_type = entry.file_type().map_err(|e| StorageError::io("reading", &path, &e))?;
+        if file_type.is_dir() {
+            removed += remove_temp_files(&path)?;
+        } else if file_type.is_file() && entry.file_name().to_str().is_some_and(is_temp_name) {
+            fs::remove_file(&path).map_err(|e| StorageError::io("removing temporary file", &path, &e))?;
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        sync_dir(dir)?;
+    }
+    Ok(removed)
+}
+
+/// Appends to `out` the key of every regular file under `dir` (whose key is `rel`); names that are not
+/// valid keys (temporary files among them) are skipped.
+fn collect_keys(dir: &Path, rel: &str, out: &mut Vec<Key>) -> Result<(), StorageError> {
+    let entries = match fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(StorageError::io("reading directory", dir, &e)),
+    };
+    for entry in entries {
+        let entry = entry.map_err(|e| StorageError::io("reading directory", dir, &e))?;
+        let Some(name) = entry.file_name().to_str().map(str::to_owned) else { continue };
+        let key = if rel.is_empty() { name } else { format!("{rel}/{name}") };
+        let path = entry.path();
+        let file_type = entry.file_type().map_err(|e| StorageError::io("reading", &path, &e))?;
+        if file_type.is_dir() {
+            if Key::new(&key).is_ok() {
+                collect_keys(&path, &key, out)?;
+            }
+        } else if file_type.is_file()
+            && let Ok(key) = Key::new(&key)
+        {
+            out.push(key);
+        }
+    }
+    Ok(())
+}
+
+impl ObjectStore for LocalDirStore {
+    fn put(&self, key: &Key, bytes: &[u8]) -> Result<(), StorageError> {
+        let _guard = self.lock(key);
+        self.write(key, bytes)
+    }
+
+    fn put_if_absent(&self, key: &Key, bytes: &[u8]) -> Result<bool, StorageError> {
+        let _guard = self.lock(key);
+        if self.len(key)?.is_some() {
+            return Ok(false);
+        }
+        self.write(key, bytes)?;
+        Ok(true)
+    }
+
+    fn get(&self, key: &Key) -> Result<Option<Vec<u8>>, StorageError> {
+        let path = self.path(key);
+        match fs::read(&path) {
+            Ok(bytes) => Ok(Some(bytes)),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(StorageError::io("reading", &path, &e)),
+        }
+    }
+
+    fn len(&self, key: &Key) -> Result<Option<u64>, StorageError> {
+        let path = self.path(key);
+        match fs::metadata(&path) {
+            Ok(m) if m.is_file() => Ok(Some(m.len())),
+            Ok(_) => Ok(None),
+            Err(e) if matches!(e.kind(), io::ErrorKind::NotFound | io::ErrorKind::NotADirectory) => Ok(None),
+            Err(e) => Err(StorageError::io("reading metadata of", &path, &e)),
+        }
+    }
+
+    fn list(&self, prefix: &str) -> Result<Vec<Key>, StorageError> {
+        // Walk only the directory the prefix names up to its last '/'; validating that part keeps the walk
+        // under `root`.
+        let dir_part = prefix.rfind('/').map_or("", |i| &prefix[..i]);
+        let dir = if dir_part.is_empty() { self.root.clone() } else { self.path(&Key::new(dir_part)?) };
+        let mut keys = Vec::new();
+        collect_keys(&dir, dir_part, &mut keys)?;
+        keys.retain(|k| k.as_str().starts_with(prefix));
+        keys.sort();
+        Ok(keys)
+    }
+
+    fn delete(&self, key: &Key) -> Result<(), StorageError> {
+        let _guard = self.lock(key);
+        let path = self.path(key);
+        match fs::remove_file(&path) {
+            Ok(()) => path.parent().map_or(Ok(()), sync_dir),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(StorageError::io("removing", &path, &e)),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Records
+
+/// A content coding of a stored blob.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Encoding {
+    /// The raw bytes.
+    Identity,
+    /// gzip (RFC 1952).
+    Gzip,
+    /// Brotli (RFC 7932).
+    Brotli,
+}
+
+impl Encoding {
+    /// The precompressed variants, in the order they are written and preferred.
+    pub const VARIANTS: [Encoding; 2] = [Encoding::Brotli, Encoding::Gzip];
+
+    /// What the variant's key adds to `blobs/<hash>`: `""`, `".gz"` or `".br"`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Encoding::Identity => "",
+            Encoding::Gzip => ".gz",
+            Encoding::Brotli => ".br",
+        }
+    }
+
+    /// The `Content-Encoding` header value: `None` for identity, `"gzip"` or `"br"`.
+    pub fn header_value(self) -> Option<&'static str> {
+        match self {
+            Encoding::Identity => None,
+            Encoding::Gzip => Some("gzip"),
+            Encoding::Brotli => Some("br"),
+        }
+    }
+}
+
+/// A stored blob: its content hash, size and media type, and which precompressed variants exist.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BlobRef {
+    /// SHA-256 of the raw bytes, 64 lowercase hex digits.
+    pub hash: String,
+    /// Size of the raw bytes.
+    pub bytes: u64,
+    /// Media type of the raw bytes, e.g. `application/json`.
+    pub media_type: String,
+    /// The precompressed variants that exist besides [`Encoding::Identity`].
+    pub encodings: Vec<Encoding>,
+}
+
+impl BlobRef {
+    /// A strong ETag for the blob in `encoding`: the content hash, with the variant's suffix for a
+    /// compressed variant (each coding is a different representation and needs its own strong validator).
+    pub fn etag(&self, encoding: Encoding) -> String {
+        format!("\"{}{}\"", self.hash, encoding.suffix())
+    }
+}
+
+/// A named artifact of a subject (a model file, a texture) and the blob that holds it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArtifactRef {
+    /// The artifact's name within its subject.
+    pub name: String,
+    /// Where its bytes are.
+    pub blob: BlobRef,
+}
+
+/// A committed subject: its artifacts and free-form metadata.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SubjectRecord {
+    /// The subject id (see [`validate_id`]).
+    pub id: String,
+    /// A human-readable name.
+    pub name: String,
+    /// When the subject was created, milliseconds since the Unix epoch.
+    pub created_unix_ms: u64,
+    /// The subject's artifacts.
+    pub artifacts: Vec<ArtifactRef>,
+    /// Free-form metadata.
+    pub meta: serde_json::Value,
+}
+
+/// Where a job is in its life.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobState {
+    /// Waiting to run.
+    Queued,
+    /// Running.
+    Running,
+    /// Finished successfully.
+    Succeeded,
+    /// Finished with an error.
+    Failed,
+    /// Stopped on request.
+    Cancelled,
+}
+
+impl JobState {
+    /// Whether the job has finished (succeeded, failed or was cancelled) and will not change again.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, JobState::Succeeded | JobState::Failed | JobState::Cancelled)
+    }
+}
+
+/// A job (fitting, baking) and its progress.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobRecord {
+    /// The job id (see [`validate_id`]).
+    pub id: String,
+    /// What the job does, e.g. `"fit"`.
+    pub kind: String,
+    /// The subject the job works on or produces, once known.
+    pub subject_id: Option<String>,
+    /// Where the job is in its life.
+    pub state: JobState,
+    /// The current stage, in words.
+    pub stage: String,
+    /// Progress within the job, 0 to 1.
+    pub fraction: f32,
+    /// Why the job failed, when it did.
+    pub error: Option<String>,
+    /// When the job was created, milliseconds since the Unix epoch.
+    pub created_unix_ms: u64,
+    /// When the job record last changed, milliseconds since the Unix epoch.
+    pub updated_unix_ms: u64,
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// The repository
+
+/// Where a test injects a crash.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultPoint {
+    /// In [`Repository::commit_subject`], after the blobs are checked and right before the metadata write.
+    AfterBlobsBeforeMetadata,
+    /// In [`Repository::put_job`], right before the job record is written.
+    BeforeJobUpdate,
+}
+
+/// What an injected fault does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultAction {
+    /// Return a [`StorageErrorKind::Injected`] error.
+    Error,
+    /// `std::process::abort()`: a crash test that kills a real server process.
+    Abort,
+}
+
+/// What [`Repository::open`] found and repaired.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RecoveryReport {
+    /// Number of committed subjects that loaded.
+    pub subjects: usize,
+    /// Ids of the jobs that were queued or running and are now failed.
+    pub interrupted_jobs: Vec<String>,
+    /// Number of blobs (counting a blob and its variants once) that no committed subject named, removed.
+    /// Zero whenever `corrupt_records` names a subject record: its blobs cannot be told from orphans.
+    pub orphan_blobs_removed: usize,
+    /// Keys of metadata records that could not be read; they are skipped and left in place for repair.
+    pub corrupt_records: Vec<String>,
+}
+
+/// Subjects, jobs and blobs on top of an [`ObjectStore`].
+#[derive(Clone, Debug)]
+pub struct Repository {
+    store: Arc<dyn ObjectStore>,
+    fault: Option<(FaultPoint, FaultAction)>,
+}
+
+const SUBJECTS_PREFIX: &str = "subjects/";
+const JOBS_PREFIX: &str = "jobs/";
+const BLOBS_PREFIX: &str = "blobs/";
+
+/// Parses a `GAZESKIN_FAULT` value.
+fn parse_fault(value: &str) -> Option<(FaultPoint, FaultAction)> {
+    match value {
+        "after-blobs-abort" => Some((FaultPoint::AfterBlobsBeforeMetadata, FaultAction::Abort)),
+        "after-blobs-error" => Some((FaultPoint::AfterBlobsBeforeMetadata, FaultAction::Error)),
+        "before-job-update-abort" => Some((FaultPoint::BeforeJobUpdate, FaultAction::Abort)),
+        _ => None,
+    }
+}
+
+fn blob_key(hash: &str, encoding: Encoding) -> Result<Key, StorageError> {
+    validate_hash(hash)?;
+    Key::new(&format!("{BLOBS_PREFIX}{hash}{}", encoding.suffix()))
+}
+
+/// The id in a metadata key `<prefix><id>.json`, if it is one.
+fn id_of_key<'a>(key: &'a Key, prefix: &str) -> Option<&'a str> {
+    key.as_str().strip_prefix(prefix)?.strip_suffix(".json").filter(|id| validate_id(id).is_ok())
+}
+
+fn gzip(bytes: &[u8]) -> io::Result<Vec<u8>> {
+    let mut enc = flate2::write::GzEncoder::new(Vec::with_capacity(bytes.len() / 2), flate2::Compression::best());
+    enc.write_all(bytes)?;
+    enc.finish()
+}
+
+fn brotli(bytes: &[u8]) -> io::Result<Vec<u8>> {
+    let params =
+        brotli::enc::BrotliEncoderParams { quality: BROTLI_QUALITY, lgwin: BROTLI_LGWIN, ..Default::default() };
+    let mut out = Vec::with_capacity(bytes.len() / 2);
+    brotli::enc::BrotliCompress(&mut &bytes[..], &mut out, &params)?;
+    Ok(out)
+}
+
+/// Whether a compressed variant is worth keeping: at least 10 % smaller than the raw bytes.
+fn worth_keeping(compressed: usize, raw: usize) -> bool {
+    compressed.saturating_mul(10) <= raw.saturating_mul(9)
+}
+
+impl Repository {
+    /// Opens the repository on `store` and recovers from a crash: every queued or running job becomes
+    /// failed with [`INTERRUPTED_MESSAGE`] (written back durably), blobs that no committed subject names are
+    /// removed, and metadata that cannot be parsed is reported and skipped (never deleted, never fatal).
+    pub fn open(store: Arc<dyn ObjectStore>) -> Result<(Repository, RecoveryReport), StorageError> {
+        let repo = Repository { store, fault: None };
+        let mut report = RecoveryReport::default();
+
+        let (subjects, corrupt_subjects) = repo.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
+        report.subjects = subjects.len();
+        let (jobs, corrupt_jobs) = repo.load_all::<JobRecord>(JOBS_PREFIX, |j| &j.id)?;
+        let subjects_unreadable = !corrupt_subjects.is_empty();
+        report.corrupt_records = corrupt_subjects.into_iter().chain(corrupt_jobs).collect();
+        for key in &report.corrupt_records {
+            tracing::warn!(%key, "skipping a metadata record that cannot be read; repair or remove it by hand");
+        }
+
+        let now = now_unix_ms();
+        for mut job in jobs {
+            if job.state.is_terminal() {
+                continue;
+            }
+            job.state = JobState::Failed;
+            job.error = Some(INTERRUPTED_MESSAGE.to_owned());
+            job.updated_unix_ms = now;
+            repo.write_job(&job)?;
+            report.interrupted_jobs.push(job.id);
+        }
+
+        if subjects_unreadable {
+            tracing::warn!("keeping unreferenced blobs: a subject record cannot be read and may name them");
+        } else {
+            report.orphan_blobs_removed = repo.remove_orphan_blobs(&subjects)?;
+        }
+        tracing::info!(
+            subjects = report.subjects,
+            interrupted_jobs = report.interrupted_jobs.len(),
+            orphan_blobs_removed = report.orphan_blobs_removed,
+            corrupt_records = report.corrupt_records.len(),
+            "opened repository"
+        );
+        Ok((repo, report))
+    }
+
+    /// The same repository with a fault injected at `point` (tests only).
+    pub fn with_fault(self, point: FaultPoint, action: FaultAction) -> Repository {
+        Repository { fault: Some((point, action)), ..self }
+    }
+
+    /// Test-only hook: the fault named by the environment variable `GAZESKIN_FAULT`
+    /// (`after-blobs-abort`, `after-blobs-error` or `before-job-update-abort`); `None` for anything else.
+    /// A crash test sets it on a server process it then expects to die; production never sets it.
+    pub fn fault_from_env() -> Option<(FaultPoint, FaultAction)> {
+        std::env::var("GAZESKIN_FAULT").ok().and_then(|v| parse_fault(&v))
+    }
+
+    /// The store underneath.
+    pub fn store(&self) -> &Arc<dyn ObjectStore> {
+        &self.store
+    }
+
+    fn check_fault(&self, point: FaultPoint) -> Result<(), StorageError> {
+        match self.fault {
+            Some((p, FaultAction::Error)) if p == point => Err(StorageError::new(
+                StorageErrorKind::Injected,
+                format!("injected fault at {point:?}; this only happens in tests that ask for it"),
+            )),
+            Some((p, FaultAction::Abort)) if p == point => {
+                tracing::error!(?point, "aborting the process at an injected fault");
+                std::process::abort()
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Stores `bytes` as a content-addressed blob under `blobs/<hash>`, with `blobs/<hash>.gz` and
+    /// `blobs/<hash>.br` when the blob is at least 1024 bytes and the variant at least 10 % smaller.
+    /// Variants are written before the identity blob; storing the same bytes again writes nothing.
+    pub fn put_blob(&self, bytes: &[u8], media_type: &str) -> Result<BlobRef, StorageError> {
+        let hash = hex::encode(Sha256::digest(bytes));
+        let mut blob =
+            BlobRef { hash, bytes: bytes.len() as u64, media_type: media_type.to_owned(), encodings: Vec::new() };
+        let identity = blob_key(&blob.hash, Encoding::Identity)?;
+        if self.store.len(&identity)?.is_some() {
+            // Already stored; the identity blob is written last, so its variants are complete.
+            for encoding in Encoding::VARIANTS {
+                if self.store.len(&blob_key(&blob.hash, encoding)?)?.is_some() {
+                    blob.encodings.push(encoding);
+                }
+            }
+            return Ok(blob);
+        }
+        if bytes.len() >= MIN_COMPRESS_LEN {
+            for encoding in Encoding::VARIANTS {
+                let compressed = match encoding {
+                    Encoding::Gzip => gzip(bytes),
+                    Encoding::Brotli => brotli(bytes),
+                    Encoding::Identity => continue,
+                }
+                .map_err(|e| {
+                    StorageError::new(StorageErrorKind::Io, format!("error compressing blob {}: {e}", blob.hash))
+                })?;
+                if worth_keeping(compressed.len(), bytes.len()) {
+                    self.store.put_if_absent(&blob_key(&blob.hash, encoding)?, &compressed)?;
+                    blob.encodings.push(encoding);
+                }
+            }
+        }
+        self.store.put_if_absent(&identity, bytes)?;
+        Ok(blob)
+    }
+
+    /// The blob `hash` in `encoding`, or `None` when it (or that variant) is not stored. The hash is
+    /// validated before the store is touched.
+    pub fn blob(&self, hash: &str, encoding: Encoding) -> Result<Option<Vec<u8>>, StorageError> {
+        self.store.get(&blob_key(hash, encoding)?)
+    }
+
+    /// The size of blob `hash` in `encoding`, or `None` when it is not stored.
+    pub fn blob_len(&self, hash: &str, encoding: Encoding) -> Result<Option<u64>, StorageError> {
+        self.store.len(&blob_key(hash, encoding)?)
+    }
+
+    /// Commits a subject: checks its id and that every blob (and variant) it names is stored with the right
+    /// size, then writes `subjects/<id>.json` atomically, replacing an earlier record of the same id.
+    /// Nothing is written when a check fails.
+    pub fn commit_subject(&self, record: &SubjectRecord) -> Result<(), StorageError> {
+        validate_id(&record.id)?;
+        for artifact in &record.artifacts {
+            let blob = &artifact.blob;
+            let missing = |encoding: Encoding| {
+                StorageError::new(
+                    StorageErrorKind::MissingBlob,
+                    format!(
+                        "subject '{}' artifact '{}' names blob {}{} that is not stored; store it with put_blob first",
+                        record.id,
+                        shown(&artifact.name),
+                        blob.hash,
+                        encoding.suffix()
+                    ),
+                )
+            };
+            match self.blob_len(&blob.hash, Encoding::Identity)? {
+                None => return Err(missing(Encoding::Identity)),
+                Some(len) if len != blob.bytes => {
+                    return Err(StorageError::new(
+                        StorageErrorKind::Corrupt,
+                        format!(
+                            "subject '{}' artifact '{}' says blob {} has {} bytes but the store holds {len}; \
+                             use the BlobRef that put_blob returned",
+                            record.id,
+                            shown(&artifact.name),
+                            blob.hash,
+                            blob.bytes
+                        ),
+                    ));
+                }
+                Some(_) => {}
+            }
+            for &encoding in &blob.encodings {
+                if self.blob_len(&blob.hash, encoding)?.is_none() {
+                    return Err(missing(encoding));
+                }
+            }
+        }
+        let bytes = serde_json::to_vec_pretty(record).map_err(|e| {
+            StorageError::new(StorageErrorKind::Corrupt, format!("error serialising subject '{}': {e}", record.id))
+        })?;
+        self.check_fault(FaultPoint::AfterBlobsBeforeMetadata)?;
+        self.store.put(&Self::record_key(SUBJECTS_PREFIX, &record.id)?, &bytes)
+    }
+
+    /// Every committed subject, sorted by creation time, then id. Records that cannot be read are skipped
+    /// (and logged); [`Repository::open`] reports them.
+    pub fn subjects(&self) -> Result<Vec<SubjectRecord>, StorageError> {
+        let (mut subjects, corrupt) = self.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
+        for key in corrupt {
+            tracing::warn!(%key, "skipping a subject record that cannot be read");
+        }
+        subjects.sort_by(|a, b| (a.created_unix_ms, &a.id).cmp(&(b.created_unix_ms, &b.id)));
+        Ok(subjects)
+    }
+
+    /// The committed subject `id`, or `None` when there is none.
+    pub fn subject(&self, id: &str) -> Result<Option<SubjectRecord>, StorageError> {
+        self.load_one(SUBJECTS_PREFIX, id, |s: &SubjectRecord| &s.id)
+    }
+
+    /// Writes a job record atomically, replacing an earlier record of the same id.
+    pub fn put_job(&self, job: &JobRecord) -> Result<(), StorageError> {
+        validate_id(&job.id)?;
+        if let Some(subject_id) = &job.subject_id {
+            validate_id(subject_id)?;
+        }
+        self.check_fault(FaultPoint::BeforeJobUpdate)?;
+        self.write_job(job)
+    }
+
+    fn write_job(&self, job: &JobRecord) -> Result<(), StorageError> {
+        let bytes = serde_json::to_vec_pretty(job).map_err(|e| {
+            StorageError::new(StorageErrorKind::Corrupt, format!("error serialising job '{}': {e}", job.id))
+        })?;
+        self.store.put(&Self::record_key(JOBS_PREFIX, &job.id)?, &bytes)
+    }
+
+    /// The job `id`, or `None` when there is none.
+    pub fn job(&self, id: &str) -> Result<Option<JobRecord>, StorageError> {
+        self.load_one(JOBS_PREFIX, id, |j: &JobRecord| &j.id)
+    }
+
+    /// Every job, sorted by creation time, then id. Records that cannot be read are skipped (and logged).
+    pub fn jobs(&self) -> Result<Vec<JobRecord>, StorageError> {
+        let (mut jobs, corrupt) = self.load_all::<JobRecord>(JOBS_PREFIX, |j| &j.id)?;
+        for key in corrupt {
+            tracing::warn!(%key, "skipping a job record that cannot be read");
+        }
+        jobs.sort_by(|a, b| (a.created_unix_ms, &a.id).cmp(&(b.created_unix_ms, &b.id)));
+        Ok(jobs)
+    }
+
+    fn record_key(prefix: &str, id: &str) -> Result<Key, StorageError> {
+        validate_id(id)?;
+        Key::new(&format!("{prefix}{id}.json"))
+    }
+
+    /// Parses one record; `Corrupt` when it is not valid JSON of type `T` or names another id.
+    fn parse<T: for<'de> Deserialize<'de>>(
+        key: &Key,
+        id: &str,
+        bytes: &[u8],
+        id_of: impl Fn(&T) -> &String,
+    ) -> Result<T, StorageError> {
+        let corrupt = |why: String| {
+            StorageError::new(
+                StorageErrorKind::Corrupt,
+                format!("corrupt record {key}: {why}; repair or remove the file"),
+            )
+        };
+        let record: T = serde_json::from_slice(bytes).map_err(|e| corrupt(e.to_string()))?;
+        if id_of(&record) != id {
+            return Err(corrupt(format!("it holds id '{}'", shown(id_of(&record)))));
+        }
+        Ok(record)
+    }
+
+    fn load_one<T: for<'de> Deserialize<'de>>(
+        &self,
+        prefix: &str,
+        id: &str,
+        id_of: impl Fn(&T) -> &String,
+    ) -> Result<Option<T>, StorageError> {
+        let key = Self::record_key(prefix, id)?;
+        match self.store.get(&key)? {
+            Some(bytes) => Self::parse(&key, id, &bytes, id_of).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// Every record under `prefix`, and the keys of those that cannot be read.
+    fn load_all<T: for<'de> Deserialize<'de>>(
+        &self,
+        prefix: &str,
+        id_of: impl Fn(&T) -> &String,
+    ) -> Result<(Vec<T>, Vec<String>), StorageError> {
+        let mut records = Vec::new();
+        let mut corrupt = Vec::new();
+        for key in self.store.list(prefix)? {
+            let Some(id) = id_of_key(&key, prefix) else { continue };
+            // A record deleted between list and get is simply gone.
+            let Some(bytes) = self.store.get(&key)? else { continue };
+            match Self::parse(&key, id, &bytes, &id_of) {
+                Ok(record) => records.push(record),
+                Err(_) => corrupt.push(key.as_str().to_owned()),
+            }
+        }
+        Ok((records, corrupt))
+    }
+
+    /// Removes every blob (identity first, then its variants) whose hash no subject in `subjects` names;
+    /// returns how many blobs.
+    fn remove_orphan_blobs(&self, subjects: &[SubjectRecord]) -> Result<usize, StorageError> {
+        let referenced: BTreeSet<&str> =
+            subjects.iter().flat_map(|s| s.artifacts.iter().map(|a| a.blob.hash.as_str())).collect();
+        let mut orphans: BTreeSet<String> = BTreeSet::new();
+        for key in self.store.list(BLOBS_PREFIX)? {
+            let name = &key.as_str()[BLOBS_PREFIX.len()..];
+            let hash = [".gz", ".br"].iter().find_map(|s| name.strip_suffix(s)).unwrap_or(name);
+            if validate_hash(hash).is_ok() && !referenced.contains(hash) {
+                orphans.insert(hash.to_owned());
+            }
+        }
+        for hash in &orphans {
+            // Identity first: while it exists, its variants must too.
+            for encoding in [Encoding::Identity, Encoding::Brotli, Encoding::Gzip] {
+                self.store.delete(&blob_key(hash, encoding)?)?;
+            }
+        }
+        if !orphans.is_empty() {
+            tracing::info!(n_blobs = orphans.len(), "removed blobs that no committed subject names");
+        }
+        Ok(orphans.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read;
+
+    /// A fresh directory per test, removed when the test ends (pass or fail).
+    struct TempDir(PathBuf);
+
+    impl TempDir {
+        fn new(name: &str) -> TempDir {
+            static N: AtomicU64 = AtomicU64::new(0);
+            let n = N.fetch_add(1, Ordering::Relaxed);
+            let dir = std::env::temp_dir().join(format!("gazeskin-storage-{name}-{}-{n}", std::process::id()));
+            let _ = fs::remove_dir_all(&dir);
+            TempDir(dir)
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn open(dir: &TempDir) -> (Repository, RecoveryReport) {
+        let store = LocalDirStore::open(&dir.0).unwrap();
+        Repository::open(Arc::new(store)).unwrap()
+    }
+
+    /// Files under `dir/sub`, sorted, temporary files included.
+    fn files_in(dir: &TempDir, sub: &str) -> Vec<String> {
+        let mut names: Vec<String> = match fs::read_dir(dir.0.join(sub)) {
+            Ok(entries) => entries.map(|e| e.unwrap().file_name().into_string().unwrap()).collect(),
+            Err(_) => Vec::new(),
+        };
+        names.sort();
+        names
+    }
+
+    /// Compressible bytes: 4096 bytes (well over the 1024-byte threshold) of a short repeating text.
+    fn compressible() -> Vec<u8> {
+        b"gaze drives the eyelids; ".iter().copied().cycle().take(4096).collect()
+    }
+
+    /// Incompressible bytes: a SHA-256 chain, which no coder shrinks by 10 %.
+    fn incompressible(n: usize) -> Vec<u8> {
+        let mut out = Vec::with_capacity(n);
+        let mut block = Sha256::digest(b"seed");
+        while out.len() < n {
+            out.extend_from_slice(&block);
+            block = Sha256::digest(block);
+        }
+        out.truncate(n);
+        out
+    }
+
+    fn subject(repo: &Repository, id: &str, created_unix_ms: u64, content: &[u8]) -> SubjectRecord {
+        let blob = repo.put_blob(content, "application/octet-stream").unwrap();
+        SubjectRecord {
+            id: id.into(),
+            name: format!("subject {id}"),
+            created_unix_ms,
+            artifacts: vec![ArtifactRef { name: "model.bin".into(), blob }],
+            meta: serde_json::json!({ "note": "test" }),
+        }
+    }
+
+    fn job(id: &str, state: JobState) -> JobRecord {
+        JobRecord {
+            id: id.into(),
+            kind: "fit".into(),
+            subject_id: None,
+            state,
+            stage: "fitting".into(),
+            fraction: 0.5,
+            error: None,
+            created_unix_ms: 1,
+            updated_unix_ms: 1,
+        }
+    }
+
+    /// Asserts that `result` failed with `kind` and a message containing `fragment`.
+    fn check_err<T: fmt::Debug>(result: Result<T, StorageError>, kind: StorageErrorKind, fragment: &str) {
+        let err = result.expect_err("expected an error");
+        assert_eq!(err.kind, kind, "{err}");
+        assert!(err.message.contains(fragment), "message {:?} lacks {fragment:?}", err.message);
+        assert!(!err.message.ends_with('.'), "message ends with a period: {:?}", err.message);
+    }
+
+    #[test]
+    fn blob_round_trip_and_same_bytes_twice_is_one_file() {
+        let dir = TempDir::new("blob");
+        let (repo, _) = open(&dir);
+        let bytes = incompressible(3000);
+        let a = repo.put_blob(&bytes, "application/octet-stream").unwrap();
+        let b = repo.put_blob(&bytes, "application/octet-stream").unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.hash, hex::encode(Sha256::digest(&bytes)));
+        assert_eq!(a.hash.len(), 64, "sha-256 is 32 bytes, 64 hex digits");
+        assert_eq!(a.bytes, 3000);
+        assert_eq!(a.encodings, Vec::<Encoding>::new(), "random bytes do not compress by 10 %");
+        assert_eq!(repo.blob(&a.hash, Encoding::Identity).unwrap().unwrap(), bytes);
+        assert_eq!(repo.blob_len(&a.hash, Encoding::Identity).unwrap(), Some(3000));
+        assert_eq!(repo.blob(&a.hash, Encoding::Gzip).unwrap(), None);
+        assert_eq!(files_in(&dir, "blobs"), vec![a.hash.clone()]);
+        assert_eq!(a.etag(Encoding::Identity), format!("\"{}\"", a.hash));
+    }
+
+    #[test]
+    fn compressed_variants_decode_to_the_original() {
+        let dir = TempDir::new("variants");
+        let (repo, _) = open(&dir);
+        let bytes = compressible();
+        let blob = repo.put_blob(&bytes, "application/json").unwrap();
+        assert_eq!(blob.encodings, vec![Encoding::Brotli, Encoding::Gzip]);
+
+        let gz = repo.blob(&blob.hash, Encoding::Gzip).unwrap().unwrap();
+        let mut decoded = Vec::new();
+        flate2::read::GzDecoder::new(&gz[..]).read_to_end(&mut decoded).unwrap();
+        assert_eq!(decoded, bytes);
+
+        let br = repo.blob(&blob.hash, Encoding::Brotli).unwrap().unwrap();
+        let mut decoded = Vec::new();
+        brotli::Decompressor::new(&br[..], 4096).read_to_end(&mut decoded).unwrap();
+        assert_eq!(decoded, bytes);
+        assert!(br.len() < bytes.len() / 10, "a 25-byte period repeated compresses far below 10 %");
+
+        // Storing it again reports the same variants without writing.
+        assert_eq!(repo.put_blob(&bytes, "application/json").unwrap(), blob);
+        let mut expected = vec![blob.hash.clone(), format!("{}.br", blob.hash), format!("{}.gz", blob.hash)];
+        expected.sort();
+        assert_eq!(files_in(&dir, "blobs"), expected);
+    }
+
+    #[test]
+    fn small_blob_has_no_variants() {
+        let dir = TempDir::new("small");
+        let (repo, _) = open(&dir);
+        // 1023 bytes: one below the threshold, and compressible, so only the size keeps variants away.
+        let bytes = vec![b'a'; 1023];
+        let blob = repo.put_blob(&bytes, "text/plain").unwrap();
+        assert!(blob.encodings.is_empty());
+        assert_eq!(files_in(&dir, "blobs"), vec![blob.hash]);
+    }
+
+    #[test]
+    fn key_validation_rejects_traversal_and_odd_characters() {
+        for ok in ["blobs/abc", "subjects/s-1.json", "a_b/c-d.e"] {
+            assert_eq!(Key::new(ok).unwrap().as_str(), ok);
+        }
+        check_err(Key::new("../x"), StorageErrorKind::InvalidKey, "segment '..' begins with '.'");
+        check_err(Key::new("/abs"), StorageErrorKind::InvalidKey, "empty segment");
+        check_err(Key::new("a//b"), StorageErrorKind::InvalidKey, "empty segment");
+        check_err(Key::new("a/"), StorageErrorKind::InvalidKey, "empty segment");
+        check_err(Key::new("a/./b"), StorageErrorKind::InvalidKey, "segment '.' begins with '.'");
+        check_err(Key::new("blobs/.x.tmp-1"), StorageErrorKind::InvalidKey, "begins with '.'");
+        check_err(Key::new("A"), StorageErrorKind::InvalidKey, "character 'A' is not allowed");
+        check_err(Key::new("a\\b"), StorageErrorKind::InvalidKey, "character '\\\\' is not allowed");
+        check_err(Key::new(""), StorageErrorKind::InvalidKey, "it is empty");
+        // 200 bytes is the limit; 201 is one over.
+        assert!(Key::new(&"a".repeat(200)).is_ok());
+        check_err(Key::new(&"a".repeat(201)), StorageErrorKind::InvalidKey, "it is 201 bytes long");
+    }
+
+    #[test]
+    fn id_validation() {
+        for ok in ["s-0123456789abcdef", "a", "0-", &"a".repeat(64)] {
+            validate_id(ok).unwrap();
+        }
+        check_err(validate_id(""), StorageErrorKind::InvalidId, "it is empty");
+        check_err(validate_id("-a"), StorageErrorKind::InvalidId, "begins with '-'");
+        check_err(validate_id("Ab"), StorageErrorKind::InvalidId, "character 'A' is not allowed");
+        check_err(validate_id("../etc"), StorageErrorKind::InvalidId, "character '.' is not allowed");
+        check_err(validate_id("a/b"), StorageErrorKind::InvalidId, "character '/' is not allowed");
+        // 64 characters is the limit; 65 is one over.
+        check_err(validate_id(&"a".repeat(65)), StorageErrorKind::InvalidId, "it is 65 bytes long");
+        check_err(validate_id("x y"), StorageErrorKind::InvalidId, "ids are 1 to 64 characters");
+    }
+
+    #[test]
+    fn blob_hash_is_validated_before_the_store_is_touched() {
+        let dir = TempDir::new("hash");
+        let (repo, _) = open(&dir);
+        for bad in ["../../etc/passwd", "ABC", &"A".repeat(64), &"0".repeat(63), &"0".repeat(65)] {
+            check_err(repo.blob(bad, Encoding::Identity), StorageErrorKind::InvalidKey, "64 lowercase hex digits");
+            check_err(repo.blob_len(bad, Encoding::Gzip), StorageErrorKind::InvalidKey, "invalid blob hash");
+        }
+        assert_eq!(repo.blob(&"0".repeat(64), Encoding::Identity).unwrap(), None);
+    }
+
+    #[test]
+    fn new_ids_are_valid_and_distinct() {
+        let ids: BTreeSet<String> = (0..1000).map(|_| new_id("s-")).collect();
+        assert_eq!(ids.len(), 1000, "a process-wide counter makes every id distinct");
+        for id in &ids {
+            validate_id(id).unwrap();
+            assert_eq!(id.len(), 18, "'s-' and 16 hex digits");
+        }
+        validate_id(&new_id("-Bad Prefix!")).unwrap();
+        validate_id(&new_id(&"j".repeat(100))).unwrap();
+        validate_id(&new_id("")).unwrap();
+    }
+
+    #[test]
+    fn crash_between_blobs_and_metadata_keeps_the_old_state() {
+        let dir = TempDir::new("crash");
+        let (repo, _) = open(&dir);
+        let old = subject(&repo, "s-old", 1, &compressible());
+        repo.commit_subject(&old).unwrap();
+
+        let repo = repo.with_fault(FaultPoint::AfterBlobsBeforeMetadata, FaultAction::Error);
+        let new = subject(&repo, "s-new", 2, &incompressible(2000));
+        check_err(repo.commit_subject(&new), StorageErrorKind::Injected, "injected fault");
+        assert!(repo.blob_len(&new.artifacts[0].blob.hash, Encoding::Identity).unwrap().is_some());
+        drop(repo);
+
+        let (repo, report) = open(&dir);
+        assert_eq!(report.subjects, 1);
+        assert_eq!(report.orphan_blobs_removed, 1, "the new subject's one blob");
+        assert!(report.corrupt_records.is_empty());
+        assert_eq!(repo.subjects().unwrap(), vec![old.clone()]);
+        assert_eq!(repo.subject("s-new").unwrap(), None);
+        assert_eq!(repo.blob_len(&new.artifacts[0].blob.hash, Encoding::Identity).unwrap(), None);
+        let old_blob = &old.artifacts[0].blob;
+        assert_eq!(repo.blob(&old_blob.hash, Encoding::Identity).unwrap().unwrap(), compressible());
+        for &encoding in &old_blob.encodings {
+            assert!(repo.blob_len(&old_blob.hash, encoding).unwrap().is_some(), "{encoding:?}");
+        }
+
+        // A second restart has nothing left to repair.
+        let (_, report) = open(&dir);
+        assert_eq!(report, RecoveryReport { subjects: 1, ..RecoveryReport::default() });
+    }
+
+    #[test]
+    fn leftover_temp_file_is_removed_on_open_and_never_listed() {
+        let dir = TempDir::new("temp");
+        let (repo, _) = open(&dir);
+        let blob = repo.put_blob(b"abc", "text/plain").unwrap();
+        drop(repo);
+        // What a crash inside write_atomic leaves: a hidden, half-written temporary file.
+        let temp = format!(".{}.tmp-123", "f".repeat(64));
+        fs::write(dir.0.join("blobs").join(&temp), b"half").unwrap();
+        fs::create_dir_all(dir.0.join("subjects")).unwrap();
+        fs::write(dir.0.join("subjects").join(".s-1.json.tmp-9"), b"{").unwrap();
+
+        let store = LocalDirStore::open(&dir.0).unwrap();
+        assert_eq!(files_in(&dir, "blobs"), vec![blob.hash.clone()]);
+        assert!(files_in(&dir, "subjects").is_empty());
+
+        // Even one that appears later (a write in flight) is not a key.
+        fs::write(dir.0.join("blobs").join(&temp), b"half").unwrap();
+        let listed: Vec<String> = store.list("blobs/").unwrap().iter().map(|k| k.as_str().to_owned()).collect();
+        assert_eq!(listed, vec![format!("blobs/{}", blob.hash)]);
+    }
+
+    #[test]
+    fn interrupted_jobs_fail_on_restart() {
+        let dir = TempDir::new("jobs");
+        let (repo, _) = open(&dir);
+        repo.put_job(&job("j-running", JobState::Running)).unwrap();
+        repo.put_job(&job("j-queued", JobState::Queued)).unwrap();
+        let done = JobRecord { fraction: 1.0, ..job("j-done", JobState::Succeeded) };
+        repo.put_job(&done).unwrap();
+        drop(repo);
+
+        let (repo, report) = open(&dir);
+        let mut interrupted = report.interrupted_jobs.clone();
+        interrupted.sort();
+        assert_eq!(interrupted, vec!["j-queued".to_owned(), "j-running".to_owned()]);
+        for id in ["j-running", "j-queued"] {
+            let j = repo.job(id).unwrap().unwrap();
+            assert_eq!(j.state, JobState::Failed);
+            assert_eq!(j.error.as_deref(), Some("interrupted by a server restart; submit it again"));
+            assert!(j.updated_unix_ms > 1, "updated to the restart time");
+        }
+        assert_eq!(repo.job("j-done").unwrap().unwrap(), done);
+        assert_eq!(repo.jobs().unwrap().len(), 3);
+
+        // The rewrite was durable: the next restart finds nothing to interrupt.
+        let (_, report) = open(&dir);
+        assert!(report.interrupted_jobs.is_empty());
+    }
+
+    #[test]
+    fn job_fault_fails_before_writing() {
+        let dir = TempDir::new("jobfault");
+        let (repo, _) = open(&dir);
+        repo.put_job(&job("j-1", JobState::Running)).unwrap();
+        let repo = repo.with_fault(FaultPoint::BeforeJobUpdate, FaultAction::Error);
+        check_err(repo.put_job(&job("j-1", JobState::Succeeded)), StorageErrorKind::Injected, "injected fault");
+        assert_eq!(repo.job("j-1").unwrap().unwrap().state, JobState::Running);
+        check_err(repo.put_job(&job("J", JobState::Queued)), StorageErrorKind::InvalidId, "invalid id 'J'");
+    }
+
+    #[test]
+    fn corrupt_subject_is_reported_and_skipped() {
+        let dir = TempDir::new("corrupt");
+        let (repo, _) = open(&dir);
+        let good = subject(&repo, "s-good", 1, b"good");
+        repo.commit_subject(&good).unwrap();
+        // A blob no readable subject names: it may belong to the corrupt one, so it must survive.
+        let maybe_theirs = repo.put_blob(b"theirs", "text/plain").unwrap();
+        drop(repo);
+        let garbage: &[u8] = b"\x00\xff not json {";
+        fs::write(dir.0.join("subjects").join("s-bad.json"), garbage).unwrap();
+        // Valid JSON under the wrong name is corrupt too.
+        let mut other = good.clone();
+        other.id = "s-other".into();
+        fs::write(dir.0.join("subjects").join("s-wrong.json"), serde_json::to_vec(&other).unwrap()).unwrap();
+
+        let (repo, report) = open(&dir);
+        assert_eq!(report.subjects, 1);
+        assert_eq!(report.corrupt_records, vec!["subjects/s-bad.json".to_owned(), "subjects/s-wrong.json".to_owned()]);
+        assert_eq!(report.orphan_blobs_removed, 0);
+        assert!(repo.blob_len(&maybe_theirs.hash, Encoding::Identity).unwrap().is_some());
+        assert_eq!(repo.subjects().unwrap(), vec![good]);
+        check_err(repo.subject("s-bad"), StorageErrorKind::Corrupt, "corrupt record subjects/s-bad.json");
+        assert_eq!(fs::read(dir.0.join("subjects").join("s-bad.json")).unwrap(), garbage, "never deleted");
+    }
+
+    #[test]
+    fn commit_with_missing_blob_writes_nothing() {
+        let dir = TempDir::new("missing");
+        let (repo, _) = open(&dir);
+        let mut record = subject(&repo, "s-1", 1, b"present");
+        record.artifacts.push(ArtifactRef {
+            name: "texture.png".into(),
+            blob: BlobRef { hash: "0".repeat(64), bytes: 10, media_type: "image/png".into(), encodings: Vec::new() },
+        });
+        check_err(repo.commit_subject(&record), StorageErrorKind::MissingBlob, "texture.png");
+        assert!(files_in(&dir, "subjects").is_empty());
+        assert_eq!(repo.subject("s-1").unwrap(), None);
+
+        record.artifacts.pop();
+        record.artifacts[0].blob.encodings.push(Encoding::Gzip);
+        check_err(repo.commit_subject(&record), StorageErrorKind::MissingBlob, ".gz that is not stored");
+        record.artifacts[0].blob.encodings.clear();
+        record.artifacts[0].blob.bytes += 1;
+        check_err(repo.commit_subject(&record), StorageErrorKind::Corrupt, "the store holds 7");
+        record.artifacts[0].blob.bytes -= 1;
+        record.id = "S/1".into();
+        check_err(repo.commit_subject(&record), StorageErrorKind::InvalidId, "invalid id");
+        assert!(files_in(&dir, "subjects").is_empty());
+    }
+
+    #[test]
+    fn subjects_are_sorted_by_creation_then_id() {
+        let dir = TempDir::new("sorted");
+        let (repo, _) = open(&dir);
+        for (id, created) in [("s-c", 5), ("s-b", 1), ("s-a", 5)] {
+            repo.commit_subject(&subject(&repo, id, created, id.as_bytes())).unwrap();
+        }
+        let ids: Vec<String> = repo.subjects().unwrap().into_iter().map(|s| s.id).collect();
+        assert_eq!(ids, vec!["s-b", "s-a", "s-c"]);
+    }
+
+    #[test]
+    fn store_list_delete_and_prefix_checks() {
+        let dir = TempDir::new("store");
+        let store = LocalDirStore::open(&dir.0).unwrap();
+        let k = |s: &str| Key::new(s).unwrap();
+        assert!(store.put_if_absent(&k("a/b/c"), b"1").unwrap());
+        assert!(!store.put_if_absent(&k("a/b/c"), b"2").unwrap());
+        assert_eq!(store.get(&k("a/b/c")).unwrap().unwrap(), b"1");
+        store.put(&k("a/b/c"), b"22").unwrap();
+        assert_eq!(store.len(&k("a/b/c")).unwrap(), Some(2));
+        store.put(&k("a/d"), b"").unwrap();
+        let all: Vec<String> = store.list("").unwrap().into_iter().map(|k| k.0).collect();
+        assert_eq!(all, vec!["a/b/c", "a/d"]);
+        let some: Vec<String> = store.list("a/b").unwrap().into_iter().map(|k| k.0).collect();
+        assert_eq!(some, vec!["a/b/c"]);
+        assert!(store.list("nothing/").unwrap().is_empty());
+        check_err(store.list("../"), StorageErrorKind::InvalidKey, "invalid key '..'");
+        store.delete(&k("a/b/c")).unwrap();
+        store.delete(&k("a/b/c")).unwrap();
+        assert_eq!(store.get(&k("a/b/c")).unwrap(), None);
+        assert_eq!(store.len(&k("a/b")).unwrap(), None, "a directory is not an object");
+    }
+
+    #[test]
+    fn fault_env_values_parse() {
+        assert_eq!(parse_fault("after-blobs-abort"), Some((FaultPoint::AfterBlobsBeforeMetadata, FaultAction::Abort)));
+        assert_eq!(parse_fault("after-blobs-error"), Some((FaultPoint::AfterBlobsBeforeMetadata, FaultAction::Error)));
+        assert_eq!(parse_fault("before-job-update-abort"), Some((FaultPoint::BeforeJobUpdate, FaultAction::Abort)));
+        for other in ["", "1", "AFTER-BLOBS-ABORT", "after-blobs-abort ", "before-job-update-error"] {
+            assert_eq!(parse_fault(other), None, "{other:?}");
+        }
+    }
+
+    #[test]
+    fn serde_names_are_snake_case() {
+        assert_eq!(serde_json::to_string(&JobState::Cancelled).unwrap(), "\"cancelled\"");
+        assert_eq!(serde_json::to_string(&Encoding::Brotli).unwrap(), "\"brotli\"");
+        assert!(JobState::Failed.is_terminal() && !JobState::Running.is_terminal() && !JobState::Queued.is_terminal());
+        assert_eq!((Encoding::Gzip.suffix(), Encoding::Gzip.header_value()), (".gz", Some("gzip")));
+        assert_eq!((Encoding::Brotli.suffix(), Encoding::Brotli.header_value()), (".br", Some("br")));
+        assert_eq!((Encoding::Identity.suffix(), Encoding::Identity.header_value()), ("", None));
+    }
+}
