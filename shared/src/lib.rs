@@ -9,6 +9,7 @@
 //! - [`spline`]: the cubic B-spline lid margins;
 //! - [`model`] and [`format`]: the subject model and its MessagePack document;
 //! - [`eval`]: the CPU reference evaluator (reduced and full paths, aperture model);
+//! - [`texture`]: what the baked textures hold and how their texels map to physical values;
 //! - [`synthetic`]: deterministic synthetic models for tests and benchmarks.
 
 #![deny(missing_docs)]
@@ -24,6 +25,7 @@ pub mod matrix;
 pub mod model;
 pub mod spline;
 pub mod synthetic;
+pub mod texture;
 
 pub use camera::ModelingCamera;
 pub use error::{FormatError, FormatErrorKind};

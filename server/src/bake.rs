@@ -1,0 +1,1150 @@
+//! Texture baking at model build time (paper section 6, "Reconstructing 3D Geometry" and "GPU Computations"):
+//! the skull map, the skull normal map and the two globe depth maps D(g1, g2), as 16-bit PNGs.
+//!
+//! The skull maps follow the paper: every skull vertex is projected with the modeling camera P to
+//! `(u, depth)`, and each texel centre of the u-plane domain gets the natural-neighbour (Sibson)
+//! interpolation of the vertices' values, computed with `spade`. Outside the convex hull of the projected
+//! vertices a texel takes its nearest vertex's value. Texel layout and value mapping are those of
+//! [`gazeskin_shared::texture`]: row 0 at the top (largest y), raw `p` stands for
+//! `value_min + (value_max - value_min) * p / 65535`.
+//!
+//! Rows are split into contiguous bands, one per thread; each thread owns a copy of the triangulation, so its
+//! last-used-vertex hint (which every `locate` updates) follows its own scan, and each band is scanned in a
+//! serpentine order so consecutive queries are neighbours.
+
+use std::collections::HashMap;
+use std::ops::RangeInclusive;
+
+use glam::{DVec3, Vec2, Vec3};
+use image::{ExtendedColorType, ImageEncoder, codecs::png::PngEncoder};
+use spade::handles::FixedVertexHandle;
+use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
+
+use gazeskin_shared::camera::ModelingCamera;
+use gazeskin_shared::fick::gaze_direction;
+use gazeskin_shared::gaze::Eye;
+use gazeskin_shared::globe::GlobeShape;
+use gazeskin_shared::model::{SubjectModel, TriMesh};
+use gazeskin_shared::texture::{TextureInfo, TextureKind};
+
+/// Allowed texture widths and heights (texels) of every map.
+pub const RESOLUTION_RANGE: RangeInclusive<u32> = 16..=4096;
+
+/// Most threads a bake may use (a cap against a mistyped setting, far above the cores of a server).
+pub const MAX_THREADS: usize = 256;
+
+/// How far (mm in u) the skull maps reach beyond the skin's rest positions on every side: skin slides up to
+/// about 10 mm over the skull, and the lifted vertices must stay inside the map.
+pub const SKULL_DOMAIN_MARGIN_MM: f32 = 12.0;
+
+/// Projected skull vertices closer than this (mm in u) are one vertex for the triangulation.
+const MERGE_GRID_MM: f64 = 1e-4;
+
+/// Unit string of the skull depth map.
+const SKULL_DEPTH_UNIT: &str =
+    "modeling-camera depth (mm near the face) over u (mm); lift with ModelingCamera::unproject(u, depth)";
+/// Unit string of the skull normal map.
+const SKULL_NORMAL_UNIT: &str =
+    "unit skull normal (x, y, z) in physical space, toward the camera side (+Z), over u (mm)";
+/// Unit string of the globe depth maps.
+const GLOBE_DEPTH_UNIT: &str =
+    "globe radius (mm from the centre of rotation) over Fick longitude (x) and latitude (y) in radians, globe frame";
+
+/// Settings of a bake.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct BakeConfig {
+    /// Width and height (texels) of the skull depth and normal maps, in [`RESOLUTION_RANGE`].
+    pub resolution: u32,
+    /// Width and height (texels) of each globe depth map, in [`RESOLUTION_RANGE`].
+    pub globe_resolution: u32,
+    /// Worker threads for the skull maps, at most [`MAX_THREADS`]; 0 uses `std::thread::available_parallelism`.
+    pub threads: usize,
+}
+
+impl Default for BakeConfig {
+    /// 1024 x 1024 skull maps (about 0.15 mm per texel over the eye region), 256 x 256 globe maps (0.7 degrees
+    /// per texel), all cores.
+    fn default() -> Self {
+        BakeConfig { resolution: 1024, globe_resolution: 256, threads: 0 }
+    }
+}
+
+impl BakeConfig {
+    /// Checks every setting; the error says which one is out of range.
+    pub fn validate(&self) -> Result<(), BakeError> {
+        check_resolution("resolution", self.resolution)?;
+        check_resolution("globe_resolution", self.globe_resolution)?;
+        check_threads(self.threads)
+    }
+}
+
+/// One baked texture: its metadata and its 16-bit PNG.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BakedTexture {
+    /// Shape, domain and value mapping.
+    pub info: TextureInfo,
+    /// The encoded PNG (16-bit grey or RGB, row 0 at the top).
+    pub png: Vec<u8>,
+}
+
+/// What went wrong in a bake.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum BakeErrorKind {
+    /// The model carries no skull (no `full` part), or the skull mesh has no vertices.
+    MissingSkull,
+    /// The skull mesh, the skin's rest positions, the camera or a globe shape cannot be baked.
+    BadMesh,
+    /// A setting or a domain is out of range.
+    BadConfig,
+    /// PNG encoding failed or its input does not fit together.
+    Encode,
+}
+
+/// An error from baking; the message is lower case and says what to fix.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct BakeError {
+    /// What kind of problem.
+    pub kind: BakeErrorKind,
+    /// Lower-case message with a hint.
+    pub message: String,
+}
+
+impl BakeError {
+    fn new(kind: BakeErrorKind, message: String) -> BakeError {
+        BakeError { kind, message }
+    }
+}
+
+fn check_resolution(name: &str, resolution: u32) -> Result<(), BakeError> {
+    if RESOLUTION_RANGE.contains(&resolution) {
+        return Ok(());
+    }
+    Err(BakeError::new(
+        BakeErrorKind::BadConfig,
+        format!(
+            "{name} is {resolution}; it must be in {}..={} texels (1024 suits the skull maps, 256 the globe maps)",
+            RESOLUTION_RANGE.start(),
+            RESOLUTION_RANGE.end()
+        ),
+    ))
+}
+
+fn check_threads(threads: usize) -> Result<(), BakeError> {
+    if threads <= MAX_THREADS {
+        return Ok(());
+    }
+    Err(BakeError::new(
+        BakeErrorKind::BadConfig,
+        format!("threads is {threads}; use at most {MAX_THREADS}, or 0 for one per available core"),
+    ))
+}
+
+fn check_domain(domain_min: [f32; 2], domain_max: [f32; 2]) -> Result<(), BakeError> {
+    let ok = (0..2).all(|k| domain_min[k].is_finite() && domain_max[k].is_finite() && domain_min[k] < domain_max[k]);
+    if ok {
+        return Ok(());
+    }
+    Err(BakeError::new(
+        BakeErrorKind::BadConfig,
+        format!(
+            "skull map domain {domain_min:?}..{domain_max:?} is empty or not finite; pass finite corners with \
+             domain_min < domain_max on both axes (skull_domain gives the one a model needs)"
+        ),
+    ))
+}
+
+fn resolve_threads(threads: usize) -> usize {
+    if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads }
+}
+
+/// Bakes every texture of a model, in this order: skull depth, skull normal, left globe depth, right globe
+/// depth. Needs the model's `full` part (the skull).
+pub fn bake_textures(model: &SubjectModel, config: &BakeConfig) -> Result<Vec<BakedTexture>, BakeError> {
+    config.validate()?;
+    let full = model.full.as_ref().ok_or_else(|| {
+        BakeError::new(
+            BakeErrorKind::MissingSkull,
+            "the model has no skull (its `full` part is absent, as in the client download); bake from the \
+             server's full model"
+                .to_string(),
+        )
+    })?;
+    check_rest_u(&model.skin.rest_u)?;
+    let (domain_min, domain_max) = skull_domain(model);
+    let (depth, normal) = bake_skull_maps(
+        &model.camera,
+        &full.skull,
+        domain_min,
+        domain_max,
+        config.resolution,
+        config.threads,
+        Maps { depth: true, normal: true },
+    )?;
+    let mut out = Vec::with_capacity(4);
+    for (info, texels) in depth.into_iter().chain(normal) {
+        let png = encode_png16(info.width, info.height, info.channels, &texels)?;
+        out.push(BakedTexture { info, png });
+    }
+    for eye in Eye::BOTH {
+        let (info, texels) = bake_globe_depth(eye, &model.eyes[eye.idx()].globe, config.globe_resolution)?;
+        let png = encode_png16(info.width, info.height, info.channels, &texels)?;
+        out.push(BakedTexture { info, png });
+    }
+    Ok(out)
+}
+
+fn check_rest_u(rest_u: &[f32]) -> Result<(), BakeError> {
+    if rest_u.len() < 2 || !rest_u.len().is_multiple_of(2) {
+        return Err(BakeError::new(
+            BakeErrorKind::BadMesh,
+            format!(
+                "skin.rest_u has {} numbers; it needs two (u_x, u_y) per skin vertex and at least one vertex, \
+                 to place the skull maps",
+                rest_u.len()
+            ),
+        ));
+    }
+    if let Some(i) = rest_u.iter().position(|v| !v.is_finite()) {
+        return Err(BakeError::new(
+            BakeErrorKind::BadMesh,
+            format!("skin.rest_u[{i}] is {}; every rest position must be finite (refit the model)", rest_u[i]),
+        ));
+    }
+    Ok(())
+}
+
+/// The u-plane rectangle (mm) the skull maps cover: the bounding box of the skin's rest positions
+/// (`model.skin.rest_u`), widened by [`SKULL_DOMAIN_MARGIN_MM`] on every side. Non-finite rest positions are
+/// skipped; with none left it is the margin alone around the origin ([`bake_textures`] refuses such a model).
+pub fn skull_domain(model: &SubjectModel) -> ([f32; 2], [f32; 2]) {
+    let mut lo = Vec2::splat(f32::INFINITY);
+    let mut hi = Vec2::splat(f32::NEG_INFINITY);
+    for uv in model.skin.rest_u.chunks_exact(2) {
+        let u = Vec2::new(uv[0], uv[1]);
+        if u.is_finite() {
+            lo = lo.min(u);
+            hi = hi.max(u);
+        }
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        lo = Vec2::ZERO;
+        hi = Vec2::ZERO;
+    }
+    let m = Vec2::splat(SKULL_DOMAIN_MARGIN_MM);
+    ((lo - m).to_array(), (hi + m).to_array())
+}
+
+/// The skull depth map (the paper's skull map): over the u-plane rectangle `domain_min..domain_max` (mm), the
+/// natural-neighbour interpolation of the projected skull vertices' modeling-camera depths, nearest vertex
+/// outside their convex hull. Returns the metadata and the raw texels, row-major with row 0 at the top
+/// (largest u_y); `value_min`/`value_max` are the texels' extremes padded by 1 % of their span (at least
+/// 0.01 mm). `threads` 0 uses every available core.
+pub fn bake_skull_depth(
+    camera: &ModelingCamera,
+    skull: &TriMesh,
+    domain_min: [f32; 2],
+    domain_max: [f32; 2],
+    resolution: u32,
+    threads: usize,
+) -> Result<(TextureInfo, Vec<u16>), BakeError> {
+    let (depth, _) = bake_skull_maps(
+        camera,
+        skull,
+        domain_min,
+        domain_max,
+        resolution,
+        threads,
+        Maps { depth: true, normal: false },
+    )?;
+    Ok(depth.expect("depth was asked for"))
+}
+
+/// The skull normal map: over the same rectangle as [`bake_skull_depth`], the skull's area-weighted vertex
+/// normals in physical space (each face normal turned toward the camera side, +Z), interpolated per
+/// component with the same natural-neighbour weights and renormalized. Three channels (x, y, z) interleaved,
+/// value range [-1, 1]. Needs at least one triangle.
+pub fn bake_skull_normal(
+    camera: &ModelingCamera,
+    skull: &TriMesh,
+    domain_min: [f32; 2],
+    domain_max: [f32; 2],
+    resolution: u32,
+    threads: usize,
+) -> Result<(TextureInfo, Vec<u16>), BakeError> {
+    let (_, normal) = bake_skull_maps(
+        camera,
+        skull,
+        domain_min,
+        domain_max,
+        resolution,
+        threads,
+        Maps { depth: false, normal: true },
+    )?;
+    Ok(normal.expect("normal was asked for"))
+}
+
+/// The globe depth map D(g1, g2) of one eye: over Fick longitude and latitude in [-pi/2, pi/2]^2 (radians,
+/// globe frame), the radius of the globe surface in that direction, `globe.radius_mm_at` of the angle
+/// between `fick::gaze_direction(longitude, latitude)` and +Z. Value range: the scleral radius minus 0.01 mm
+/// to the corneal apex plus 0.01 mm.
+pub fn bake_globe_depth(eye: Eye, globe: &GlobeShape, resolution: u32) -> Result<(TextureInfo, Vec<u16>), BakeError> {
+    check_resolution("globe_resolution", resolution)?;
+    if !globe.is_valid() {
+        return Err(BakeError::new(
+            BakeErrorKind::BadMesh,
+            format!(
+                "the {eye:?} globe shape {globe:?} is not valid; radii must be finite and positive with \
+                 limbus < cornea < sclera"
+            ),
+        ));
+    }
+    let half_pi = std::f32::consts::FRAC_PI_2;
+    let info = TextureInfo {
+        kind: TextureKind::GlobeDepth { eye },
+        width: resolution,
+        height: resolution,
+        channels: 1,
+        domain_min: [-half_pi, -half_pi],
+        domain_max: [half_pi, half_pi],
+        value_min: globe.sclera_radius_mm - 0.01,
+        value_max: globe.radius_mm_at(0.0) + 0.01,
+        unit: GLOBE_DEPTH_UNIT.to_string(),
+    };
+    let mut texels = Vec::with_capacity(resolution as usize * resolution as usize);
+    for j in 0..resolution {
+        for i in 0..resolution {
+            let [lon, lat] = info.texel_center(i, j);
+            texels.push(info.raw_of(globe.radius_mm_at(angle_from_z(gaze_direction(lon, lat)))));
+        }
+    }
+    Ok((info, texels))
+}
+
+/// Angle (radians) between a unit vector and +Z; atan2 keeps it accurate near the axis, where acos is not.
+fn angle_from_z(d: Vec3) -> f32 {
+    (d.x * d.x + d.y * d.y).sqrt().atan2(d.z)
+}
+
+/// Encodes raw 16-bit texels (row-major, row 0 at the top, channels interleaved) as a PNG; `channels` is 1
+/// (grey) or 3 (RGB).
+pub fn encode_png16(width: u32, height: u32, channels: u8, texels: &[u16]) -> Result<Vec<u8>, BakeError> {
+    let color = match channels {
+        1 => ExtendedColorType::L16,
+        3 => ExtendedColorType::Rgb16,
+        _ => {
+            return Err(BakeError::new(
+                BakeErrorKind::Encode,
+                format!("cannot encode {channels} channels; baked textures have 1 (grey) or 3 (RGB)"),
+            ));
+        }
+    };
+    let expected = width as u64 * height as u64 * channels as u64;
+    if width == 0 || height == 0 || texels.len() as u64 != expected {
+        return Err(BakeError::new(
+            BakeErrorKind::Encode,
+            format!(
+                "{} texel values do not fill a {width} x {height} image of {channels} channels ({expected} \
+                 values); pass width * height * channels values, width and height at least 1",
+                texels.len()
+            ),
+        ));
+    }
+    // `ImageEncoder::write_image` takes 16-bit samples in native byte order and writes PNG's big endian.
+    let bytes: Vec<u8> = texels.iter().flat_map(|v| v.to_ne_bytes()).collect();
+    let mut png = Vec::new();
+    PngEncoder::new(&mut png)
+        .write_image(&bytes, width, height, color)
+        .map_err(|e| BakeError::new(BakeErrorKind::Encode, format!("png encoding failed: {e}")))?;
+    Ok(png)
+}
+
+/// Which skull maps one scan produces.
+#[derive(Clone, Copy, Debug)]
+struct Maps {
+    depth: bool,
+    normal: bool,
+}
+
+/// A projected skull vertex: its u, its depth and its (unit, camera-side) physical normal.
+#[derive(Clone, Copy, Debug)]
+struct SkullSample {
+    position: Point2<f64>,
+    depth: f64,
+    normal: DVec3,
+}
+
+impl HasPosition for SkullSample {
+    type Scalar = f64;
+
+    fn position(&self) -> Point2<f64> {
+        self.position
+    }
+}
+
+type SkullTriangulation = DelaunayTriangulation<SkullSample>;
+
+fn bad_mesh(message: String) -> BakeError {
+    BakeError::new(BakeErrorKind::BadMesh, message)
+}
+
+/// Checks the skull mesh's shape and numbers; returns the number of vertices.
+fn check_skull(skull: &TriMesh, need_triangles: bool) -> Result<usize, BakeError> {
+    let p = &skull.positions_mm;
+    if p.is_empty() {
+        return Err(BakeError::new(
+            BakeErrorKind::MissingSkull,
+            "the skull mesh has no vertices; the skull maps need the skull surface of the eye region (check the \
+             capture set's skull)"
+                .to_string(),
+        ));
+    }
+    if !p.len().is_multiple_of(3) {
+        return Err(bad_mesh(format!(
+            "skull positions_mm has {} numbers, not a multiple of 3; store x, y, z per vertex",
+            p.len()
+        )));
+    }
+    if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+        return Err(bad_mesh(format!(
+            "skull vertex {} has a non-finite coordinate ({}); every skull position must be finite mm",
+            i / 3,
+            p[i]
+        )));
+    }
+    let n = p.len() / 3;
+    let t = &skull.triangles;
+    if !t.len().is_multiple_of(3) {
+        return Err(bad_mesh(format!(
+            "skull triangles has {} indices, not a multiple of 3; store three vertex indices per triangle",
+            t.len()
+        )));
+    }
+    if let Some(k) = t.iter().position(|&v| v as usize >= n) {
+        return Err(bad_mesh(format!(
+            "skull triangle {} refers to vertex {}, but the skull has {n} vertices; indices must be below {n}",
+            k / 3,
+            t[k]
+        )));
+    }
+    if need_triangles && t.is_empty() {
+        return Err(bad_mesh(
+            "the skull mesh has no triangles; the normal map needs faces to compute vertex normals".to_string(),
+        ));
+    }
+    Ok(n)
+}
+
+/// Area-weighted vertex normals (physical space): each face's cross product, turned toward +Z, summed over
+/// its corners; a vertex on no face of positive area gets +Z.
+fn vertex_normals(skull: &TriMesh, n: usize) -> Vec<DVec3> {
+    let p = |i: u32| {
+        let k = 3 * i as usize;
+        DVec3::new(skull.positions_mm[k] as f64, skull.positions_mm[k + 1] as f64, skull.positions_mm[k + 2] as f64)
+    };
+    let mut normals = vec![DVec3::ZERO; n];
+    for tri in skull.triangles.chunks_exact(3) {
+        let (a, b, c) = (p(tri[0]), p(tri[1]), p(tri[2]));
+        let mut face = (b - a).cross(c - a);
+        if face.z < 0.0 {
+            face = -face;
+        }
+        for &v in tri {
+            normals[v as usize] += face;
+        }
+    }
+    for nrm in &mut normals {
+        *nrm = nrm.try_normalize().unwrap_or(DVec3::Z);
+    }
+    normals
+}
+
+/// Projects the skull's vertices and triangulates them in the u-plane. Vertices that land on the same u (to
+/// [`MERGE_GRID_MM`]) become one: the one nearest the camera (largest depth) is kept, as the skin lies on the
+/// front surface.
+fn skull_triangulation(
+    camera: &ModelingCamera,
+    skull: &TriMesh,
+    normals: bool,
+) -> Result<SkullTriangulation, BakeError> {
+    let n = check_skull(skull, normals)?;
+    if !camera.is_valid() {
+        return Err(bad_mesh(
+            "the modeling camera P is not finite and invertible, so the skull cannot be projected; check the \
+             model's camera.matrix"
+                .to_string(),
+        ));
+    }
+    let vertex_normals = if normals { vertex_normals(skull, n) } else { vec![DVec3::Z; n] };
+    let mut samples: Vec<SkullSample> = Vec::with_capacity(n);
+    let mut slot_of: HashMap<(u64, u64), usize> = HashMap::with_capacity(n);
+    for (i, x) in skull.positions_mm.chunks_exact(3).enumerate() {
+        let x = Vec3::new(x[0], x[1], x[2]);
+        let (u, depth) = camera.project(x);
+        if !(u.is_finite() && depth.is_finite()) {
+            return Err(bad_mesh(format!(
+                "skull vertex {i} at {x} mm projects to u {u}, depth {depth}; it lies on the modeling camera's \
+                 focal plane, so trim the skull mesh to the face"
+            )));
+        }
+        let position = Point2::new(u.x as f64, u.y as f64);
+        let snap = |v: f64| ((v / MERGE_GRID_MM).round() + 0.0).to_bits();
+        let sample = SkullSample { position, depth: depth as f64, normal: vertex_normals[i] };
+        match slot_of.entry((snap(position.x), snap(position.y))) {
+            std::collections::hash_map::Entry::Occupied(e) => {
+                let kept = &mut samples[*e.get()];
+                if sample.depth > kept.depth {
+                    *kept = SkullSample { position: kept.position, ..sample };
+                }
+            }
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(samples.len());
+                samples.push(sample);
+            }
+        }
+    }
+    let n_distinct = samples.len();
+    let tri = SkullTriangulation::bulk_load(samples)
+        .map_err(|e| bad_mesh(format!("the projected skull cannot be triangulated ({e:?}); check its coordinates")))?;
+    if tri.num_inner_faces() == 0 {
+        return Err(bad_mesh(format!(
+            "the skull's {n_distinct} distinct projected vertices span no area in the u-plane (fewer than three, \
+             or all on one line); natural-neighbour interpolation needs a surface seen from the camera"
+        )));
+    }
+    Ok(tri)
+}
+
+/// One texel of a combined scan.
+#[derive(Clone, Copy, Debug, Default)]
+struct SkullTexel {
+    depth: f32,
+    normal: [u16; 3],
+}
+
+/// A baked map before encoding: metadata and raw texels.
+type RawMap = (TextureInfo, Vec<u16>);
+
+/// Projects and triangulates the skull once and scans the texels once for the maps asked for.
+fn bake_skull_maps(
+    camera: &ModelingCamera,
+    skull: &TriMesh,
+    domain_min: [f32; 2],
+    domain_max: [f32; 2],
+    resolution: u32,
+    threads: usize,
+    maps: Maps,
+) -> Result<(Option<RawMap>, Option<RawMap>), BakeError> {
+    check_resolution("resolution", resolution)?;
+    check_threads(threads)?;
+    check_domain(domain_min, domain_max)?;
+    let tri = skull_triangulation(camera, skull, maps.normal)?;
+    let mut info = TextureInfo {
+        kind: TextureKind::SkullDepth,
+        width: resolution,
+        height: resolution,
+        channels: 1,
+        domain_min,
+        domain_max,
+        value_min: 0.0,
+        value_max: 0.0,
+        unit: SKULL_DEPTH_UNIT.to_string(),
+    };
+    let normal_info = TextureInfo {
+        kind: TextureKind::SkullNormal,
+        channels: 3,
+        value_min: -1.0,
+        value_max: 1.0,
+        unit: SKULL_NORMAL_UNIT.to_string(),
+        ..info.clone()
+    };
+    let texels = scan(&tri, &info, resolution_threads(threads, resolution), |tri, weights| {
+        let mut depth = 0.0f64;
+        let mut normal = DVec3::ZERO;
+        for &(v, w) in weights {
+            let s = tri.vertex(v);
+            let s = s.data();
+            if maps.depth {
+                depth += w * s.depth;
+            }
+            if maps.normal {
+                normal += w * s.normal;
+            }
+        }
+        let normal = normal.try_normalize().unwrap_or(DVec3::Z);
+        let normal =
+            if maps.normal { [normal.x, normal.y, normal.z].map(|c| normal_info.raw_of(c as f32)) } else { [0; 3] };
+        SkullTexel { depth: depth as f32, normal }
+    });
+    let depth = maps.depth.then(|| {
+        let (lo, hi) =
+            texels.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), t| (lo.min(t.depth), hi.max(t.depth)));
+        let pad = (0.01 * (hi - lo)).max(0.01);
+        info.value_min = lo - pad;
+        info.value_max = hi + pad;
+        let raw = texels.iter().map(|t| info.raw_of(t.depth)).collect();
+        (info, raw)
+    });
+    let normal = maps.normal.then(|| (normal_info, texels.iter().flat_map(|t| t.normal).collect()));
+    Ok((depth, normal))
+}
+
+fn resolution_threads(threads: usize, rows: u32) -> usize {
+    resolve_threads(threads).clamp(1, rows as usize)
+}
+
+/// Evaluates `eval` at every texel centre of `info` with the natural-neighbour weights there (the nearest
+/// vertex with weight 1 outside the convex hull, or where the weights come out non-finite), row bands on
+/// `threads` threads. Returns the texels row-major, row 0 at the top.
+fn scan<T, F>(tri: &SkullTriangulation, info: &TextureInfo, threads: usize, eval: F) -> Vec<T>
+where
+    T: Copy + Default + Send,
+    F: Fn(&SkullTriangulation, &[(FixedVertexHandle, f64)]) -> T + Sync,
+{
+    let (w, h) = (info.width as usize, info.height as usize);
+    let mut out = vec![T::default(); w * h];
+    let rows_per_band = h.div_ceil(threads.max(1));
+    std::thread::scope(|scope| {
+        for (band, chunk) in out.chunks_mut(rows_per_band * w).enumerate() {
+            let eval = &eval;
+            scope.spawn(move || {
+                // A copy per thread: the last-used-vertex hint then follows this thread's scan alone.
+                let tri = tri.clone();
+                let nn = tri.natural_neighbor();
+                let mut weights = Vec::with_capacity(16);
+                for (r, row) in chunk.chunks_mut(w).enumerate() {
+                    let j = (band * rows_per_band + r) as u32;
+                    for k in 0..w {
+                        // Serpentine: odd rows right to left, so each query starts next to the last one.
+                        let i = if r % 2 == 0 { k } else { w - 1 - k };
+                        let c = info.texel_center(i as u32, j);
+                        let p = Point2::new(c[0] as f64, c[1] as f64);
+                        nn.get_weights(p, &mut weights);
+                        if weights.is_empty() || weights.iter().any(|(_, wt)| !wt.is_finite()) {
+                            weights.clear();
+                            if let Some(v) = tri.nearest_neighbor(p) {
+                                weights.push((v.fix(), 1.0));
+                            }
+                        }
+                        row[i] = eval(&tri, &weights);
+                    }
+                }
+            });
+        }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::OnceLock;
+
+    use image::{DynamicImage, ImageFormat};
+
+    use super::*;
+    use crate::actor::{ActorConfig, VirtualActor};
+    use crate::capture::CaptureSet;
+    use crate::fit::{FitConfig, fit};
+
+    /// Spacing of the actor's skull grid in u (mm): `VirtualActor::skull_mesh` samples every 2.5 mm in x and y,
+    /// and the camera's perspective stretches that by up to 600 / (600 - 16) (the brow stands 16 mm forward).
+    const SKULL_GRID_U_MM: f32 = 2.6;
+    /// Largest distance from a texel centre to a natural neighbour on that grid: the far corner of a cell
+    /// next to the texel's own, whose circumcircle (radius h / sqrt 2) still holds the texel.
+    const NEIGHBOUR_REACH_MM: f32 = std::f32::consts::SQRT_2 * SKULL_GRID_U_MM;
+    /// Radius of the cap that closes each socket in `VirtualActor::skull_z`: scleral radius 12 mm plus the
+    /// actor's 0.6 mm lid thickness. Laterally the cap stands above the face at its rim, so skull_z has a
+    /// step there (about 2.5 mm) that no 2.5 mm grid can carry; the tests leave that ring out.
+    const CAP_RADIUS_MM: f32 = 12.6;
+
+    struct Fixture {
+        actor: VirtualActor,
+        capture: CaptureSet,
+        curvature: Curvature,
+    }
+
+    fn fixture() -> &'static Fixture {
+        static F: OnceLock<Fixture> = OnceLock::new();
+        F.get_or_init(|| {
+            let actor = VirtualActor::new(ActorConfig::default()).unwrap();
+            let capture = actor.capture();
+            let curvature = Curvature::new(&actor);
+            Fixture { actor, capture, curvature }
+        })
+    }
+
+    fn fitted_model() -> &'static SubjectModel {
+        static M: OnceLock<SubjectModel> = OnceLock::new();
+        M.get_or_init(|| fit(&fixture().capture, &FitConfig::default()).unwrap())
+    }
+
+    /// The domain `skull_domain` gives the actor's fitted model, from the capture's skin alone.
+    fn actor_domain() -> ([f32; 2], [f32; 2]) {
+        let mut lo = Vec2::splat(f32::INFINITY);
+        let mut hi = Vec2::splat(f32::NEG_INFINITY);
+        for uv in fixture().capture.skin.rest_u.chunks_exact(2) {
+            lo = lo.min(Vec2::new(uv[0], uv[1]));
+            hi = hi.max(Vec2::new(uv[0], uv[1]));
+        }
+        ((lo - SKULL_DOMAIN_MARGIN_MM).to_array(), (hi + SKULL_DOMAIN_MARGIN_MM).to_array())
+    }
+
+    fn gradient(actor: &VirtualActor, x: f32, y: f32) -> Vec2 {
+        // 0.01 mm central differences: far below the 0.7 mm width of the narrowest crease of skull_z, and
+        // f32 round-off of z (about 1e-6 mm) stays below 1e-4 in the slope.
+        let e = 0.01;
+        Vec2::new(
+            (actor.skull_z(x + e, y) - actor.skull_z(x - e, y)) / (2.0 * e),
+            (actor.skull_z(x, y + e) - actor.skull_z(x, y - e)) / (2.0 * e),
+        )
+    }
+
+    fn analytic_normal(actor: &VirtualActor, x: f32, y: f32) -> Vec3 {
+        let g = gradient(actor, x, y);
+        Vec3::new(-g.x, -g.y, 1.0).normalize()
+    }
+
+    /// Spectral norm of a symmetric 2 x 2 matrix from second differences of `f` with step `e`.
+    fn hessian_norm(f: impl Fn(f32, f32) -> f64, e: f32) -> f64 {
+        let e2 = (e * e) as f64;
+        let fxx = (f(e, 0.0) - 2.0 * f(0.0, 0.0) + f(-e, 0.0)) / e2;
+        let fyy = (f(0.0, e) - 2.0 * f(0.0, 0.0) + f(0.0, -e)) / e2;
+        let fxy = (f(e, e) - f(e, -e) - f(-e, e) + f(-e, -e)) / (4.0 * e2);
+        let half_trace = 0.5 * (fxx + fyy);
+        let disc = (half_trace * half_trace - (fxx * fyy - fxy * fxy)).max(0.0).sqrt();
+        half_trace.abs() + disc
+    }
+
+    /// Local bounds of the actor's skull derivatives on a 0.5 mm grid: `m2` the Hessian norm of skull_z,
+    /// `m3` the larger Hessian norm of its two slopes (third derivatives).
+    struct Curvature {
+        origin: Vec2,
+        step: f32,
+        nx: usize,
+        ny: usize,
+        m2: Vec<f32>,
+        m3: Vec<f32>,
+    }
+
+    impl Curvature {
+        fn new(actor: &VirtualActor) -> Curvature {
+            let (origin, step) = (Vec2::new(-72.0, -44.0), 0.5);
+            let (nx, ny) = (289, 189);
+            let (mut m2, mut m3) = (Vec::with_capacity(nx * ny), Vec::with_capacity(nx * ny));
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (x, y) = (origin.x + i as f32 * step, origin.y + j as f32 * step);
+                    m2.push(hessian_norm(|dx, dy| actor.skull_z(x + dx, y + dy) as f64, 0.05) as f32);
+                    let slope = |k: usize| move |dx, dy| gradient(actor, x + dx, y + dy)[k] as f64;
+                    m3.push(hessian_norm(slope(0), 0.25).max(hessian_norm(slope(1), 0.25)) as f32);
+                }
+            }
+            Curvature { origin, step, nx, ny, m2, m3 }
+        }
+
+        /// Largest (m2, m3) within `reach` mm (a square) of (x, y).
+        fn max_near(&self, x: f32, y: f32, reach: f32) -> (f32, f32) {
+            let lo = ((Vec2::new(x, y) - reach - self.origin) / self.step).floor().max(Vec2::ZERO);
+            let hi = ((Vec2::new(x, y) + reach - self.origin) / self.step).ceil();
+            let (i1, j1) = ((hi.x as usize).min(self.nx - 1), (hi.y as usize).min(self.ny - 1));
+            let (mut m2, mut m3) = (0.0f32, 0.0f32);
+            for j in lo.y as usize..=j1 {
+                for i in lo.x as usize..=i1 {
+                    m2 = m2.max(self.m2[j * self.nx + i]);
+                    m3 = m3.max(self.m3[j * self.nx + i]);
+                }
+            }
+            (m2, m3)
+        }
+    }
+
+    /// Texels of a skull map whose lifted point lies inside the actor's skull grid (one cell in from its
+    /// border, so u is inside the hull) and at least `rim_clearance` mm from the cap rims: (texel index,
+    /// lifted point).
+    fn checked_texels(info: &TextureInfo, depth: &[u16], rim_clearance: f32) -> Vec<(usize, Vec3)> {
+        let f = fixture();
+        let mut out = Vec::new();
+        for j in 0..info.height {
+            for i in 0..info.width {
+                let k = (j * info.width + i) as usize;
+                let p = f.capture.camera.unproject(Vec2::from(info.texel_center(i, j)), info.value_of(depth[k]));
+                // The actor's skull grid spans x in [-70, 70], y in [-42, 48].
+                if !(p.x > -67.5 && p.x < 67.5 && p.y > -39.5 && p.y < 45.5) {
+                    continue;
+                }
+                let rim = f
+                    .capture
+                    .eyes
+                    .iter()
+                    .map(|e| {
+                        ((p.truncate() - Vec2::new(e.center_mm[0], e.center_mm[1])).length() - CAP_RADIUS_MM).abs()
+                    })
+                    .fold(f32::INFINITY, f32::min);
+                if rim >= rim_clearance {
+                    out.push((k, p));
+                }
+            }
+        }
+        out
+    }
+
+    fn bake_actor_depth(resolution: u32) -> (TextureInfo, Vec<u16>) {
+        let f = fixture();
+        let (lo, hi) = actor_domain();
+        bake_skull_depth(&f.capture.camera, &f.capture.skull, lo, hi, resolution, 2).unwrap()
+    }
+
+    #[test]
+    fn skull_depth_lifts_onto_the_analytic_skull() {
+        let f = fixture();
+        let (info, depth) = bake_actor_depth(128);
+        assert_eq!((info.kind, info.width, info.height, info.channels), (TextureKind::SkullDepth, 128, 128, 1));
+        assert_eq!(depth.len(), 128 * 128);
+        // A texel's natural neighbours lie within NEIGHBOUR_REACH_MM of it: leave out texels that close to
+        // the step of skull_z at the cap rims.
+        let texels = checked_texels(&info, &depth, NEIGHBOUR_REACH_MM);
+        // Guard against a vacuous test: the checked texels cover most of the map (the grid spans about
+        // 140 x 90 of the 143 x 86 mm domain, the rim rings take about 12 %).
+        assert!(texels.len() > 128 * 128 * 7 / 10, "only {} texels checked", texels.len());
+        let mut worst = (0.0f32, Vec3::ZERO);
+        for (k, p) in texels {
+            let err = (p.z - f.actor.skull_z(p.x, p.y)).abs();
+            let (m2, _) = f.curvature.max_near(p.x, p.y, NEIGHBOUR_REACH_MM);
+            // Sibson's coordinates are non-negative, sum to 1 and reproduce linear functions, so by Taylor
+            // the error is at most m2 / 2 * sum(w_i |x_i - p|^2); inside a grid cell that sum is at most
+            // h^2 / 2 (the cell centre), and neighbours just outside the cell add up to half again: 0.375 m2
+            // h^2. Plus half a 16-bit step, and 1e-3 mm of f32 round-off in project / unproject (1e-7
+            // relative of the 600 mm camera distance, a few operations deep).
+            let tol = 0.375 * m2 * SKULL_GRID_U_MM * SKULL_GRID_U_MM + 0.5 * info.quantization_step() + 1e-3;
+            assert!(err <= tol, "texel {k} lifts to {p}: {err} mm off the skull, tolerance {tol} mm");
+            if err > worst.0 {
+                worst = (err, p);
+            }
+        }
+        // On this face the bound is a few tenths of a mm at the brow ridge; the lift is never worse.
+        assert!(worst.0 < 0.35, "worst lift error {} mm at {}", worst.0, worst.1);
+    }
+
+    #[test]
+    fn skull_normal_matches_the_analytic_normal() {
+        let f = fixture();
+        let (lo, hi) = actor_domain();
+        let (info, depth) = bake_actor_depth(96);
+        let (ninfo, normal) = bake_skull_normal(&f.capture.camera, &f.capture.skull, lo, hi, 96, 2).unwrap();
+        assert_eq!(
+            (ninfo.kind, ninfo.channels, ninfo.value_min, ninfo.value_max),
+            (TextureKind::SkullNormal, 3, -1.0, 1.0)
+        );
+        assert_eq!((ninfo.domain_min, ninfo.domain_max, ninfo.width), (info.domain_min, info.domain_max, 96));
+        assert_eq!(normal.len(), 3 * 96 * 96);
+        // A vertex normal averages faces within sqrt 2 h of the vertex, and the texel's natural neighbours are
+        // within NEIGHBOUR_REACH_MM of it: twice the reach away from the rim step.
+        let texels = checked_texels(&info, &depth, 2.0 * NEIGHBOUR_REACH_MM);
+        assert!(texels.len() > 96 * 96 / 2, "only {} texels checked", texels.len());
+        let mut angles = Vec::with_capacity(texels.len());
+        for (k, p) in texels {
+            let n = Vec3::from_array(std::array::from_fn(|c| ninfo.value_of(normal[3 * k + c])));
+            assert!((n.length() - 1.0).abs() < 1e-3, "texel {k}: |n| = {}", n.length());
+            let angle = n.normalize().dot(analytic_normal(&f.actor, p.x, p.y)).clamp(-1.0, 1.0).acos();
+            let (_, m3) = f.curvature.max_near(p.x, p.y, 2.0 * NEIGHBOUR_REACH_MM);
+            // The angle between two normals (-g, 1) / |(-g, 1)| is at most the difference of their slopes g.
+            // The texel's slope is a Sibson average of vertex slopes: by Taylor on g, m3 / 2 * (2 h^2) off;
+            // each vertex slope (area-weighted face normals on a regular grid, a central difference) is
+            // h^2 / 6 * m3 off per axis. Together 1.24 m3 h^2, plus 1e-3 rad for quantization (1 / 65535 per
+            // component) and the finite differences of the reference.
+            let tol = 1.24 * m3 * SKULL_GRID_U_MM * SKULL_GRID_U_MM + 1e-3;
+            assert!(angle <= tol, "texel {k} at {p}: normal {n} is {angle} rad off, tolerance {tol} rad");
+            angles.push(angle.to_degrees());
+        }
+        angles.sort_by(f32::total_cmp);
+        // Most of the face is gently curved: half the texels are within a degree (0.5 degree seen).
+        let median = angles[angles.len() / 2];
+        assert!(median < 1.0, "median normal error {median} degrees");
+    }
+
+    /// A tilted plane, 5 mm grid over x in [-30, 30], y in [-20, 20].
+    fn plane_mesh() -> TriMesh {
+        let plane = |x: f32, y: f32| 0.2 * x - 0.1 * y + 3.0;
+        let (nx, ny) = (13u32, 9u32);
+        let mut positions_mm = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (-30.0 + 5.0 * i as f32, -20.0 + 5.0 * j as f32);
+                positions_mm.extend([x, y, plane(x, y)]);
+            }
+        }
+        let mut triangles = Vec::new();
+        for j in 0..ny - 1 {
+            for i in 0..nx - 1 {
+                let a = j * nx + i;
+                triangles.extend([a, a + 1, a + nx + 1, a, a + nx + 1, a + nx]);
+            }
+        }
+        TriMesh { positions_mm, triangles }
+    }
+
+    #[test]
+    fn a_plane_is_reproduced_exactly_and_extended_by_its_nearest_vertex() {
+        let cam = ModelingCamera::facing_head(600.0);
+        let mesh = plane_mesh();
+        let (lo, hi) = ([-40.0, -30.0], [40.0, 30.0]);
+        let (info, depth) = bake_skull_depth(&cam, &mesh, lo, hi, 64, 2).unwrap();
+        let (ninfo, normal) = bake_skull_normal(&cam, &mesh, lo, hi, 64, 2).unwrap();
+        // P maps planes to planes, so depth is affine in u, and Sibson's interpolation reproduces affine
+        // functions: only half a 16-bit step and f32 round-off (1e-3 mm, see above) remain.
+        let tol = 0.5 * info.quantization_step() + 1e-3;
+        let plane_n = Vec3::new(-0.2, 0.1, 1.0).normalize();
+        let corner = cam.project(Vec3::new(-30.0, 20.0, 0.2 * -30.0 - 0.1 * 20.0 + 3.0));
+        let (mut inside, mut outside) = (0, 0);
+        for j in 0..64 {
+            for i in 0..64 {
+                let k = (j * 64 + i) as usize;
+                let u = Vec2::from(info.texel_center(i, j));
+                let d = info.value_of(depth[k]);
+                let p = cam.unproject(u, d);
+                // One texel (1.25 mm) inside the grid's u outline.
+                if p.x.abs() < 28.0 && p.y.abs() < 18.0 {
+                    assert!((p.z - (0.2 * p.x - 0.1 * p.y + 3.0)).abs() <= tol, "texel {i}, {j} lifts to {p}");
+                    inside += 1;
+                }
+                // Up and to the left of the hull the nearest vertex is the grid's (-30, 20) corner.
+                if u.x < corner.0.x - 1.0 && u.y > corner.0.y + 1.0 {
+                    assert!((d - corner.1).abs() <= tol, "texel {i}, {j}: {d} vs corner depth {}", corner.1);
+                    outside += 1;
+                }
+                // Every vertex normal is the plane's: every texel's is too, to quantization (1 / 65535 per
+                // component).
+                let n = Vec3::from_array(std::array::from_fn(|c| ninfo.value_of(normal[3 * k + c])));
+                assert!(n.abs_diff_eq(plane_n, 1e-4), "texel {i}, {j}: normal {n}");
+            }
+        }
+        assert!(inside > 1500 && outside > 20, "{inside} texels inside, {outside} beyond the corner");
+        // Row 0 is the top: the plane falls with y (-0.1 per mm), so the top row is shallower than the bottom.
+        assert!(depth[0] < depth[63 * 64]);
+    }
+
+    #[test]
+    fn depth_range_is_padded_so_nothing_clips() {
+        let (info, depth) = bake_actor_depth(32);
+        let (min, max) = (*depth.iter().min().unwrap(), *depth.iter().max().unwrap());
+        // The extremes sit 1 % of the span inside a range 1.02 spans wide: 0.01 / 1.02 * 65535 = 642.5 raw
+        // steps from either end, give or take one step of f32 rounding.
+        assert!((641..=644).contains(&min) && (65535 - 644..=65535 - 641).contains(&max), "raw {min}..{max}");
+        assert!(info.value_min < info.value_max && info.unit.contains("unproject"));
+        // A flat skull has no span: the 0.01 mm minimum pad keeps the range open.
+        let flat = TriMesh {
+            positions_mm: vec![-10.0, -10.0, 0.0, 10.0, -10.0, 0.0, 0.0, 10.0, 0.0],
+            triangles: vec![0, 1, 2],
+        };
+        let cam = ModelingCamera::facing_head(600.0);
+        let (info, depth) = bake_skull_depth(&cam, &flat, [-20.0; 2], [20.0; 2], 16, 1).unwrap();
+        assert!((info.value_max - info.value_min - 0.02).abs() < 1e-5, "{info:?}");
+        // Depth 0 everywhere is the middle of [-0.01, 0.01]: 32767.5, rounded either way.
+        assert!(depth.iter().all(|&p| p == 32768 || p == 32767));
+    }
+
+    #[test]
+    fn duplicate_vertices_do_not_break_the_triangulation() {
+        let f = fixture();
+        let (lo, hi) = actor_domain();
+        let skull = &f.capture.skull;
+        let n = (skull.positions_mm.len() / 3) as u32;
+        // Every vertex twice, the second copy with its own triangles; and one vertex a third time, 5 mm farther
+        // from the camera on the same ray (a fold behind the front surface, which the map must ignore).
+        let mut doubled = skull.clone();
+        doubled.positions_mm.extend_from_within(..);
+        doubled.triangles.extend(skull.triangles.iter().map(|v| v + n));
+        let k = 3 * 1000;
+        let (u, depth) = f.capture.camera.project(Vec3::from_slice(&skull.positions_mm[k..k + 3]));
+        doubled.positions_mm.extend(f.capture.camera.unproject(u, depth - 5.0).to_array());
+        let bake = |mesh: &TriMesh| {
+            let d = bake_skull_depth(&f.capture.camera, mesh, lo, hi, 48, 2).unwrap();
+            let n = bake_skull_normal(&f.capture.camera, mesh, lo, hi, 48, 2).unwrap();
+            (d, n)
+        };
+        assert!(bake(&doubled) == bake(skull), "duplicates changed the maps");
+    }
+
+    #[test]
+    fn thread_count_does_not_change_the_texels() {
+        let f = fixture();
+        let (lo, hi) = actor_domain();
+        let one = bake_skull_depth(&f.capture.camera, &f.capture.skull, lo, hi, 40, 1).unwrap();
+        for threads in [0, 3, 40, MAX_THREADS] {
+            let many = bake_skull_depth(&f.capture.camera, &f.capture.skull, lo, hi, 40, threads).unwrap();
+            assert!(many == one, "{threads} threads changed the texels");
+        }
+    }
+
+    #[test]
+    fn globe_map_matches_the_globe_radius_and_shows_the_cornea() {
+        let globe = GlobeShape::ADULT;
+        let (info, texels) = bake_globe_depth(Eye::Right, &globe, 64).unwrap();
+        assert_eq!(
+            (info.kind, info.width, info.height, info.channels),
+            (TextureKind::GlobeDepth { eye: Eye::Right }, 64, 64, 1)
+        );
+        let half_pi = std::f32::consts::FRAC_PI_2;
+        assert_eq!((info.domain_min, info.domain_max), ([-half_pi; 2], [half_pi; 2]));
+        assert_eq!((info.value_min, info.value_max), (12.0 - 0.01, globe.radius_mm_at(0.0) + 0.01));
+        for j in 0..64 {
+            for i in 0..64 {
+                let [lon, lat] = info.texel_center(i, j);
+                let angle = gaze_direction(lon, lat).angle_between(Vec3::Z);
+                let r = info.value_of(texels[(j * 64 + i) as usize]);
+                // Half a 16-bit step, plus f32 round-off of the angle and radius (1e-5 mm).
+                let tol = 0.5 * info.quantization_step() + 1e-5;
+                assert!((r - globe.radius_mm_at(angle)).abs() <= tol, "texel {i}, {j}: {r}");
+            }
+        }
+        // The corneal bulge: the four centre texels (2 degrees off the axis, pi / 128 in longitude and
+        // latitude) stand near the apex, 1.1 mm beyond the sclera (GlobeShape::ADULT's docs); 2 degrees off the
+        // apex costs under 0.01 mm, so 1.05 mm leaves room. The corners are plain sclera.
+        for (i, j) in [(31, 31), (32, 31), (31, 32), (32, 32)] {
+            let r = info.value_of(texels[j * 64 + i]);
+            assert!(r > 12.0 + 1.05 && r <= globe.radius_mm_at(0.0) + 1e-3, "centre texel {i}, {j}: {r}");
+        }
+        for k in [0, 63, 63 * 64, 64 * 64 - 1] {
+            assert!((info.value_of(texels[k]) - 12.0).abs() <= info.quantization_step(), "corner {k}");
+        }
+    }
+
+    fn decode(png: &[u8]) -> DynamicImage {
+        image::load_from_memory_with_format(png, ImageFormat::Png).unwrap()
+    }
+
+    #[test]
+    fn png_round_trips_the_raw_texels() {
+        // 0 to 65534 in 15 even steps: both ends of the 16-bit range and both bytes of each value in use.
+        let grey: Vec<u16> = (0..15u32).map(|k| (k * 4681) as u16).collect();
+        let img = decode(&encode_png16(5, 3, 1, &grey).unwrap());
+        assert_eq!((img.width(), img.height(), img.color()), (5, 3, image::ColorType::L16));
+        assert_eq!(img.as_luma16().unwrap().as_raw(), &grey);
+        // Byte order matters: 0x0102 and 0x0201 must stay apart.
+        let rgb: Vec<u16> = vec![0x0102, 0x0201, 65535, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 65534];
+        let img = decode(&encode_png16(3, 2, 3, &rgb).unwrap());
+        assert_eq!((img.width(), img.height(), img.color()), (3, 2, image::ColorType::Rgb16));
+        assert_eq!(img.as_rgb16().unwrap().as_raw(), &rgb);
+    }
+
+    #[test]
+    fn bake_textures_gives_the_four_maps_of_a_model_in_order() {
+        let model = fitted_model();
+        let config = BakeConfig { resolution: 32, globe_resolution: 16, threads: 2 };
+        let textures = bake_textures(model, &config).unwrap();
+        let kinds: Vec<TextureKind> = textures.iter().map(|t| t.info.kind).collect();
+        let expected = [
+            TextureKind::SkullDepth,
+            TextureKind::SkullNormal,
+            TextureKind::GlobeDepth { eye: Eye::Left },
+            TextureKind::GlobeDepth { eye: Eye::Right },
+        ];
+        assert_eq!(kinds, expected);
+        let (lo, hi) = skull_domain(model);
+        assert_eq!((lo, hi), actor_domain());
+        let skull = &model.full.as_ref().unwrap().skull;
+        let direct = [
+            bake_skull_depth(&model.camera, skull, lo, hi, 32, 1).unwrap(),
+            bake_skull_normal(&model.camera, skull, lo, hi, 32, 1).unwrap(),
+            bake_globe_depth(Eye::Left, &model.eyes[0].globe, 16).unwrap(),
+            bake_globe_depth(Eye::Right, &model.eyes[1].globe, 16).unwrap(),
+        ];
+        for (t, (info, raw)) in textures.iter().zip(direct) {
+            assert_eq!(t.info, info);
+            let img = decode(&t.png);
+            assert_eq!((img.width(), img.height()), (info.width, info.height));
+            let decoded: Vec<u16> = match info.channels {
+                1 => img.as_luma16().unwrap().as_raw().clone(),
+                _ => img.as_rgb16().unwrap().as_raw().clone(),
+            };
+            assert_eq!(decoded, raw, "{:?}", info.kind);
+        }
+        assert_eq!(BakeConfig::default(), BakeConfig { resolution: 1024, globe_resolution: 256, threads: 0 });
+    }
+
+    /// Asserts an error of `kind` whose message mentions `needle` and follows the house style.
+    fn check_err<T: std::fmt::Debug>(result: Result<T, BakeError>, kind: BakeErrorKind, needle: &str) {
+        let e = result.unwrap_err();
+        assert_eq!(e.kind, kind, "{e}");
+        assert!(e.message.contains(needle), "{e:?} should mention {needle:?}");
+        assert!(e.message.starts_with(|c: char| !c.is_uppercase()) && !e.message.ends_with('.'), "{e}");
+        assert_eq!(e.to_string(), e.message);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors_that_say_what_to_fix() {
+        let f = fixture();
+        let cam = f.capture.camera;
+        let skull = plane_mesh();
+        let (lo, hi) = ([-40.0, -30.0], [40.0, 30.0]);
+        let depth = |mesh: &TriMesh| bake_skull_depth(&cam, mesh, lo, hi, 16, 1);
+
+        let mut model = fitted_model().clone();
+        model.full = None;
+        check_err(bake_textures(&model, &BakeConfig::default()), BakeErrorKind::MissingSkull, "full");
+        let empty = TriMesh { positions_mm: vec![], triangles: vec![] };
+        check_err(depth(&empty), BakeErrorKind::MissingSkull, "no vertices");
+
+        let mut m = skull.clone();
+        m.triangles.extend([0, 1, 9999]);
+        check_err(depth(&m), BakeErrorKind::BadMesh, "refers to vertex 9999");
+        let mut m = skull.clone();
+        m.triangles.push(0);
+        check_err(depth(&m), BakeErrorKind::BadMesh, "multiple of 3");
+        let mut m = skull.clone();
+        m.positions_mm.pop();
+        check_err(depth(&m), BakeErrorKind::BadMesh, "multiple of 3");
+        for bad in [f32::NAN, f32::INFINITY] {
+            let mut m = skull.clone();
+            m.positions_mm[31] = bad;
+            check_err(depth(&m), BakeErrorKind::BadMesh, "vertex 10 has a non-finite");
+        }
+        // 600 mm in front of the face is the camera's focal plane (ModelingCamera::facing_head(600)).
+        let mut m = skull.clone();
+        m.positions_mm[2] = 600.0;
+        check_err(depth(&m), BakeErrorKind::BadMesh, "focal plane");
+        let line =
+            TriMesh { positions_mm: (0..5).flat_map(|i| [i as f32, 2.0 * i as f32, 0.0]).collect(), triangles: vec![] };
+        check_err(depth(&line), BakeErrorKind::BadMesh, "span no area");
+        let no_faces = TriMesh { triangles: vec![], ..skull.clone() };
+        assert!(depth(&no_faces).is_ok());
+        check_err(bake_skull_normal(&cam, &no_faces, lo, hi, 16, 1), BakeErrorKind::BadMesh, "no triangles");
+        let zero = ModelingCamera { matrix: [0.0; 16] };
+        check_err(bake_skull_depth(&zero, &skull, lo, hi, 16, 1), BakeErrorKind::BadMesh, "camera");
+
+        for r in [0, 15, 4097] {
+            check_err(
+                bake_skull_depth(&cam, &skull, lo, hi, r, 1),
+                BakeErrorKind::BadConfig,
+                &format!("resolution is {r}"),
+            );
+        }
+        check_err(
+            bake_skull_depth(&cam, &skull, lo, hi, 16, MAX_THREADS + 1),
+            BakeErrorKind::BadConfig,
+            "threads is 257",
+        );
+        for (a, b) in [([0.0, 0.0], [0.0, 10.0]), ([f32::NAN, 0.0], [10.0, 10.0]), ([5.0, 0.0], [1.0, 10.0])] {
+            check_err(bake_skull_depth(&cam, &skull, a, b, 16, 1), BakeErrorKind::BadConfig, "domain");
+        }
+        let model = fitted_model();
+        let bad = BakeConfig { globe_resolution: 8, ..BakeConfig::default() };
+        check_err(bake_textures(model, &bad), BakeErrorKind::BadConfig, "globe_resolution is 8");
+        let mut m = model.clone();
+        m.skin.rest_u[3] = f32::NAN;
+        check_err(
+            bake_textures(&m, &BakeConfig { resolution: 16, globe_resolution: 16, threads: 1 }),
+            BakeErrorKind::BadMesh,
+            "rest_u[3]",
+        );
+
+        let mut globe = GlobeShape::ADULT;
+        globe.limbus_radius_mm = 9.0;
+        check_err(bake_globe_depth(Eye::Left, &globe, 16), BakeErrorKind::BadMesh, "limbus < cornea < sclera");
+
+        check_err(encode_png16(2, 2, 2, &[0; 8]), BakeErrorKind::Encode, "2 channels");
+        check_err(encode_png16(2, 2, 1, &[0; 5]), BakeErrorKind::Encode, "5 texel values");
+        check_err(encode_png16(0, 2, 1, &[]), BakeErrorKind::Encode, "at least 1");
+    }
+}
