@@ -1,11 +1,16 @@
 //! gazeskin's server library: the capture studio (virtual actor), the capture-set format, model fitting and
-//! PCA. The HTTP server (a later issue) calls into these; none of this knows HTTP.
+//! PCA, texture baking, durable storage, subject builds, and the HTTP server (`http`, the only module that
+//! knows HTTP).
 
 #![deny(missing_docs)]
 
 pub mod actor;
+pub mod bake;
+pub mod build;
 pub mod capture;
 pub mod fit;
 pub mod fsutil;
+pub mod http;
 mod linalg;
+pub mod storage;
 pub mod tracking;

@@ -1,5 +1,5 @@
-//! The `gazeskin` command: record a capture set with the virtual actor, fit a model from a capture set, and
-//! inspect a model.
+//! The `gazeskin` command: run the model server, record a capture set with the virtual actor, fit a model from
+//! a capture set, and inspect a model.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -11,6 +11,7 @@ use gazeskin_server::actor::{ActorConfig, VirtualActor};
 use gazeskin_server::capture::{decode_capture, encode_capture, encode_capture_json};
 use gazeskin_server::fit::{FitConfig, Ridge, fit_with_progress};
 use gazeskin_server::fsutil::write_atomic;
+use gazeskin_server::http::{ServerConfig, serve};
 use gazeskin_shared::format::size_report;
 use gazeskin_shared::model::{ErrorStat, FitReport};
 use gazeskin_shared::{SubjectModel, decode_model, encode_model};
@@ -24,6 +25,30 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run the model server (REST API and the browser client), with the built-in default subject.
+    Serve {
+        /// Address to listen on.
+        #[arg(long, env = "GAZESKIN_ADDR", default_value = "127.0.0.1:8080")]
+        addr: std::net::SocketAddr,
+        /// Data directory (subjects, artifacts, jobs); created when missing.
+        #[arg(long, env = "GAZESKIN_DATA_DIR", default_value = "data")]
+        data_dir: PathBuf,
+        /// Directory of the browser client's files served at `/`.
+        #[arg(long, env = "GAZESKIN_STATIC_DIR")]
+        static_dir: Option<PathBuf>,
+        /// Build jobs that may run at once.
+        #[arg(long, default_value_t = 2)]
+        max_jobs: usize,
+        /// Resolution of the baked skull and normal maps (texels per side).
+        #[arg(long, default_value_t = 1024)]
+        texture_resolution: u32,
+        /// Largest capture-set upload in MiB.
+        #[arg(long, default_value_t = 64)]
+        max_upload_mib: usize,
+        /// Do not build the default subject from the virtual actor.
+        #[arg(long)]
+        no_default_subject: bool,
+    },
     /// Record a capture session of the virtual actor and write it as a capture set.
     Capture {
         /// Output file: `.json` writes JSON, anything else MessagePack.
@@ -73,6 +98,34 @@ enum Command {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Serve {
+            addr,
+            data_dir,
+            static_dir,
+            max_jobs,
+            texture_resolution,
+            max_upload_mib,
+            no_default_subject,
+        } => {
+            tracing_subscriber::fmt()
+                .with_env_filter(
+                    tracing_subscriber::EnvFilter::try_from_default_env()
+                        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                )
+                .init();
+            let mut config = ServerConfig::new();
+            config.addr = addr;
+            config.data_dir = data_dir;
+            if let Some(dir) = static_dir {
+                config.static_dir = dir;
+            }
+            config.limits.max_concurrent_jobs = max_jobs.max(1);
+            config.limits.max_capture_bytes = max_upload_mib.clamp(1, 4096) << 20;
+            config.build.bake.resolution = texture_resolution;
+            config.default_subject = !no_default_subject;
+            let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+            runtime.block_on(serve(config))
+        }
         Command::Capture { out, seed, noise_mm, control_points, spacing_mm } => {
             let config = ActorConfig {
                 seed,

@@ -1,6 +1,7 @@
 //! Project automation (matklad's xtask pattern), run as `cargo xtask <task>`:
 //! - `test`: everything CI checks: the wasm32 build of `shared`, formatting, clippy, the whole test suite;
-//! - `run`: the main job: builds the default subject from the virtual actor and fits its model.
+//! - `run`: the main job: the model server with the built-in default subject and the browser page, on
+//!   http://127.0.0.1:8080/ (extra arguments go to `gazeskin serve`).
 
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
@@ -83,21 +84,11 @@ fn run_tests(what: &str, mut cmd: Command) -> Result<(), String> {
 }
 
 fn main_job() -> Result<(), String> {
-    let data = root().join("data");
-    std::fs::create_dir_all(&data).map_err(|e| format!("cannot create {}: {e}", data.display()))?;
-    let capture = data.join("default-capture.gzc");
-    let model = data.join("default.gzm");
+    // The server builds the default subject from the virtual actor on first start and keeps it in data/.
     let mut c = cargo();
-    c.args(["run", "--release", "--quiet", "--bin", "gazeskin", "--", "capture", "--out"]).arg(&capture);
-    run("record the default subject (virtual actor, seed 1)", c)?;
-    let mut c = cargo();
-    c.args(["run", "--release", "--quiet", "--bin", "gazeskin", "--", "fit", "--capture"])
-        .arg(&capture)
-        .arg("--out")
-        .arg(&model)
-        .arg("--reduced-out")
-        .arg(data.join("default-reduced.gzm"));
-    run("fit the default subject's model", c)
+    c.args(["run", "--release", "--bin", "gazeskin", "--", "serve"]);
+    c.args(std::env::args().skip(2));
+    run("gazeskin serve (http://127.0.0.1:8080/, data in ./data)", c)
 }
 
 fn main() -> ExitCode {

@@ -1,0 +1,172 @@
+//! Building a subject: capture set -> fitted model -> baked textures -> durable artifacts and metadata.
+//!
+//! This is the job the server runs for an uploaded capture set and for the built-in default subject; it knows
+//! nothing of HTTP. Blobs are written first, the subject's metadata last ([`Repository::commit_subject`]), so
+//! a crash anywhere leaves the old set of subjects or the new one.
+
+use serde::{Deserialize, Serialize};
+
+use gazeskin_shared::model::FitReport;
+use gazeskin_shared::texture::TextureInfo;
+use gazeskin_shared::{SubjectModel, encode_model};
+
+use crate::bake::{BakeConfig, bake_textures};
+use crate::capture::CaptureSet;
+use crate::fit::{FitConfig, FitErrorKind, fit_with_progress};
+use crate::storage::{ArtifactRef, Repository, StorageError, SubjectRecord, now_unix_ms};
+
+/// Media type of a model document.
+pub const MODEL_MEDIA_TYPE: &str = "application/vnd.gazeskin.model+msgpack";
+
+/// Artifact name of the reduced model (what the client downloads).
+pub const REDUCED_MODEL: &str = "model.gzm";
+
+/// Artifact name of the full model (with L, M and the skull).
+pub const FULL_MODEL: &str = "model-full.gzm";
+
+/// What the subject's metadata says beside its artifacts (kept in [`SubjectRecord::meta`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SubjectMeta {
+    /// Skin vertices of the model.
+    pub n_vertices: u32,
+    /// Principal components k.
+    pub n_components: u32,
+    /// Frames of the capture set.
+    pub n_capture_frames: u32,
+    /// The fit report (held-out errors, PCA variance).
+    pub report: FitReport,
+    /// The baked textures, in the order of the artifacts that hold them.
+    pub textures: Vec<TextureInfo>,
+}
+
+/// Settings of a build.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BuildConfig {
+    /// Fitting.
+    pub fit: FitConfig,
+    /// Texture baking.
+    pub bake: BakeConfig,
+}
+
+/// Stages a build reports progress for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BuildStage {
+    /// Checking the capture set.
+    Validate,
+    /// Fitting the models (the largest part).
+    Fit,
+    /// Baking the skull, normal and globe maps.
+    Bake,
+    /// Writing artifacts and committing the metadata.
+    Store,
+}
+
+impl BuildStage {
+    /// Lower-case name, as job records show it.
+    pub fn name(self) -> &'static str {
+        match self {
+            BuildStage::Validate => "validate",
+            BuildStage::Fit => "fit",
+            BuildStage::Bake => "bake",
+            BuildStage::Store => "store",
+        }
+    }
+}
+
+/// Why a build failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum BuildErrorKind {
+    /// The capture set cannot be fitted (the message says why); the client's fault.
+    BadCapture,
+    /// Stopped by a cancel request or by shutdown.
+    Cancelled,
+    /// Storage or baking failed; the server's fault.
+    Internal,
+}
+
+/// A failed build.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct BuildError {
+    /// What kind of failure.
+    pub kind: BuildErrorKind,
+    /// Lower-case message; for `Internal` it is for the log, not for clients.
+    pub message: String,
+}
+
+impl From<StorageError> for BuildError {
+    fn from(e: StorageError) -> Self {
+        BuildError { kind: BuildErrorKind::Internal, message: format!("storage: {e}") }
+    }
+}
+
+/// Fits, bakes and stores a subject with id `id`; `progress(stage, fraction of the whole build)` is called
+/// often, and returning false cancels the build (nothing is committed then).
+pub fn build_subject(
+    repo: &Repository,
+    id: &str,
+    name: &str,
+    capture: &CaptureSet,
+    config: &BuildConfig,
+    progress: &mut dyn FnMut(BuildStage, f32) -> bool,
+) -> Result<SubjectRecord, BuildError> {
+    let cancelled = || BuildError { kind: BuildErrorKind::Cancelled, message: "build cancelled".to_string() };
+    if !progress(BuildStage::Validate, 0.0) {
+        return Err(cancelled());
+    }
+    // Fitting is about 60 % of the time, baking 35 %, storing the rest.
+    let model =
+        fit_with_progress(capture, &config.fit, &mut |_, f| progress(BuildStage::Fit, 0.6 * f)).map_err(|e| match e
+            .kind
+        {
+            FitErrorKind::Cancelled => cancelled(),
+            _ => BuildError { kind: BuildErrorKind::BadCapture, message: e.message },
+        })?;
+    let mut model = model;
+    model.name = name.to_string();
+    if !progress(BuildStage::Bake, 0.6) {
+        return Err(cancelled());
+    }
+    let textures = bake_textures(&model, &config.bake)
+        .map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("bake: {e}") })?;
+    if !progress(BuildStage::Store, 0.95) {
+        return Err(cancelled());
+    }
+    let encode = |m: &SubjectModel| {
+        encode_model(m).map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("encode: {e}") })
+    };
+    let mut artifacts = vec![
+        ArtifactRef {
+            name: REDUCED_MODEL.to_string(),
+            blob: repo.put_blob(&encode(&model.to_reduced())?, MODEL_MEDIA_TYPE)?,
+        },
+        ArtifactRef { name: FULL_MODEL.to_string(), blob: repo.put_blob(&encode(&model)?, MODEL_MEDIA_TYPE)? },
+    ];
+    for t in &textures {
+        artifacts
+            .push(ArtifactRef { name: t.info.kind.file_name().to_string(), blob: repo.put_blob(&t.png, "image/png")? });
+    }
+    let meta = SubjectMeta {
+        n_vertices: model.skin.n_vertices,
+        n_components: model.reduced.n_components() as u32,
+        n_capture_frames: capture.frames.len() as u32,
+        report: model.report.clone(),
+        textures: textures.iter().map(|t| t.info.clone()).collect(),
+    };
+    let record = SubjectRecord {
+        id: id.to_string(),
+        name: name.to_string(),
+        created_unix_ms: now_unix_ms(),
+        artifacts,
+        meta: serde_json::to_value(&meta)
+            .map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("metadata: {e}") })?,
+    };
+    if !progress(BuildStage::Store, 0.99) {
+        return Err(cancelled());
+    }
+    repo.commit_subject(&record)?;
+    progress(BuildStage::Store, 1.0);
+    Ok(record)
+}

@@ -1,0 +1,717 @@
+//! The HTTP server: REST API over the repository and the job manager, the browser client at `/`.
+//!
+//! Every route is listed once in [`openapi::ROUTES`]; [`app`] builds the router from that table, so the
+//! OpenAPI document at `/api/openapi.json` cannot miss a route.
+
+pub mod artifacts;
+pub mod cache;
+pub mod error;
+pub mod jobs;
+pub mod openapi;
+
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::{MatchedPath, Path, RawQuery, Request, State};
+use axum::http::{HeaderMap, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Json, Response};
+use axum::routing::{MethodRouter, delete, get, post};
+use serde_json::json;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::services::ServeDir;
+use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutLayer};
+use tower_http::trace::TraceLayer;
+
+use crate::actor::ActorConfig;
+use crate::build::{BuildConfig, REDUCED_MODEL, SubjectMeta};
+use crate::capture::decode_capture;
+use crate::storage::{Repository, SubjectRecord, new_id, validate_id};
+
+use artifacts::{Caching, serve_blob};
+use error::{AppError, json_error};
+use jobs::{CaptureSource, JobManager};
+use openapi::{ROUTES, RouteId};
+
+/// Id of the built-in default subject.
+pub const DEFAULT_SUBJECT: &str = "default";
+
+/// Limits and deadlines of the server.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    /// Largest capture-set upload (bytes); a capture of the default subject is about 5 MB.
+    pub max_capture_bytes: usize,
+    /// Largest body of every other route.
+    pub max_small_body_bytes: usize,
+    /// Build jobs that may run at once (each uses one core for about a second).
+    pub max_concurrent_jobs: usize,
+    /// Deadline of a whole request, except event streams.
+    pub request_timeout: Duration,
+    /// Deadline for receiving a request body.
+    pub body_deadline: Duration,
+    /// How long shutdown waits for cancelled jobs and open connections.
+    pub shutdown_grace: Duration,
+    /// Memory for caching artifact bytes (they are immutable).
+    pub blob_cache_bytes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_capture_bytes: 64 << 20,
+            max_small_body_bytes: 16 << 10,
+            max_concurrent_jobs: 2,
+            request_timeout: Duration::from_secs(30),
+            body_deadline: Duration::from_secs(20),
+            shutdown_grace: Duration::from_secs(10),
+            blob_cache_bytes: 256 << 20,
+        }
+    }
+}
+
+/// Everything `serve` needs.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Address to listen on.
+    pub addr: SocketAddr,
+    /// Data directory (created when missing).
+    pub data_dir: PathBuf,
+    /// Directory of the browser client's static files.
+    pub static_dir: PathBuf,
+    /// Limits and deadlines.
+    pub limits: Limits,
+    /// Fitting and baking settings of builds.
+    pub build: BuildConfig,
+    /// Build the default subject from the virtual actor when it is missing.
+    pub default_subject: bool,
+}
+
+impl ServerConfig {
+    /// The defaults: 127.0.0.1:8080, `./data`, the workspace's `static/`.
+    pub fn new() -> ServerConfig {
+        ServerConfig {
+            addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            data_dir: PathBuf::from("data"),
+            static_dir: PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../static")),
+            limits: Limits::default(),
+            build: BuildConfig::default(),
+            default_subject: true,
+        }
+    }
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig::new()
+    }
+}
+
+/// Shared state of all handlers.
+#[derive(Clone, Debug)]
+pub struct AppState {
+    repo: Arc<Repository>,
+    cache: Arc<cache::Cache>,
+    jobs: Arc<JobManager>,
+    limits: Limits,
+    static_dir: PathBuf,
+}
+
+impl AppState {
+    /// State over an open repository.
+    pub fn new(repo: Arc<Repository>, config: &ServerConfig) -> AppState {
+        let jobs = Arc::new(JobManager::new(repo.clone(), config.build.clone(), config.limits.max_concurrent_jobs));
+        let cache = Arc::new(cache::Cache::new(repo.clone(), config.limits.blob_cache_bytes));
+        AppState { repo, cache, jobs, limits: config.limits.clone(), static_dir: config.static_dir.clone() }
+    }
+
+    /// The job manager.
+    pub fn jobs(&self) -> &Arc<JobManager> {
+        &self.jobs
+    }
+}
+
+/// The method router of one route of [`ROUTES`].
+fn handler(id: RouteId) -> MethodRouter<AppState> {
+    match id {
+        RouteId::Health => get(health),
+        RouteId::OpenApi => get(openapi_json),
+        RouteId::ListSubjects => get(list_subjects),
+        RouteId::CreateSubject => post(create_subject),
+        RouteId::GetSubject => get(get_subject),
+        RouteId::GetModel => get(get_model),
+        RouteId::GetTexture => get(get_texture),
+        RouteId::GetFile => get(get_file),
+        RouteId::GetArtifact => get(get_artifact),
+        RouteId::ListJobs => get(list_jobs),
+        RouteId::GetJob => get(get_job),
+        RouteId::CancelJob => delete(cancel_job),
+        RouteId::JobEvents => get(job_events),
+    }
+}
+
+/// The application: every route of [`ROUTES`] with its limits, the static client as the fallback.
+///
+/// Layer order: each `.layer()` wraps the ones before it, so the last added runs first on a request.
+pub fn app(state: AppState) -> Router {
+    let limits = state.limits.clone();
+    let mut api = Router::new();
+    let mut streams = Router::new();
+    for route in ROUTES {
+        let body_limit =
+            if route.id == RouteId::CreateSubject { limits.max_capture_bytes } else { limits.max_small_body_bytes };
+        let r = handler(route.id)
+            .layer::<_, Infallible>(RequestBodyLimitLayer::new(body_limit))
+            .layer::<_, Infallible>(axum::extract::DefaultBodyLimit::disable());
+        if route.id == RouteId::JobEvents {
+            // Event streams stay open as long as their job runs: no request deadline.
+            streams = streams.route(route.path, r);
+        } else {
+            api = api.route(route.path, r);
+        }
+    }
+    let api = api
+        .layer(RequestBodyDeadlineLayer::new(limits.body_deadline))
+        .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, limits.request_timeout));
+    let static_files = ServeDir::new(&state.static_dir).append_index_html_on_directories(true);
+    Router::new()
+        .merge(api)
+        .merge(streams)
+        .route("/api/{*rest}", axum::routing::any(no_such_route))
+        .fallback_service(static_files)
+        .with_state(state)
+        // JSON bodies for errors produced by layers and extractors (413, 408, 405, ...).
+        .layer(middleware::from_fn(json_errors))
+        .layer(
+            CorsLayer::new()
+                .allow_origin(AllowOrigin::any())
+                .allow_methods([Method::GET, Method::HEAD])
+                .expose_headers([header::ETAG, header::CONTENT_LENGTH, header::CONTENT_RANGE]),
+        )
+        .layer(TraceLayer::new_for_http().make_span_with(|req: &Request| {
+            let route = req.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string()).unwrap_or_default();
+            tracing::info_span!("request", method = %req.method(), route = %route, uri = %req.uri().path())
+        }))
+        .layer(middleware::from_fn(log_requests))
+}
+
+/// One log line per request with method, matched route, status and latency.
+async fn log_requests(req: Request, next: Next) -> Response {
+    let start = Instant::now();
+    let method = req.method().clone();
+    let path = req.uri().path().to_string();
+    let route = req.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string());
+    let resp = next.run(req).await;
+    let route = route.or_else(|| resp.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string()));
+    tracing::info!(
+        %method,
+        route = route.as_deref().unwrap_or(&path),
+        status = resp.status().as_u16(),
+        latency_us = start.elapsed().as_micros() as u64,
+        "request"
+    );
+    resp
+}
+
+/// Replaces non-JSON error bodies (from layers and extractors) with the JSON error format.
+async fn json_errors(req: Request, next: Next) -> Response {
+    let resp = next.run(req).await;
+    let status = resp.status();
+    let is_json = resp
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return resp;
+    }
+    let (code, message, hint) = match status {
+        StatusCode::PAYLOAD_TOO_LARGE => {
+            ("payload_too_large", "the request body is larger than this route accepts", "see the limits in README.md")
+        }
+        StatusCode::REQUEST_TIMEOUT => (
+            "timeout",
+            "the request did not complete within the server's deadline",
+            "send the body faster or split the work",
+        ),
+        StatusCode::METHOD_NOT_ALLOWED => {
+            ("method_not_allowed", "this route does not take that method", "see GET /api/openapi.json")
+        }
+        StatusCode::NOT_FOUND => ("not_found", "nothing is here", "see GET /api/openapi.json for the API"),
+        s if s.is_server_error() => ("internal", "the server failed to handle this request", "retry later"),
+        _ => ("bad_request", "the request could not be handled", "see GET /api/openapi.json"),
+    };
+    let mut out = json_error(status, code, message, hint);
+    for (name, value) in resp.headers() {
+        if name == header::RETRY_AFTER || name == header::ALLOW {
+            out.headers_mut().insert(name.clone(), value.clone());
+        }
+    }
+    out
+}
+
+async fn no_such_route(uri: axum::http::Uri) -> AppError {
+    AppError::NotFound { message: format!("no API route {}", uri.path()) }
+}
+
+async fn health(State(state): State<AppState>) -> Json<serde_json::Value> {
+    Json(json!({ "status": "ok", "max_concurrent_jobs": state.jobs.max_jobs() }))
+}
+
+async fn openapi_json() -> Json<serde_json::Value> {
+    Json(openapi::document())
+}
+
+/// Runs a blocking repository call off the async threads.
+async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, AppError> + Send + 'static) -> Result<T, AppError> {
+    tokio::task::spawn_blocking(f).await.map_err(|e| AppError::Internal(format!("blocking task failed: {e}")))?
+}
+
+fn checked_id(id: &str, what: &str) -> Result<(), AppError> {
+    validate_id(id).map_err(|e| AppError::BadRequest {
+        code: "bad_id",
+        message: format!("{what} id {id:?} is not valid: {}", e.message),
+        hint: "ids are 1 to 64 characters of a-z, 0-9 and '-', starting with a letter or digit".to_string(),
+    })
+}
+
+async fn load_subject(state: &AppState, id: &str) -> Result<Arc<SubjectRecord>, AppError> {
+    checked_id(id, "subject")?;
+    state.cache.subject(id).await?.ok_or_else(|| {
+        let message = if state.jobs.is_building(id) {
+            format!("subject {id:?} is still being built; follow its job under GET /api/jobs")
+        } else {
+            format!("no subject {id:?}")
+        };
+        AppError::NotFound { message }
+    })
+}
+
+/// The public description of a subject: metadata, report, textures and artifact URLs with hashes.
+fn describe(record: &SubjectRecord) -> serde_json::Value {
+    let meta: Option<SubjectMeta> = serde_json::from_value(record.meta.clone()).ok();
+    let base = format!("/api/subjects/{}", record.id);
+    let artifacts: Vec<_> = record
+        .artifacts
+        .iter()
+        .map(|a| {
+            json!({
+                "name": a.name,
+                "url": format!("/api/artifacts/{}/{}", a.blob.hash, a.name),
+                "hash": a.blob.hash,
+                "bytes": a.blob.bytes,
+                "media_type": a.blob.media_type,
+                "encodings": a.blob.encodings.iter().filter_map(|e| e.header_value()).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    let textures: Vec<_> = meta
+        .iter()
+        .flat_map(|m| &m.textures)
+        .map(|t| {
+            let name = t.kind.file_name();
+            let blob = record.artifacts.iter().find(|a| a.name == name).map(|a| &a.blob);
+            json!({
+                "name": name,
+                "url": format!("{base}/textures/{name}"),
+                "immutable_url": blob.map(|b| format!("/api/artifacts/{}/{}", b.hash, name)),
+                "hash": blob.map(|b| b.hash.clone()),
+                "info": t,
+            })
+        })
+        .collect();
+    json!({
+        "id": record.id,
+        "name": record.name,
+        "created_unix_ms": record.created_unix_ms,
+        "n_vertices": meta.as_ref().map(|m| m.n_vertices),
+        "n_components": meta.as_ref().map(|m| m.n_components),
+        "explained_variance": meta.as_ref().map(|m| m.report.pca.cumulative_explained_variance.clone()),
+        "report": meta.as_ref().map(|m| &m.report),
+        "textures": textures,
+        "artifacts": artifacts,
+        "links": { "self": base, "model": format!("{base}/model") },
+    })
+}
+
+async fn list_subjects(State(state): State<AppState>) -> Result<Json<serde_json::Value>, AppError> {
+    let subjects = state.cache.subjects().await?;
+    let list: Vec<_> = subjects
+        .iter()
+        .map(|s| {
+            let d = describe(s);
+            json!({
+                "id": s.id, "name": s.name, "created_unix_ms": s.created_unix_ms,
+                "n_vertices": d["n_vertices"], "n_components": d["n_components"], "url": d["links"]["self"],
+            })
+        })
+        .collect();
+    Ok(Json(json!({ "subjects": list })))
+}
+
+async fn get_subject(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, AppError> {
+    let record = load_subject(&state, &id).await?;
+    Ok(Json(describe(&record)))
+}
+
+async fn serve_named(state: &AppState, id: &str, name: &str, headers: &HeaderMap) -> Result<Response, AppError> {
+    let record = load_subject(state, id).await?;
+    let Some(a) = record.artifacts.iter().find(|a| a.name == name) else {
+        let names: Vec<_> = record.artifacts.iter().map(|a| a.name.as_str()).collect();
+        return Err(AppError::NotFound { message: format!("subject {id:?} has no file {name:?}; it has {names:?}") });
+    };
+    serve_blob(&state.cache, &a.blob, headers, Caching::Revalidate).await
+}
+
+async fn get_model(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, AppError> {
+    serve_named(&state, &id, REDUCED_MODEL, &headers).await
+}
+
+async fn get_texture(
+    State(state): State<AppState>,
+    Path((id, name)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> Result<Response, AppError> {
+    if !name.ends_with(".png") {
+        return Err(AppError::NotFound { message: format!("textures are PNG files; {name:?} is not one") });
+    }
+    serve_named(&state, &id, &name, &headers).await
+}
+
+async fn get_file(
+    State(state): State<AppState>,
+    Path((id, name)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> Result<Response, AppError> {
+    serve_named(&state, &id, &name, &headers).await
+}
+
+async fn get_artifact(
+    State(state): State<AppState>,
+    Path((hash, name)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> Result<Response, AppError> {
+    if hash.len() != 64 || !hash.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
+        return Err(AppError::BadRequest {
+            code: "bad_hash",
+            message: format!("{hash:?} is not a content hash"),
+            hint: "artifact URLs come from GET /api/subjects/{id}: 64 lowercase hex digits of SHA-256".to_string(),
+        });
+    }
+    // The subject records say which media type a blob has.
+    let blob = state
+        .cache
+        .artifact(&hash, &name)
+        .await?
+        .ok_or_else(|| AppError::NotFound { message: format!("no artifact {hash}/{name}") })?;
+    serve_blob(&state.cache, &blob, &headers, Caching::Immutable).await
+}
+
+/// Query of `POST /api/subjects`: `id` and `name`, both optional.
+fn parse_create_query(query: Option<&str>) -> Result<(Option<String>, Option<String>), AppError> {
+    let (mut id, mut name) = (None, None);
+    for pair in query.unwrap_or("").split('&').filter(|p| !p.is_empty()) {
+        let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
+        let v = percent_decode(v).ok_or_else(|| AppError::BadRequest {
+            code: "bad_query",
+            message: format!("query value of {k:?} is not valid percent-encoded UTF-8"),
+            hint: "encode the value with curl --data-urlencode or leave it out".to_string(),
+        })?;
+        match k {
+            "id" => id = Some(v),
+            "name" => name = Some(v),
+            other => {
+                return Err(AppError::BadRequest {
+                    code: "bad_query",
+                    message: format!("unknown query parameter {other:?}"),
+                    hint: "POST /api/subjects takes ?id=...&name=... (both optional)".to_string(),
+                });
+            }
+        }
+    }
+    if let Some(n) = &name
+        && (n.is_empty() || n.chars().count() > 200 || n.chars().any(char::is_control))
+    {
+        return Err(AppError::BadRequest {
+            code: "bad_name",
+            message: "name must be 1 to 200 printable characters".to_string(),
+            hint: "leave name out to use the capture set's subject name".to_string(),
+        });
+    }
+    Ok((id, name))
+}
+
+fn percent_decode(s: &str) -> Option<String> {
+    let bytes = s.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'%' => {
+                let hex = std::str::from_utf8(bytes.get(i + 1..i + 3)?).ok()?;
+                out.push(u8::from_str_radix(hex, 16).ok()?);
+                i += 3;
+            }
+            b'+' => {
+                out.push(b' ');
+                i += 1;
+            }
+            b => {
+                out.push(b);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+async fn create_subject(
+    State(state): State<AppState>,
+    RawQuery(query): RawQuery,
+    headers: HeaderMap,
+    body: axum::body::Body,
+) -> Result<Response, AppError> {
+    let body = read_body(body).await?;
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
+    let media = content_type.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let accepted = [
+        "application/msgpack",
+        "application/x-msgpack",
+        "application/vnd.gazeskin.capture+msgpack",
+        "application/json",
+    ];
+    if !accepted.contains(&media.as_str()) {
+        return Err(AppError::UnsupportedMediaType { got: content_type });
+    }
+    let (id, name) = parse_create_query(query.as_deref())?;
+    let id = match id {
+        Some(id) => {
+            checked_id(&id, "subject")?;
+            id
+        }
+        None => new_id("s-"),
+    };
+    let is_json = media == "application/json";
+    let capture = blocking(move || {
+        if body.is_empty() {
+            return Err(AppError::BadRequest {
+                code: "empty_body",
+                message: "the request has no body".to_string(),
+                hint: "send a capture set: curl --data-binary @subject.gzc -H 'Content-Type: application/msgpack'"
+                    .to_string(),
+            });
+        }
+        let first = body.iter().find(|b| !b.is_ascii_whitespace()).copied();
+        if is_json != (first == Some(b'{')) {
+            return Err(AppError::BadRequest {
+                code: "content_type_mismatch",
+                message: "the body does not match its Content-Type".to_string(),
+                hint: "use application/json for .json capture sets and application/msgpack for .gzc".to_string(),
+            });
+        }
+        decode_capture(&body).map_err(|e| AppError::Unprocessable {
+            code: "bad_capture",
+            message: e.message,
+            hint: "write capture sets with `gazeskin capture` or follow the format in server/src/capture.rs"
+                .to_string(),
+        })
+    })
+    .await?;
+    let repo = state.repo.clone();
+    let key = id.clone();
+    if blocking(move || Ok(repo.subject(&key)?)).await?.is_some() || state.jobs.is_building(&id) {
+        return Err(AppError::Conflict { message: format!("subject {id:?} exists or is being built") });
+    }
+    let name = name.unwrap_or_else(|| capture.subject.clone());
+    let job = state.jobs.start_build(id.clone(), name, CaptureSource::Upload(Box::new(capture)))?;
+    let body = json!({
+        "job": job,
+        "links": {
+            "job": format!("/api/jobs/{}", job.id),
+            "events": format!("/api/jobs/{}/events", job.id),
+            "subject": format!("/api/subjects/{id}"),
+        }
+    });
+    let mut resp = (StatusCode::ACCEPTED, Json(body)).into_response();
+    if let Ok(v) = format!("/api/jobs/{}", job.id).parse() {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    Ok(resp)
+}
+
+/// Reads a request body whole, turning the body deadline and the size limit into 408 and 413.
+async fn read_body(body: axum::body::Body) -> Result<Bytes, AppError> {
+    axum::body::to_bytes(body, usize::MAX).await.map_err(|e| {
+        let mut source: Option<&(dyn std::error::Error + 'static)> = Some(&e);
+        while let Some(err) = source {
+            if err.downcast_ref::<tower_http::timeout::TimeoutError>().is_some() {
+                return AppError::Timeout;
+            }
+            if err.downcast_ref::<http_body_util::LengthLimitError>().is_some() {
+                return AppError::PayloadTooLarge;
+            }
+            source = err.source();
+        }
+        AppError::BadRequest {
+            code: "bad_body",
+            message: format!("the request body could not be read: {e}"),
+            hint: "send the whole body in one request".to_string(),
+        }
+    })
+}
+
+async fn list_jobs(State(state): State<AppState>) -> Result<Json<serde_json::Value>, AppError> {
+    let jobs = state.jobs.clone();
+    let list = blocking(move || jobs.list()).await?;
+    Ok(Json(json!({ "jobs": list })))
+}
+
+async fn find_job(state: &AppState, id: &str) -> Result<crate::storage::JobRecord, AppError> {
+    checked_id(id, "job")?;
+    let jobs = state.jobs.clone();
+    let key = id.to_string();
+    blocking(move || jobs.get(&key)).await?.ok_or_else(|| AppError::NotFound { message: format!("no job {id:?}") })
+}
+
+async fn get_job(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, AppError> {
+    Ok(Json(json!(find_job(&state, &id).await?)))
+}
+
+async fn cancel_job(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
+    let job = find_job(&state, &id).await?;
+    if job.state.is_terminal() {
+        return Err(AppError::Conflict { message: format!("job {id:?} has already ended ({:?})", job.state) });
+    }
+    state.jobs.cancel(&id);
+    Ok((StatusCode::ACCEPTED, Json(json!({ "job": id, "cancel_requested": true }))).into_response())
+}
+
+async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
+    let job = find_job(&state, &id).await?;
+    let event = |r: &crate::storage::JobRecord| -> Result<Event, Infallible> {
+        let name = if r.state.is_terminal() { "end" } else { "progress" };
+        Ok(Event::default().event(name).json_data(r).unwrap_or_else(|_| Event::default().event(name)))
+    };
+    let Some(rx) = state.jobs.subscribe(&id).filter(|_| !job.state.is_terminal()) else {
+        // Finished (possibly before a restart): one final event.
+        let once = futures_util::stream::once(std::future::ready(event(&job)));
+        return Ok(Sse::new(once).into_response());
+    };
+    // The current state, then every change, ending right after the terminal one.
+    let stream = futures_util::stream::unfold((rx, true, false), move |(mut rx, first, done)| async move {
+        if done || (!first && rx.changed().await.is_err()) {
+            return None;
+        }
+        let r = rx.borrow_and_update().clone();
+        let terminal = r.state.is_terminal();
+        Some((event(&r), (rx, false, terminal)))
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
+}
+
+/// Opens the data directory, recovers interrupted jobs, and starts the default subject's build if needed.
+pub fn open_state(config: &ServerConfig) -> anyhow::Result<AppState> {
+    use anyhow::Context;
+    let store = crate::storage::LocalDirStore::open(&config.data_dir)
+        .with_context(|| format!("cannot open data directory {}", config.data_dir.display()))?;
+    let (repo, recovery) = Repository::open(Arc::new(store)).context("cannot read the data directory")?;
+    let repo = match Repository::fault_from_env() {
+        Some((point, action)) => {
+            tracing::warn!(?point, ?action, "fault injection enabled (GAZESKIN_FAULT; tests only)");
+            repo.with_fault(point, action)
+        }
+        None => repo,
+    };
+    tracing::info!(
+        subjects = recovery.subjects,
+        interrupted_jobs = recovery.interrupted_jobs.len(),
+        orphan_blobs_removed = recovery.orphan_blobs_removed,
+        corrupt_records = recovery.corrupt_records.len(),
+        "data directory opened"
+    );
+    let state = AppState::new(Arc::new(repo), config);
+    if config.default_subject && state.repo.subject(DEFAULT_SUBJECT)?.is_none() {
+        tracing::info!("building the default subject from the virtual actor");
+        state
+            .jobs
+            .start_build(
+                DEFAULT_SUBJECT.to_string(),
+                "virtual actor (default subject)".to_string(),
+                CaptureSource::VirtualActor(ActorConfig::default()),
+            )
+            .map_err(|e| anyhow::anyhow!("cannot start the default subject's build: {e:?}"))?;
+    }
+    Ok(state)
+}
+
+/// Serves `state` on `listener` until `shutdown` resolves, then cancels jobs and drains within the grace.
+pub async fn serve_on(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let grace = state.limits.shutdown_grace;
+    let jobs = state.jobs.clone();
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let app = app(state);
+    let server = axum::serve(listener, app).with_graceful_shutdown(async move {
+        shutdown.await;
+        tracing::info!("shutting down: cancelling jobs, draining connections");
+        let _ = stop_tx.send(true);
+        jobs.shutdown(grace).await;
+    });
+    let mut stop_rx = stop_rx;
+    tokio::select! {
+        r = server => r.map_err(anyhow::Error::from),
+        _ = async {
+            let _ = stop_rx.wait_for(|s| *s).await;
+            // Connections still open after the grace (and the jobs' own grace) are dropped.
+            tokio::time::sleep(grace + Duration::from_secs(2)).await;
+        } => {
+            tracing::warn!("connections still open after the shutdown grace; closing them");
+            Ok(())
+        }
+    }
+}
+
+/// Binds `config.addr` and serves until SIGINT or SIGTERM.
+pub async fn serve(config: ServerConfig) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let state = open_state(&config)?;
+    let listener = tokio::net::TcpListener::bind(config.addr)
+        .await
+        .with_context(|| format!("cannot listen on {}", config.addr))?;
+    tracing::info!(addr = %listener.local_addr()?, data_dir = %config.data_dir.display(), "gazeskin server listening");
+    serve_on(listener, state, shutdown_signal()).await
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+}

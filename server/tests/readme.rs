@@ -1,0 +1,45 @@
+//! The curl commands of README.md ("REST API with curl"), run as written against a real server.
+
+use std::process::Command;
+
+use crate::support::{Scratch, TestServer, wait_default};
+
+/// The shell block between the README's curl-test markers.
+fn readme_block() -> String {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+    let start = readme.find("<!-- curl-test:begin -->").expect("README has the curl-test block");
+    let end = readme.find("<!-- curl-test:end -->").expect("README closes the curl-test block");
+    let block = &readme[start..end];
+    let code = block.split("```sh").nth(1).expect("a sh code block").split("```").next().unwrap();
+    code.to_string()
+}
+
+#[tokio::test]
+async fn readme_curl_commands_work_as_written() {
+    let server = TestServer::start("readme", |_| {}).await;
+    wait_default(&server).await;
+    let work = Scratch::new("readme-work");
+    // The capture set the README's upload sends (the README makes it with `gazeskin capture`).
+    std::fs::write(work.0.join("me.gzc"), crate::support::small_capture_bytes(11)).unwrap();
+    let script = readme_block();
+    assert!(script.contains("G=http://127.0.0.1:8080"), "the block starts by naming the server");
+    let script = script.replace("G=http://127.0.0.1:8080", &format!("G=http://{}", server.addr));
+    let out = tokio::task::spawn_blocking({
+        let dir = work.0.clone();
+        move || Command::new("bash").arg("-euo").arg("pipefail").arg("-c").arg(script).current_dir(dir).output()
+    })
+    .await
+    .unwrap()
+    .expect("bash runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "README commands failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    // What the commands fetched is real.
+    let model = std::fs::read(work.0.join("model.gzm")).unwrap();
+    assert!(gazeskin_shared::decode_model(&model).is_ok());
+    let png = std::fs::read(work.0.join("skull_depth.png")).unwrap();
+    assert!(image::load_from_memory(&png).is_ok());
+    assert!(stdout.contains("event: end"), "{stdout}");
+    assert!(stdout.contains("\"id\":\"me\""), "{stdout}");
+    assert!(stdout.contains("\"openapi\":\"3.0.3\""));
+    server.stop().await;
+}
