@@ -16,7 +16,8 @@ use std::collections::HashMap;
 use std::ops::RangeInclusive;
 
 use glam::{DVec3, Vec2, Vec3};
-use image::{ExtendedColorType, ImageEncoder, codecs::png::PngEncoder};
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ExtendedColorType, ImageEncoder};
 use spade::handles::FixedVertexHandle;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
@@ -354,7 +355,9 @@ pub fn encode_png16(width: u32, height: u32, channels: u8, texels: &[u16]) -> Re
     // `ImageEncoder::write_image` takes 16-bit samples in native byte order and writes PNG's big endian.
     let bytes: Vec<u8> = texels.iter().flat_map(|v| v.to_ne_bytes()).collect();
     let mut png = Vec::new();
-    PngEncoder::new(&mut png)
+    // Best compression with adaptive filters: baked once, downloaded by every client (the default
+    // `Fast` setting left the 1024^2 depth map at 1.4 MB, half of which brotli could still remove).
+    PngEncoder::new_with_quality(&mut png, CompressionType::Best, FilterType::Adaptive)
         .write_image(&bytes, width, height, color)
         .map_err(|e| BakeError::new(BakeErrorKind::Encode, format!("png encoding failed: {e}")))?;
     Ok(png)
