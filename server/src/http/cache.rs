@@ -10,6 +10,7 @@ use bytes::Bytes;
 
 use crate::storage::{BlobRef, Encoding, Repository, SubjectRecord};
 
+use super::blocking;
 use super::error::AppError;
 
 /// Subject records and blob bytes, shared by all handlers.
@@ -36,10 +37,6 @@ fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
 
 fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
     l.write().unwrap_or_else(|p| p.into_inner())
-}
-
-async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T, AppError> + Send + 'static) -> Result<T, AppError> {
-    tokio::task::spawn_blocking(f).await.map_err(|e| AppError::Internal(format!("blocking task failed: {e}")))?
 }
 
 impl Cache {
