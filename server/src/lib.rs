@@ -12,5 +12,8 @@ pub mod fit;
 pub mod fsutil;
 pub mod http;
 mod linalg;
+pub mod mesh;
+pub mod nicp;
 pub mod storage;
 pub mod tracking;
+pub mod transfer;

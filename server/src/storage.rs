@@ -597,6 +597,8 @@ pub struct Repository {
 }
 
 const SUBJECTS_PREFIX: &str = "subjects/";
+/// Target (character bound to a subject) records share the subject record type under their own prefix.
+const TARGETS_PREFIX: &str = "targets/";
 const JOBS_PREFIX: &str = "jobs/";
 const BLOBS_PREFIX: &str = "blobs/";
 
@@ -647,11 +649,14 @@ impl Repository {
         let repo = Repository { store, fault: None };
         let mut report = RecoveryReport::default();
 
-        let (subjects, corrupt_subjects) = repo.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
+        let (mut subjects, corrupt_subjects) = repo.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
         report.subjects = subjects.len();
+        let (targets, corrupt_targets) = repo.load_all::<SubjectRecord>(TARGETS_PREFIX, |s| &s.id)?;
         let (jobs, corrupt_jobs) = repo.load_all::<JobRecord>(JOBS_PREFIX, |j| &j.id)?;
-        let subjects_unreadable = !corrupt_subjects.is_empty();
-        report.corrupt_records = corrupt_subjects.into_iter().chain(corrupt_jobs).collect();
+        let subjects_unreadable = !corrupt_subjects.is_empty() || !corrupt_targets.is_empty();
+        report.corrupt_records = corrupt_subjects.into_iter().chain(corrupt_targets).chain(corrupt_jobs).collect();
+        // Targets' blobs are referenced just like subjects' for the orphan sweep below.
+        subjects.extend(targets);
         for key in &report.corrupt_records {
             tracing::warn!(%key, "skipping a metadata record that cannot be read; repair or remove it by hand");
         }
@@ -766,6 +771,28 @@ impl Repository {
     /// size, then writes `subjects/<id>.json` atomically, replacing an earlier record of the same id.
     /// Nothing is written when a check fails.
     pub fn commit_subject(&self, record: &SubjectRecord) -> Result<(), StorageError> {
+        self.commit_record(SUBJECTS_PREFIX, record)
+    }
+
+    /// Commits a target record (a character bound to a subject), with the same guarantees as
+    /// [`Repository::commit_subject`].
+    pub fn commit_target(&self, record: &SubjectRecord) -> Result<(), StorageError> {
+        self.commit_record(TARGETS_PREFIX, record)
+    }
+
+    /// Every committed target, sorted by creation time, then id.
+    pub fn targets(&self) -> Result<Vec<SubjectRecord>, StorageError> {
+        let (mut targets, _) = self.load_all::<SubjectRecord>(TARGETS_PREFIX, |s| &s.id)?;
+        targets.sort_by(|a, b| a.created_unix_ms.cmp(&b.created_unix_ms).then_with(|| a.id.cmp(&b.id)));
+        Ok(targets)
+    }
+
+    /// The committed target `id`, if any.
+    pub fn target(&self, id: &str) -> Result<Option<SubjectRecord>, StorageError> {
+        self.load_one(TARGETS_PREFIX, id, |s: &SubjectRecord| &s.id)
+    }
+
+    fn commit_record(&self, prefix: &str, record: &SubjectRecord) -> Result<(), StorageError> {
         validate_id(&record.id)?;
         for artifact in &record.artifacts {
             let blob = &artifact.blob;
@@ -808,7 +835,7 @@ impl Repository {
             StorageError::new(StorageErrorKind::Corrupt, format!("error serialising subject '{}': {e}", record.id))
         })?;
         self.check_fault(FaultPoint::AfterBlobsBeforeMetadata)?;
-        self.store.put(&Self::record_key(SUBJECTS_PREFIX, &record.id)?, &bytes)
+        self.store.put(&Self::record_key(prefix, &record.id)?, &bytes)
     }
 
     /// Every committed subject, sorted by creation time, then id. Records that cannot be read are skipped

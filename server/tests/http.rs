@@ -152,7 +152,8 @@ async fn every_route_is_documented_and_answers() {
             .path
             .replace("{hash}", &hash)
             .replace("{name}", if r.path.contains("artifacts") { "model.gzm" } else { "skull_depth.png" })
-            .replace("{id}", if r.path.starts_with("/api/jobs") { &job } else { "default" });
+            .replace("{id}", if r.path.starts_with("/api/jobs") { &job } else { "default" })
+            .replace("{target}", "nobody");
         let resp = match r.method {
             "get" => c.get(server.url(&path)).send().await.unwrap(),
             // A POST without a body and a DELETE of a finished job answer with their own errors, not 404.
@@ -162,8 +163,12 @@ async fn every_route_is_documented_and_answers() {
         };
         let status = resp.status();
         let expected = match r.method {
+            // No target exists on this server: its routes answer with their own 404 ("has no target").
+            "get" if r.path.contains("{target}") => status == StatusCode::NOT_FOUND,
             "get" => status.is_success(),
-            "post" => status == StatusCode::BAD_REQUEST,
+            // A POST without a body answers with its own error, not 404: 400 for capture sets, 415 for the
+            // multipart target upload.
+            "post" => status == StatusCode::BAD_REQUEST || status == StatusCode::UNSUPPORTED_MEDIA_TYPE,
             _ => status == StatusCode::CONFLICT,
         };
         assert!(expected, "{} {path}: {status} {}", r.method, resp.text().await.unwrap());
@@ -480,5 +485,83 @@ async fn a_body_that_trickles_in_hits_the_body_deadline() {
         .await
         .unwrap();
     check_error(resp, StatusCode::REQUEST_TIMEOUT, "timeout", "deadline").await;
+    server.stop().await;
+}
+
+/// The real MediaPipe face with its eye corners (MANIFEST.md), or `None` outside CI when it is missing.
+fn mediapipe() -> Option<Vec<u8>> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/meshes/mediapipe/canonical_face_model.obj");
+    match std::fs::read(path) {
+        Ok(b) => Some(b),
+        Err(e) if std::env::var("CI").as_deref() != Ok("true") => {
+            eprintln!("skipping: {path}: {e}");
+            None
+        }
+        Err(e) => panic!("{path} is needed under CI: {e}"),
+    }
+}
+
+#[tokio::test]
+async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refused() {
+    let Some(obj) = mediapipe() else { return };
+    let server = TestServer::start("target", |_| {}).await;
+    wait_default(&server).await;
+    let c = client();
+    let url = server.url("/api/subjects/default/targets");
+    let landmarks = r#"{"eye_corners": {"left_outer": 263, "left_inner": 362, "right_inner": 133, "right_outer": 33}}"#;
+    let form = reqwest::multipart::Form::new()
+        .part("mesh", reqwest::multipart::Part::bytes(obj.clone()).file_name("face.obj"))
+        .part("landmarks", reqwest::multipart::Part::text(landmarks))
+        .text("id", "mp");
+    let resp = c.post(&url).multipart(form).send().await.unwrap();
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    let done = wait_job(&server, job["job"]["id"].as_str().unwrap(), Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    let meta: serde_json::Value =
+        c.get(server.url("/api/subjects/default/targets/mp")).send().await.unwrap().json().await.unwrap();
+    assert!(
+        meta["report"]["eye_corner_error_mm"].as_array().unwrap().iter().all(|e| e.as_f64().unwrap() < 1.0),
+        "{meta}"
+    );
+    let doc = c.get(server.url("/api/subjects/default/targets/mp/model")).send().await.unwrap().bytes().await.unwrap();
+    let target = gazeskin_shared::target::decode_target(&doc).unwrap();
+    assert_eq!(target.n_vertices(), 468);
+    let png = c.get(server.url("/api/subjects/default/targets/mp/files/skull_depth.png")).send().await.unwrap();
+    assert_eq!(png.status(), StatusCode::OK);
+    let before = files_under(&server.data.0);
+    // Without landmarks a face whose eyes are covered by triangles cannot be aligned: the error says how.
+    let form = reqwest::multipart::Form::new()
+        .part("mesh", reqwest::multipart::Part::bytes(obj.clone()).file_name("face.obj"));
+    let resp = c.post(&url).multipart(form).send().await.unwrap();
+    check_error(resp, StatusCode::UNPROCESSABLE_ENTITY, "eye_region_not_found", "landmarks").await;
+    // Bad coordinates, a landmark out of range, a missing mesh field, not multipart.
+    let form = reqwest::multipart::Form::new().part(
+        "mesh",
+        reqwest::multipart::Part::bytes(b"v NaN 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".to_vec()).file_name("x.obj"),
+    );
+    check_error(c.post(&url).multipart(form).send().await.unwrap(), StatusCode::UNPROCESSABLE_ENTITY, "bad_mesh", "")
+        .await;
+    let form = reqwest::multipart::Form::new()
+        .part("mesh", reqwest::multipart::Part::bytes(obj.clone()).file_name("face.obj"))
+        .part(
+            "landmarks",
+            reqwest::multipart::Part::text(
+                r#"{"eye_corners": {"left_outer": 99999, "left_inner": 362, "right_inner": 133, "right_outer": 33}}"#,
+            ),
+        );
+    check_error(
+        c.post(&url).multipart(form).send().await.unwrap(),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "bad_landmarks",
+        "99999",
+    )
+    .await;
+    let form = reqwest::multipart::Form::new().text("name", "nothing");
+    check_error(c.post(&url).multipart(form).send().await.unwrap(), StatusCode::BAD_REQUEST, "missing_mesh", "no mesh")
+        .await;
+    let resp = c.post(&url).header(header::CONTENT_TYPE, "application/json").body("{}").send().await.unwrap();
+    check_error(resp, StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", "application/json").await;
+    assert_eq!(files_under(&server.data.0), before, "rejected uploads store nothing");
     server.stop().await;
 }

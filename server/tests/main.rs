@@ -6,3 +6,4 @@ mod crash;
 mod http;
 mod readme;
 mod support;
+mod transfer;

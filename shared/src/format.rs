@@ -23,11 +23,32 @@ pub const MODEL_FORMAT_VERSION: u32 = 1;
 /// Deepest nesting the decoder follows; the model needs 6, the default of rmp-serde is 1024.
 const MAX_DEPTH: usize = 32;
 
+/// What kind of document: its magic, version and how to talk about it in messages.
+#[derive(Clone, Copy, Debug)]
+pub struct DocumentKind {
+    /// The magic value.
+    pub magic: &'static str,
+    /// The format version this build writes and reads.
+    pub version: u32,
+    /// What it is called in messages ("model", "target").
+    pub noun: &'static str,
+    /// Where such a document comes from, for hints.
+    pub producer: &'static str,
+}
+
+/// Subject model documents.
+pub const MODEL_DOCUMENT: DocumentKind = DocumentKind {
+    magic: MODEL_MAGIC,
+    version: MODEL_FORMAT_VERSION,
+    noun: "model",
+    producer: "a .gzm file written by `gazeskin fit`",
+};
+
 #[derive(Serialize)]
-struct EnvelopeRef<'a> {
+struct EnvelopeRef<'a, T> {
     magic: &'a str,
     format_version: u32,
-    model: &'a SubjectModel,
+    model: &'a T,
 }
 
 /// The first fields of a document. The writer puts `magic` and `format_version` first, so they are read
@@ -62,79 +83,90 @@ impl Header {
 }
 
 #[derive(Deserialize)]
-struct Envelope {
+struct Envelope<T> {
     #[allow(dead_code)]
     magic: String,
     #[allow(dead_code)]
     format_version: u32,
-    model: SubjectModel,
+    model: T,
 }
 
 /// Encodes a model as a model document.
 pub fn encode_model(model: &SubjectModel) -> Result<Vec<u8>, FormatError> {
-    let env = EnvelopeRef { magic: MODEL_MAGIC, format_version: MODEL_FORMAT_VERSION, model };
-    rmp_serde::to_vec_named(&env)
-        .map_err(|e| FormatError::new(FormatErrorKind::Malformed, format!("cannot encode model: {e}")))
+    encode_document(&MODEL_DOCUMENT, model)
 }
 
 /// Decodes and validates a model document.
 pub fn decode_model(bytes: &[u8]) -> Result<SubjectModel, FormatError> {
+    let model: SubjectModel = decode_document(&MODEL_DOCUMENT, bytes)?;
+    model.validate()?;
+    Ok(model)
+}
+
+/// Encodes `value` as a document of `kind`: `{magic, format_version, model: value}`.
+pub fn encode_document<T: Serialize>(kind: &DocumentKind, value: &T) -> Result<Vec<u8>, FormatError> {
+    let env = EnvelopeRef { magic: kind.magic, format_version: kind.version, model: value };
+    rmp_serde::to_vec_named(&env)
+        .map_err(|e| FormatError::new(FormatErrorKind::Malformed, format!("cannot encode {}: {e}", kind.noun)))
+}
+
+/// Decodes a document of `kind`, checking magic, version and structure (not the value's own invariants).
+pub fn decode_document<T: serde::de::DeserializeOwned>(kind: &DocumentKind, bytes: &[u8]) -> Result<T, FormatError> {
+    let (noun, producer, magic, version) = (kind.noun, kind.producer, kind.magic, kind.version);
     if bytes.is_empty() {
         return Err(FormatError::new(
             FormatErrorKind::NotAModel,
-            "model document is empty; send the bytes of a .gzm file written by `gazeskin fit`",
+            format!("{noun} document is empty; send the bytes of {producer}"),
         ));
     }
     let header = Header::read(bytes).map_err(|e| {
         FormatError::new(
             FormatErrorKind::NotAModel,
             format!(
-                "not a gazeskin model: the bytes are not a MessagePack map that starts with a \"magic\" field \
-                 ({e}); send a .gzm file written by `gazeskin fit`"
+                "not a gazeskin {noun}: the bytes are not a MessagePack map that starts with a \"magic\" field \
+                 ({e}); send {producer}"
             ),
         )
     })?;
     match header.magic.as_deref() {
-        Some(MODEL_MAGIC) => {}
+        Some(m) if m == magic => {}
         Some(other) => {
             let hint = if other == "gazeskin-capture" {
-                "this is a capture set: fit a model from it with `gazeskin fit`"
+                "this is a capture set: fit a model from it with `gazeskin fit`".to_string()
             } else {
-                "send a .gzm file written by `gazeskin fit`"
+                format!("send {producer}")
             };
             return Err(FormatError::new(
                 FormatErrorKind::NotAModel,
-                format!("not a gazeskin model: magic is {other:?}, expected {MODEL_MAGIC:?}; {hint}"),
+                format!("not a gazeskin {noun}: magic is {other:?}, expected {magic:?}; {hint}"),
             ));
         }
         None => {
             return Err(FormatError::new(
                 FormatErrorKind::NotAModel,
-                format!(
-                    "not a gazeskin model: the map does not start with a \"magic\" field (expected {MODEL_MAGIC:?})"
-                ),
+                format!("not a gazeskin {noun}: the map does not start with a \"magic\" field (expected {magic:?})"),
             ));
         }
     }
     match header.format_version {
-        Some(MODEL_FORMAT_VERSION) => {}
+        Some(v) if v == version => {}
         Some(v) => {
             return Err(FormatError::new(
                 FormatErrorKind::UnsupportedVersion,
                 format!(
-                    "model format version {v} is not supported: this build reads version \
-                     {MODEL_FORMAT_VERSION}; refit the model with this build or upgrade the reader"
+                    "{noun} format version {v} is not supported: this build reads version {version}; rebuild it \
+                     with this build or upgrade the reader"
                 ),
             ));
         }
         None => {
             return Err(FormatError::new(
                 FormatErrorKind::Malformed,
-                "model document has no \"format_version\" field; it was not written by `gazeskin fit`",
+                format!("{noun} document has no \"format_version\" field; it is not {producer}"),
             ));
         }
     }
-    let env: Envelope = decode_all(bytes).map_err(|e| {
+    let env: Envelope<T> = decode_all(bytes).map_err(|e| {
         let what = match e {
             DecodeFailure::Truncated(_) => "ends early (truncated)",
             DecodeFailure::Trailing(_) => "has bytes after its end",
@@ -142,10 +174,9 @@ pub fn decode_model(bytes: &[u8]) -> Result<SubjectModel, FormatError> {
         };
         FormatError::new(
             FormatErrorKind::Malformed,
-            format!("model document {what}: {}; download or export it again", e.detail()),
+            format!("{noun} document {what}: {}; download or export it again", e.detail()),
         )
     })?;
-    env.model.validate()?;
     Ok(env.model)
 }
 

@@ -21,10 +21,12 @@ pub mod fick;
 pub mod format;
 pub mod gaze;
 pub mod globe;
+pub mod lift;
 pub mod matrix;
 pub mod model;
 pub mod spline;
 pub mod synthetic;
+pub mod target;
 pub mod texture;
 
 pub use camera::ModelingCamera;

@@ -18,6 +18,7 @@ use super::error::AppError;
 pub struct Cache {
     repo: Arc<Repository>,
     subjects: RwLock<HashMap<String, Arc<SubjectRecord>>>,
+    targets: RwLock<HashMap<String, Arc<SubjectRecord>>>,
     /// Blobs by hash, from every cached subject (for the content-addressed artifact route).
     by_hash: RwLock<HashMap<(String, String), BlobRef>>,
     blobs: Mutex<BlobCache>,
@@ -45,19 +46,45 @@ impl Cache {
         Cache {
             repo,
             subjects: RwLock::new(HashMap::new()),
+            targets: RwLock::new(HashMap::new()),
             by_hash: RwLock::new(HashMap::new()),
             blobs: Mutex::new(BlobCache { map: HashMap::new(), order: VecDeque::new(), bytes: 0, budget: blob_budget }),
         }
     }
 
-    fn remember(&self, record: SubjectRecord) -> Arc<SubjectRecord> {
+    fn remember_in(
+        &self,
+        map: &RwLock<HashMap<String, Arc<SubjectRecord>>>,
+        record: SubjectRecord,
+    ) -> Arc<SubjectRecord> {
         let mut by_hash = write(&self.by_hash);
         for a in &record.artifacts {
             by_hash.insert((a.blob.hash.clone(), a.name.clone()), a.blob.clone());
         }
         let record = Arc::new(record);
-        write(&self.subjects).insert(record.id.clone(), record.clone());
+        write(map).insert(record.id.clone(), record.clone());
         record
+    }
+
+    fn remember(&self, record: SubjectRecord) -> Arc<SubjectRecord> {
+        self.remember_in(&self.subjects, record)
+    }
+
+    /// A committed target (id already validated), from memory or from storage.
+    pub async fn target(&self, id: &str) -> Result<Option<Arc<SubjectRecord>>, AppError> {
+        if let Some(r) = read(&self.targets).get(id) {
+            return Ok(Some(r.clone()));
+        }
+        let repo = self.repo.clone();
+        let key = id.to_string();
+        Ok(blocking(move || Ok(repo.target(&key)?)).await?.map(|r| self.remember_in(&self.targets, r)))
+    }
+
+    /// Every committed target.
+    pub async fn targets(&self) -> Result<Vec<Arc<SubjectRecord>>, AppError> {
+        let repo = self.repo.clone();
+        let all = blocking(move || Ok(repo.targets()?)).await?;
+        Ok(all.into_iter().map(|r| self.remember_in(&self.targets, r)).collect())
     }
 
     /// A committed subject (id already validated), from memory or from storage.
@@ -84,6 +111,7 @@ impl Cache {
             return Ok(Some(b.clone()));
         }
         self.subjects().await?;
+        self.targets().await?;
         Ok(read(&self.by_hash).get(&key).cloned())
     }
 

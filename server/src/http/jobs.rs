@@ -9,7 +9,7 @@ use std::time::Duration;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
 use crate::actor::{ActorConfig, VirtualActor};
-use crate::build::{BuildConfig, BuildErrorKind, BuildStage, build_subject};
+use crate::build::{BuildConfig, BuildErrorKind, build_subject};
 use crate::capture::CaptureSet;
 use crate::storage::{JobRecord, JobState, Repository, new_id, now_unix_ms};
 
@@ -29,6 +29,69 @@ pub enum CaptureSource {
     Upload(Box<CaptureSet>),
     /// Recorded from the virtual actor inside the job (the built-in default subject).
     VirtualActor(ActorConfig),
+}
+
+/// The work of one job; it reports progress (and learns of cancellation) through the context.
+pub type JobWork = Box<dyn FnOnce(&JobContext<'_>) -> Result<(), JobFailure> + Send>;
+
+/// Why a job did not succeed.
+#[derive(Debug)]
+pub struct JobFailure {
+    /// Stopped by a cancel request or shutdown.
+    pub cancelled: bool,
+    /// What the job record may tell clients (their input's fault); `None` for internal errors.
+    pub client_message: Option<String>,
+    /// What the log gets.
+    pub log: String,
+}
+
+impl JobFailure {
+    /// The client's input could not be used; `message` is shown to them.
+    pub fn client(message: String) -> JobFailure {
+        JobFailure { cancelled: false, log: message.clone(), client_message: Some(message) }
+    }
+
+    /// The server failed; `log` goes to the log only.
+    pub fn internal(log: String) -> JobFailure {
+        JobFailure { cancelled: false, client_message: None, log }
+    }
+
+    /// Cancelled.
+    pub fn cancelled() -> JobFailure {
+        JobFailure { cancelled: true, client_message: None, log: "cancelled".to_string() }
+    }
+}
+
+/// What a running job sees: progress reporting and cancellation.
+pub struct JobContext<'a> {
+    manager: &'a JobManager,
+    handle: &'a JobHandle,
+    last_stage: std::cell::RefCell<String>,
+}
+
+impl JobContext<'_> {
+    /// Reports `stage` at `fraction` of the whole job; false when the job should stop.
+    pub fn progress(&self, stage: &str, fraction: f32) -> bool {
+        self.handle.tx.send_modify(|r| {
+            r.stage = stage.to_string();
+            r.fraction = fraction.clamp(0.0, 1.0);
+            r.updated_unix_ms = now_unix_ms();
+        });
+        let new_stage = *self.last_stage.borrow() != stage;
+        if new_stage {
+            *self.last_stage.borrow_mut() = stage.to_string();
+            tracing::info!(stage, fraction, "job progress");
+            if let Err(e) = self.manager.repo.put_job(&self.handle.tx.borrow()) {
+                tracing::warn!(error = %e, "cannot persist job progress");
+            }
+        }
+        !self.is_cancelled()
+    }
+
+    /// True once the job was asked to stop.
+    pub fn is_cancelled(&self) -> bool {
+        self.handle.cancel.load(Ordering::SeqCst)
+    }
 }
 
 /// Runs and tracks build jobs.
@@ -113,6 +176,33 @@ impl JobManager {
         name: String,
         capture: CaptureSource,
     ) -> Result<JobRecord, AppError> {
+        let repo = self.repo.clone();
+        let build = self.build.clone();
+        let id = subject_id.clone();
+        self.start(
+            "build_subject",
+            subject_id,
+            Box::new(move |ctx: &JobContext<'_>| {
+                let capture = match capture {
+                    CaptureSource::Upload(c) => *c,
+                    CaptureSource::VirtualActor(config) => VirtualActor::new(config)
+                        .map_err(|e| JobFailure::client(format!("virtual actor settings: {e}")))?
+                        .capture(),
+                };
+                build_subject(&repo, &id, &name, &capture, &build, &mut |stage, f| ctx.progress(stage.name(), f))
+                    .map(|_| ())
+                    .map_err(|e| match e.kind {
+                        BuildErrorKind::BadCapture => JobFailure::client(e.message),
+                        BuildErrorKind::Cancelled => JobFailure::cancelled(),
+                        _ => JobFailure::internal(e.message),
+                    })
+            }),
+        )
+    }
+
+    /// Starts a job running `work` on a blocking thread; `resource` is the subject (or target) it produces,
+    /// for [`JobManager::is_building`]. Fails with 503 when every slot is taken.
+    pub fn start(self: &Arc<Self>, kind: &str, resource: String, work: JobWork) -> Result<JobRecord, AppError> {
         if self.shutting_down.load(Ordering::SeqCst) {
             return Err(AppError::ShuttingDown);
         }
@@ -120,8 +210,8 @@ impl JobManager {
         let now = now_unix_ms();
         let record = JobRecord {
             id: new_id("j-"),
-            kind: "build_subject".to_string(),
-            subject_id: Some(subject_id.clone()),
+            kind: kind.to_string(),
+            subject_id: Some(resource),
             state: JobState::Queued,
             stage: "queued".to_string(),
             fraction: 0.0,
@@ -134,28 +224,22 @@ impl JobManager {
         let handle = Arc::new(JobHandle { tx, cancel: Arc::new(AtomicBool::new(false)) });
         lock(&self.jobs).insert(record.id.clone(), handle.clone());
         let me = self.clone();
-        let task = tokio::task::spawn_blocking(move || me.run(handle, permit, subject_id, name, capture));
+        let task = tokio::task::spawn_blocking(move || me.run(handle, permit, work));
         lock(&self.running).push(tokio::spawn(async move {
             if let Err(e) = task.await {
-                tracing::error!(error = %e, "build job panicked");
+                tracing::error!(error = %e, "job panicked");
             }
         }));
         Ok(record)
     }
 
-    fn run(
-        &self,
-        handle: Arc<JobHandle>,
-        _permit: OwnedSemaphorePermit,
-        subject_id: String,
-        name: String,
-        capture: CaptureSource,
-    ) {
-        let job_id = handle.tx.borrow().id.clone();
-        let span = tracing::info_span!("job", id = %job_id, subject = %subject_id);
+    fn run(&self, handle: Arc<JobHandle>, _permit: OwnedSemaphorePermit, work: JobWork) {
+        let (job_id, resource) = {
+            let r = handle.tx.borrow();
+            (r.id.clone(), r.subject_id.clone().unwrap_or_default())
+        };
+        let span = tracing::info_span!("job", id = %job_id, resource = %resource);
         let _enter = span.enter();
-        let mut last_stage: Option<BuildStage> = None;
-        let mut last_logged = -1.0f32;
         let update = |f: &mut dyn FnMut(&mut JobRecord)| {
             handle.tx.send_modify(|r| {
                 f(r);
@@ -164,63 +248,36 @@ impl JobManager {
         };
         update(&mut |r| {
             r.state = JobState::Running;
-            r.stage = "validate".to_string();
+            r.stage = "start".to_string();
         });
-        let capture = match capture {
-            CaptureSource::Upload(c) => Ok(*c),
-            CaptureSource::VirtualActor(config) => VirtualActor::new(config).map(|a| a.capture()),
-        };
-        let capture = match capture {
-            Ok(c) => c,
-            Err(e) => {
-                update(&mut |r| {
-                    r.state = JobState::Failed;
-                    r.stage = "done".to_string();
-                    r.error = Some(format!("virtual actor settings: {e}"));
-                });
-                let _ = self.repo.put_job(&handle.tx.borrow());
-                return;
-            }
-        };
-        let result = build_subject(&self.repo, &subject_id, &name, &capture, &self.build, &mut |stage, fraction| {
-            update(&mut |r| {
-                r.stage = stage.name().to_string();
-                r.fraction = fraction;
-            });
-            if last_stage != Some(stage) {
-                last_stage = Some(stage);
-                tracing::info!(stage = stage.name(), fraction, "job progress");
-                if let Err(e) = self.repo.put_job(&handle.tx.borrow()) {
-                    tracing::warn!(error = %e, "cannot persist job progress");
+        let ctx = JobContext { manager: self, handle: &handle, last_stage: std::cell::RefCell::new(String::new()) };
+        let result = work(&ctx);
+        update(&mut |r| {
+            r.stage = "done".to_string();
+            match &result {
+                Ok(()) => {
+                    r.state = JobState::Succeeded;
+                    r.fraction = 1.0;
                 }
-            } else if fraction - last_logged >= 0.1 {
-                last_logged = fraction;
-                tracing::debug!(stage = stage.name(), fraction, "job progress");
-            }
-            !handle.cancel.load(Ordering::SeqCst)
-        });
-        update(&mut |r| match &result {
-            Ok(_) => {
-                r.state = JobState::Succeeded;
-                r.stage = "done".to_string();
-                r.fraction = 1.0;
-            }
-            Err(e) => {
-                r.state = if e.kind == BuildErrorKind::Cancelled { JobState::Cancelled } else { JobState::Failed };
-                r.stage = "done".to_string();
-                r.error = Some(match e.kind {
-                    BuildErrorKind::BadCapture => e.message.clone(),
-                    BuildErrorKind::Cancelled if self.shutting_down.load(Ordering::SeqCst) => {
+                Err(f) if f.cancelled => {
+                    r.state = JobState::Cancelled;
+                    r.error = Some(if self.shutting_down.load(Ordering::SeqCst) {
                         "cancelled by server shutdown; submit it again".to_string()
-                    }
-                    BuildErrorKind::Cancelled => "cancelled on request".to_string(),
-                    _ => "internal error while building the subject; the server log has the details".to_string(),
-                });
+                    } else {
+                        "cancelled on request".to_string()
+                    });
+                }
+                Err(f) => {
+                    r.state = JobState::Failed;
+                    r.error = Some(f.client_message.clone().unwrap_or_else(|| {
+                        "internal error while running the job; the server log has the details".to_string()
+                    }));
+                }
             }
         });
         match &result {
-            Ok(_) => tracing::info!("job succeeded"),
-            Err(e) => tracing::warn!(error = %e.message, "job did not succeed"),
+            Ok(()) => tracing::info!("job succeeded"),
+            Err(f) => tracing::warn!(error = %f.log, cancelled = f.cancelled, "job did not succeed"),
         }
         if let Err(e) = self.repo.put_job(&handle.tx.borrow()) {
             tracing::error!(error = %e, "cannot persist the job's final state");

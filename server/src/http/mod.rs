@@ -8,6 +8,7 @@ pub mod cache;
 pub mod error;
 pub mod jobs;
 pub mod openapi;
+pub mod targets;
 
 use std::convert::Infallible;
 use std::net::SocketAddr;
@@ -117,6 +118,7 @@ impl Default for ServerConfig {
 #[derive(Clone, Debug)]
 pub struct AppState {
     repo: Arc<Repository>,
+    bake: crate::bake::BakeConfig,
     cache: Arc<cache::Cache>,
     jobs: Arc<JobManager>,
     limits: Limits,
@@ -128,7 +130,14 @@ impl AppState {
     pub fn new(repo: Arc<Repository>, config: &ServerConfig) -> AppState {
         let jobs = Arc::new(JobManager::new(repo.clone(), config.build.clone(), config.limits.max_concurrent_jobs));
         let cache = Arc::new(cache::Cache::new(repo.clone(), config.limits.blob_cache_bytes));
-        AppState { repo, cache, jobs, limits: config.limits.clone(), static_dir: config.static_dir.clone() }
+        AppState {
+            repo,
+            bake: config.build.bake,
+            cache,
+            jobs,
+            limits: config.limits.clone(),
+            static_dir: config.static_dir.clone(),
+        }
     }
 
     /// The job manager.
@@ -153,6 +162,11 @@ fn handler(id: RouteId) -> MethodRouter<AppState> {
         RouteId::GetJob => get(get_job),
         RouteId::CancelJob => delete(cancel_job),
         RouteId::JobEvents => get(job_events),
+        RouteId::CreateTarget => post(targets::create_target),
+        RouteId::ListTargets => get(targets::list_targets),
+        RouteId::GetTarget => get(targets::get_target),
+        RouteId::GetTargetModel => get(targets::get_target_model),
+        RouteId::GetTargetFile => get(targets::get_target_file),
     }
 }
 
@@ -164,8 +178,11 @@ pub fn app(state: AppState) -> Router {
     let mut api = Router::new();
     let mut streams = Router::new();
     for route in ROUTES {
-        let body_limit =
-            if route.id == RouteId::CreateSubject { limits.max_capture_bytes } else { limits.max_small_body_bytes };
+        let body_limit = if matches!(route.id, RouteId::CreateSubject | RouteId::CreateTarget) {
+            limits.max_capture_bytes
+        } else {
+            limits.max_small_body_bytes
+        };
         let r = handler(route.id)
             .layer::<_, Infallible>(RequestBodyLimitLayer::new(body_limit))
             .layer::<_, Infallible>(axum::extract::DefaultBodyLimit::disable());

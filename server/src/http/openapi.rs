@@ -31,6 +31,16 @@ pub enum RouteId {
     CancelJob,
     /// `GET /api/jobs/{id}/events`.
     JobEvents,
+    /// `POST /api/subjects/{id}/targets`.
+    CreateTarget,
+    /// `GET /api/subjects/{id}/targets`.
+    ListTargets,
+    /// `GET /api/subjects/{id}/targets/{target}`.
+    GetTarget,
+    /// `GET /api/subjects/{id}/targets/{target}/model`.
+    GetTargetModel,
+    /// `GET /api/subjects/{id}/targets/{target}/files/{name}`.
+    GetTargetFile,
 }
 
 /// One route: method, path (axum syntax, which is also OpenAPI's), and its description.
@@ -154,6 +164,48 @@ pub const ROUTES: &[Route] = &[
         summary: "server-sent events of a job's progress: `progress` events, then one `end` event",
         responses: &[(200, "event stream", SSE)],
     },
+    Route {
+        id: RouteId::CreateTarget,
+        method: "post",
+        path: "/api/subjects/{id}/targets",
+        summary: "upload a character mesh (multipart: mesh = OBJ or binary glTF, optional landmarks JSON, name, id) and transfer the subject's model onto it as a job",
+        responses: &[
+            (202, "job started; Location is the job", JSON),
+            (409, "the target id exists or is being transferred", JSON),
+            (413, "body larger than the upload limit", JSON),
+            (415, "not multipart/form-data", JSON),
+            (422, "the mesh or landmarks are unusable, or the eye region cannot be found (send landmarks)", JSON),
+            (503, "every job slot is taken; Retry-After says when to retry", JSON),
+        ],
+    },
+    Route {
+        id: RouteId::ListTargets,
+        method: "get",
+        path: "/api/subjects/{id}/targets",
+        summary: "list the characters bound to a subject",
+        responses: &[(200, "targets", JSON)],
+    },
+    Route {
+        id: RouteId::GetTarget,
+        method: "get",
+        path: "/api/subjects/{id}/targets/{target}",
+        summary: "target metadata: transfer report (registration and eye-corner errors), textures, artifact URLs",
+        responses: &[(200, "metadata", JSON)],
+    },
+    Route {
+        id: RouteId::GetTargetModel,
+        method: "get",
+        path: "/api/subjects/{id}/targets/{target}/model",
+        summary: "the target document: rest mesh, B, extrapolation weights and offsets, its reduced model, globes",
+        responses: &[(200, "target document", "application/vnd.gazeskin.target+msgpack"), (304, "not modified", JSON)],
+    },
+    Route {
+        id: RouteId::GetTargetFile,
+        method: "get",
+        path: "/api/subjects/{id}/targets/{target}/files/{name}",
+        summary: "a file of a target: target.gzt or its own baked textures (skull_depth.png, ...)",
+        responses: &[(200, "the file", ANY), (206, "a byte range", ANY), (304, "not modified", ANY)],
+    },
 ];
 
 /// The OpenAPI 3.0 document of [`ROUTES`].
@@ -178,6 +230,17 @@ pub fn document() -> Value {
             }));
         }
         let mut op = json!({ "summary": r.summary, "operationId": format!("{:?}", r.id), "parameters": params, "responses": responses });
+        if r.id == RouteId::CreateTarget {
+            op["requestBody"] = json!({
+                "required": true,
+                "content": { "multipart/form-data": { "schema": { "type": "object", "required": ["mesh"], "properties": {
+                    "mesh": { "type": "string", "format": "binary", "description": "OBJ or binary glTF (.glb, embedded buffers)" },
+                    "landmarks": { "type": "string", "format": "binary", "description": "JSON {\"eye_corners\": {\"left_outer\": vertex or [x,y,z], \"left_inner\", \"right_inner\", \"right_outer\"}}" },
+                    "name": { "type": "string" },
+                    "id": { "type": "string", "pattern": "^[a-z0-9][a-z0-9-]{0,63}$" }
+                } } } }
+            });
+        }
         if r.id == RouteId::CreateSubject {
             op["parameters"] = json!([
                 { "name": "id", "in": "query", "required": false, "schema": { "type": "string", "pattern": "^[a-z0-9][a-z0-9-]{0,63}$" } },

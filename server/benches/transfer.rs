@@ -1,0 +1,2 @@
+//! Transfer benchmark (in progress).
+fn main() {}

@@ -1,0 +1,874 @@
+//! Target transfer (paper section 5): bind any character mesh to a subject model.
+//!
+//! 1. Alignment: a similarity transform from the target's eye corners to the subject's (landmarks when given;
+//!    else found from the mesh's eye holes, or from its eyeball parts), into the subject's head frame (mm).
+//! 2. Non-rigid ICP (`nicp`, Amberg et al. 2007) of the target's eye region onto the subject's skin mesh.
+//! 3. Snap: each registered vertex on the subject's skin gets the barycentric weights of its nearest subject
+//!    triangle, the rows of B.
+//! 4. Movement extrapolation for the target's vertices near the eyes that the model does not cover (inner lid
+//!    margins, canthi, lashes): inverse-distance weights over the 10 nearest covered vertices in the rest
+//!    frame, a blend weight that fades to zero toward the still head (no seam), and the radial offset o to
+//!    the globe.
+//! 5. The target's own skull depth and normal maps, baked from its own surface, so its skin slides on its own
+//!    head; globes from its own eyeballs when it has them, else the subject's (the target is aligned to it).
+//!
+//! The result folds B and the extrapolation into a reduced model of the target (`gazeskin_shared::target`).
+//!
+//! Failure modes of the automatic alignment (without landmarks): a mesh with neither separate eyeball parts
+//! nor eye holes (for example a face whose eyes are covered by triangles) cannot be aligned and gets
+//! [`TransferErrorKind::EyeRegionNotFound`], whose message says how to send landmarks.
+
+use std::time::Instant;
+
+use glam::{Mat3, Mat4, Vec2, Vec3};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use serde::Deserialize;
+
+use gazeskin_shared::gaze::{Eye, Gaze};
+use gazeskin_shared::model::{EyeGeometry, Lid, ReducedModel, SubjectModel, TriMesh};
+use gazeskin_shared::target::{Extrapolation, SparseRows, TargetModel, TargetRestMesh, TransferReport, VertexRole};
+use gazeskin_shared::{GlobeShape, Matrix};
+
+use crate::bake::{
+    BakeConfig, BakedTexture, bake_globe_depth, bake_skull_depth, bake_skull_normal, encode_png16, skull_domain,
+};
+use crate::mesh::{TargetMesh, connected_components, detect_eyeballs};
+use crate::nicp::{Landmark, NicpConfig, Surface, SurfaceIndex, register};
+
+/// Settings of a transfer.
+#[derive(Clone, Debug)]
+pub struct TransferConfig {
+    /// Registration.
+    pub nicp: NicpConfig,
+    /// Baking of the target's own maps.
+    pub bake: BakeConfig,
+    /// Neighbours of an extrapolated vertex (the paper uses 10).
+    pub n_neighbors: usize,
+    /// Margin (mm) around the subject's skin in the modeling-camera plane that counts as eye region.
+    pub region_margin_mm: f32,
+    /// Distance (mm) over which extrapolated motion fades to zero away from covered skin.
+    pub blend_mm: f32,
+    /// A registered vertex within this distance (mm) of the subject's skin, off its boundary, is covered.
+    pub cover_distance_mm: f32,
+}
+
+impl Default for TransferConfig {
+    fn default() -> Self {
+        TransferConfig {
+            // The eye corners must land on the subject's (the target's canthi drive where its lids open): a
+            // landmark weight that stays strong after Amberg's decay with stiffness (1000 * 0.5 / 100 = 5 at
+            // the last step, against data weights of 1).
+            nicp: NicpConfig { landmark_weight: 1000.0, ..NicpConfig::default() },
+            bake: BakeConfig::default(),
+            n_neighbors: 10,
+            region_margin_mm: 12.0,
+            blend_mm: 10.0,
+            cover_distance_mm: 1.0,
+        }
+    }
+}
+
+/// What went wrong.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TransferErrorKind {
+    /// The landmarks file is malformed or names vertices that do not exist.
+    BadLandmarks,
+    /// No landmarks and no eyeballs or eye holes to find the eyes by.
+    EyeRegionNotFound,
+    /// The mesh does not reach the subject's eye region after alignment, or registration failed.
+    RegistrationFailed,
+    /// Stopped on request.
+    Cancelled,
+    /// The subject model lacks what a transfer needs (its full part).
+    BadSubject,
+    /// Baking the target's maps failed.
+    Internal,
+}
+
+/// A failed transfer; the message says what to do.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct TransferError {
+    /// What kind.
+    pub kind: TransferErrorKind,
+    /// Lower-case message with a hint.
+    pub message: String,
+}
+
+fn err(kind: TransferErrorKind, message: impl Into<String>) -> TransferError {
+    TransferError { kind, message: message.into() }
+}
+
+/// How to send landmarks, for error messages.
+pub const LANDMARKS_HINT: &str = "send landmarks: a JSON file {\"eye_corners\": {\"left_outer\": V, \"left_inner\": V, \
+     \"right_inner\": V, \"right_outer\": V}} where each V is a 0-based vertex index of the uploaded mesh or an \
+     [x, y, z] point in its units; left is the character's own left eye (+X), e.g. curl -F mesh=@head.obj -F \
+     landmarks=@landmarks.json";
+
+/// One landmark: a vertex of the uploaded mesh or a point in its coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum LandmarkSpec {
+    /// 0-based vertex index (OBJ `v` order).
+    Vertex(u32),
+    /// A point in the file's units.
+    Point([f32; 3]),
+}
+
+/// The four eye corners of the character (its own left eye at +X).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EyeCorners {
+    /// Lateral corner of the left eye.
+    pub left_outer: LandmarkSpec,
+    /// Medial corner of the left eye.
+    pub left_inner: LandmarkSpec,
+    /// Medial corner of the right eye.
+    pub right_inner: LandmarkSpec,
+    /// Lateral corner of the right eye.
+    pub right_outer: LandmarkSpec,
+}
+
+/// The landmarks file.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Landmarks {
+    /// The eye corners.
+    pub eye_corners: EyeCorners,
+}
+
+impl Landmarks {
+    /// Parses a landmarks JSON file and checks its vertex indices against the mesh.
+    pub fn parse(json: &[u8], n_vertices: usize) -> Result<Landmarks, TransferError> {
+        let l: Landmarks = serde_json::from_slice(json).map_err(|e| {
+            err(
+                TransferErrorKind::BadLandmarks,
+                format!(
+                    "landmarks JSON is not valid at line {} column {}: {e}; {LANDMARKS_HINT}",
+                    e.line(),
+                    e.column()
+                ),
+            )
+        })?;
+        for (name, spec) in l.named() {
+            match spec {
+                LandmarkSpec::Vertex(v) if v as usize >= n_vertices => {
+                    return Err(err(
+                        TransferErrorKind::BadLandmarks,
+                        format!("landmark {name} is vertex {v}, but the mesh has {n_vertices} vertices (0-based)"),
+                    ));
+                }
+                LandmarkSpec::Point(p) if p.iter().any(|c| !c.is_finite()) => {
+                    return Err(err(TransferErrorKind::BadLandmarks, format!("landmark {name} is not a finite point")));
+                }
+                _ => {}
+            }
+        }
+        Ok(l)
+    }
+
+    fn named(&self) -> [(&'static str, LandmarkSpec); 4] {
+        let c = &self.eye_corners;
+        [
+            ("left_outer", c.left_outer),
+            ("left_inner", c.left_inner),
+            ("right_inner", c.right_inner),
+            ("right_outer", c.right_outer),
+        ]
+    }
+}
+
+/// What a transfer produces: the target document's content and its baked maps.
+#[derive(Clone, Debug)]
+pub struct TransferOutput {
+    /// The bound target.
+    pub target: TargetModel,
+    /// Its skull depth and normal maps and globe depth maps.
+    pub textures: Vec<BakedTexture>,
+}
+
+/// The neutral gaze of a subject: primary gaze, baseline apertures, no action units.
+pub fn neutral_gaze(subject: &SubjectModel) -> Gaze {
+    let mut g = Gaze::ZERO;
+    subject.aperture.apply(&mut g, [1.0, 1.0]);
+    g
+}
+
+/// The subject's eye corners in its head frame (left outer, left inner, right inner, right outer): the ends of
+/// the upper-lid splines at neutral gaze, snapped to the nearest skin vertex.
+pub fn subject_eye_corners(subject: &SubjectModel) -> Result<[Vec3; 4], TransferError> {
+    let full = subject.full.as_ref().ok_or_else(|| {
+        err(TransferErrorKind::BadSubject, "the subject model has no full part (lids, skull); rebuild the subject")
+    })?;
+    let g = neutral_gaze(subject);
+    let n_l = full.lids.n_lid_coords();
+    let mut l = vec![0.0f32; n_l];
+    for (r, out) in l.iter_mut().enumerate() {
+        *out = full.lids.l0[r] + (0..16).map(|c| full.lids.l.get(r, c) * g.0[c]).sum::<f32>();
+    }
+    let cps = full.lids.n_control_points as usize;
+    let point = |lid: Lid, k: usize| {
+        let base = (lid.idx() * cps + k) * 2;
+        Vec2::new(l[base], l[base + 1])
+    };
+    let rest_u = &subject.skin.rest_u;
+    let rest_x = &subject.skin.rest_x_mm;
+    let nearest = |u: Vec2| -> Vec3 {
+        let mut best = (f32::INFINITY, 0usize);
+        for i in 0..subject.n_vertices() {
+            let d = Vec2::new(rest_u[2 * i], rest_u[2 * i + 1]).distance_squared(u);
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        Vec3::new(rest_x[3 * best.1], rest_x[3 * best.1 + 1], rest_x[3 * best.1 + 2])
+    };
+    Ok([
+        nearest(point(Lid::LeftUpper, cps - 1)),
+        nearest(point(Lid::LeftUpper, 0)),
+        nearest(point(Lid::RightUpper, 0)),
+        nearest(point(Lid::RightUpper, cps - 1)),
+    ])
+}
+
+/// Least-squares similarity `q = s R p + t` (Umeyama 1991) from point pairs; `None` when degenerate.
+pub fn similarity(from: &[Vec3], to: &[Vec3]) -> Option<Mat4> {
+    if from.len() != to.len() || from.len() < 3 {
+        return None;
+    }
+    let n = from.len() as f64;
+    let mean = |v: &[Vec3]| v.iter().fold(nalgebra::Vector3::<f64>::zeros(), |a, p| a + to_na(*p)) / n;
+    let (mp, mq) = (mean(from), mean(to));
+    let mut cov = nalgebra::Matrix3::<f64>::zeros();
+    let mut var_p = 0.0;
+    for (p, q) in from.iter().zip(to) {
+        let (dp, dq) = (to_na(*p) - mp, to_na(*q) - mq);
+        cov += dq * dp.transpose();
+        var_p += dp.norm_squared();
+    }
+    cov /= n;
+    var_p /= n;
+    let svd = cov.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut d = nalgebra::Matrix3::<f64>::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = u * d * vt;
+    let s = (svd.singular_values.component_mul(&d.diagonal())).sum() / var_p;
+    if !(s.is_finite() && s > 0.0) {
+        return None;
+    }
+    let t = mq - s * r * mp;
+    let m = Mat3::from_cols_array(&[
+        r[(0, 0)] as f32,
+        r[(1, 0)] as f32,
+        r[(2, 0)] as f32,
+        r[(0, 1)] as f32,
+        r[(1, 1)] as f32,
+        r[(2, 1)] as f32,
+        r[(0, 2)] as f32,
+        r[(1, 2)] as f32,
+        r[(2, 2)] as f32,
+    ]) * s as f32;
+    Some(Mat4::from_cols(
+        m.x_axis.extend(0.0),
+        m.y_axis.extend(0.0),
+        m.z_axis.extend(0.0),
+        Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32).extend(1.0),
+    ))
+}
+
+fn to_na(p: Vec3) -> nalgebra::Vector3<f64> {
+    nalgebra::Vector3::new(p.x as f64, p.y as f64, p.z as f64)
+}
+
+/// Boundary loops of a triangle mesh (edges used by one triangle), as vertex cycles.
+pub fn boundary_loops(n_vertices: usize, triangles: &[[u32; 3]]) -> Vec<Vec<u32>> {
+    use std::collections::HashMap;
+    let mut count: HashMap<(u32, u32), (u32, (u32, u32))> = HashMap::new();
+    for t in triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            let key = (a.min(b), a.max(b));
+            let e = count.entry(key).or_insert((0, (a, b)));
+            e.0 += 1;
+        }
+    }
+    let mut next: HashMap<u32, u32> = HashMap::new();
+    for (_, (c, (a, b))) in count {
+        if c == 1 && (a as usize) < n_vertices && (b as usize) < n_vertices {
+            next.insert(a, b);
+        }
+    }
+    let mut loops = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    let mut starts: Vec<u32> = next.keys().copied().collect();
+    starts.sort_unstable();
+    for start in starts {
+        if seen.contains(&start) {
+            continue;
+        }
+        let mut cycle = vec![start];
+        seen.insert(start);
+        let mut v = start;
+        while let Some(&w) = next.get(&v) {
+            if w == start || !seen.insert(w) || cycle.len() > n_vertices {
+                break;
+            }
+            cycle.push(w);
+            v = w;
+        }
+        if cycle.len() >= 3 {
+            loops.push(cycle);
+        }
+    }
+    loops
+}
+
+/// Eye corners from the mesh's eye holes: a symmetric pair of boundary loops the size of a palpebral fissure;
+/// corners are each loop's extreme vertices along x. Optionally near known eyeball centres.
+fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<[u32; 4]> {
+    let p = &mesh.positions_mm;
+    // Only holes in the skin: the mesh's large components (a head's separate lashes, lacrimal or occlusion
+    // meshes have fissure-sized holes of their own).
+    let components = connected_components(p.len(), &mesh.triangles);
+    let mut size_of = vec![0usize; p.len()];
+    for c in &components {
+        for &v in c {
+            size_of[v as usize] = c.len();
+        }
+    }
+    let large = p.len() / 5;
+    let mut holes: Vec<(Vec3, f32, u32, u32)> = Vec::new(); // centroid, width, min-x vertex, max-x vertex
+    for cycle in boundary_loops(p.len(), &mesh.triangles) {
+        if size_of[cycle[0] as usize] < large.min(2000) {
+            continue;
+        }
+        let c = cycle.iter().fold(Vec3::ZERO, |a, &v| a + p[v as usize]) / cycle.len() as f32;
+        let (mut lo, mut hi) = (cycle[0], cycle[0]);
+        let (mut y_lo, mut y_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for &v in &cycle {
+            if p[v as usize].x < p[lo as usize].x {
+                lo = v;
+            }
+            if p[v as usize].x > p[hi as usize].x {
+                hi = v;
+            }
+            y_lo = y_lo.min(p[v as usize].y);
+            y_hi = y_hi.max(p[v as usize].y);
+        }
+        let width = p[hi as usize].x - p[lo as usize].x;
+        let height = y_hi - y_lo;
+        // A palpebral fissure is 28 to 30 mm wide and about 10 mm high (FACTS.md); allow wide margins.
+        if (18.0..=45.0).contains(&width) && (2.0..=25.0).contains(&height) {
+            if let Some(eyes) = near
+                && !eyes.iter().any(|e| Vec2::new(e.x - c.x, e.y - c.y).length() < 15.0)
+            {
+                continue;
+            }
+            holes.push((c, width, lo, hi));
+        }
+    }
+    let mut best: Option<(f32, [u32; 4])> = None;
+    for (i, a) in holes.iter().enumerate() {
+        for b in &holes[i + 1..] {
+            let (l, r) = if a.0.x > b.0.x { (a, b) } else { (b, a) };
+            let dx = l.0.x - r.0.x;
+            if !(40.0..=90.0).contains(&dx) || (l.0.y - r.0.y).abs() > 10.0 {
+                continue;
+            }
+            let score = (l.1 - r.1).abs() + (l.0.y - r.0.y).abs() + (l.0.z - r.0.z).abs();
+            // Left eye at +X: its outer corner is its max-x vertex, its inner corner the min-x one.
+            let corners = [l.3, l.2, r.3, r.2];
+            if best.is_none_or(|(s, _)| score < s) {
+                best = Some((score, corners));
+            }
+        }
+    }
+    best.map(|(_, c)| c)
+}
+
+/// Eye corners from eyeball parts: the skin vertices resting on the front of each eyeball (within 2.5 mm of
+/// its sphere, in front of its centre, in the mesh's large components) are the lid margins; the corners are
+/// their extremes along x.
+fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit; 2]) -> Option<[u32; 4]> {
+    let p = &mesh.positions_mm;
+    let components = connected_components(p.len(), &mesh.triangles);
+    let mut size_of = vec![0usize; p.len()];
+    for c in &components {
+        for &v in c {
+            size_of[v as usize] = c.len();
+        }
+    }
+    let large = (p.len() / 5).min(2000);
+    let mut eyeball = vec![false; p.len()];
+    for e in eyeballs {
+        let part = mesh.parts.get(e.part)?;
+        for v in part.first_vertex..part.first_vertex + part.n_vertices {
+            eyeball[v as usize] = true;
+        }
+    }
+    let mut out = [0u32; 4];
+    for (k, e) in eyeballs.iter().enumerate() {
+        let ring: Vec<u32> = (0..p.len() as u32)
+            .filter(|&v| {
+                let q = p[v as usize];
+                !eyeball[v as usize]
+                    && size_of[v as usize] >= large
+                    && q.z > e.center_mm.z
+                    && (q.distance(e.center_mm) - e.radius_mm).abs() < 2.5
+            })
+            .collect();
+        if ring.len() < 6 {
+            return None;
+        }
+        let lo = *ring.iter().min_by(|a, b| p[**a as usize].x.total_cmp(&p[**b as usize].x))?;
+        let hi = *ring.iter().max_by(|a, b| p[**a as usize].x.total_cmp(&p[**b as usize].x))?;
+        // Left eye (+X): outer = max x, inner = min x; right eye: inner = max x, outer = min x.
+        if k == 0 {
+            out[0] = hi;
+            out[1] = lo;
+        } else {
+            out[2] = hi;
+            out[3] = lo;
+        }
+    }
+    Some(out)
+}
+
+fn transform_point(m: &Mat4, p: Vec3) -> Vec3 {
+    m.transform_point3(p)
+}
+
+/// Checks, cheaply and before any work, that `mesh` can be aligned: landmarks are given, or the mesh has eye
+/// holes or eyeball parts to find the eyes by.
+pub fn check_alignable(mesh: &TargetMesh, landmarks: Option<&Landmarks>) -> Result<(), TransferError> {
+    if landmarks.is_some() {
+        return Ok(());
+    }
+    let eyeballs = detect_eyeballs(mesh);
+    if eyeballs.is_some() || corners_from_eye_holes(mesh, None).is_some() {
+        return Ok(());
+    }
+    Err(err(
+        TransferErrorKind::EyeRegionNotFound,
+        format!(
+            "cannot find the eye region: the mesh has no separate eyeball parts and no eye holes (its eyes are \
+             covered by triangles); {LANDMARKS_HINT}"
+        ),
+    ))
+}
+
+/// Binds `mesh` to `subject`; `progress(stage, fraction)` returning false or `cancel()` returning true stops it.
+#[allow(clippy::too_many_arguments)]
+pub fn transfer(
+    subject: &SubjectModel,
+    subject_id: &str,
+    name: &str,
+    mesh: &TargetMesh,
+    landmarks: Option<&Landmarks>,
+    config: &TransferConfig,
+    progress: &mut dyn FnMut(&str, f32) -> bool,
+    cancel: &dyn Fn() -> bool,
+) -> Result<TransferOutput, TransferError> {
+    let started = Instant::now();
+    let cancelled = || err(TransferErrorKind::Cancelled, "transfer cancelled");
+    let mut step = |stage: &str, f: f32| if progress(stage, f) && !cancel() { Ok(()) } else { Err(cancelled()) };
+    step("align", 0.0)?;
+    let n = mesh.positions_mm.len();
+    let subject_corners = subject_eye_corners(subject)?;
+    let eyeballs = detect_eyeballs(mesh);
+
+    // 1. Alignment.
+    let corner_vertices: Option<[u32; 4]>;
+    let (file_to_head, alignment) = if let Some(l) = landmarks {
+        let scale = mesh.source_units.to_mm();
+        let mut pts = [Vec3::ZERO; 4];
+        let mut verts = [u32::MAX; 4];
+        for (k, (_, spec)) in l.named().iter().enumerate() {
+            match *spec {
+                LandmarkSpec::Vertex(v) => {
+                    pts[k] = mesh.positions_mm[v as usize];
+                    verts[k] = v;
+                }
+                LandmarkSpec::Point(p) => {
+                    pts[k] = Vec3::from_array(p) * scale;
+                    verts[k] = nearest_vertex(&mesh.positions_mm, pts[k]);
+                }
+            }
+        }
+        corner_vertices = Some(verts);
+        let m = similarity(&pts, &subject_corners).ok_or_else(|| {
+            err(TransferErrorKind::BadLandmarks, "the four eye corners are degenerate (coincident or collinear)")
+        })?;
+        (m, "landmarks")
+    } else if let Some(c) = corners_from_eye_holes(mesh, eyeballs.as_ref().map(|e| [e[0].center_mm, e[1].center_mm]))
+        .map(|c| (c, "eye holes"))
+        .or_else(|| eyeballs.as_ref().and_then(|e| corners_from_eyeballs(mesh, e)).map(|c| (c, "eyeball rims")))
+    {
+        let (c, how) = c;
+        corner_vertices = Some(c);
+        let pts = c.map(|v| mesh.positions_mm[v as usize]);
+        let m = similarity(&pts, &subject_corners).ok_or_else(|| {
+            err(TransferErrorKind::EyeRegionNotFound, format!("eye corners found but degenerate; {LANDMARKS_HINT}"))
+        })?;
+        (m, how)
+    } else if let Some(e) = &eyeballs {
+        corner_vertices = None;
+        // Two centres and the mesh's up axis (+Y, the convention of the meshes people export).
+        let from = [e[0].center_mm, e[1].center_mm, e[0].center_mm + Vec3::Y * 10.0];
+        let to_c = [Vec3::from_array(subject.eyes[0].center_mm), Vec3::from_array(subject.eyes[1].center_mm)];
+        let s = to_c[0].distance(to_c[1]) / from[0].distance(from[1]).max(1e-3);
+        let to = [to_c[0], to_c[1], to_c[0] + Vec3::Y * 10.0 * s];
+        let m = similarity(&from, &to).ok_or_else(|| err(TransferErrorKind::EyeRegionNotFound, LANDMARKS_HINT))?;
+        (m, "eyeballs")
+    } else {
+        return Err(err(
+            TransferErrorKind::EyeRegionNotFound,
+            format!(
+                "cannot find the eye region: the mesh has no separate eyeball parts and no eye holes (its eyes are \
+                 covered by triangles); {LANDMARKS_HINT}"
+            ),
+        ));
+    };
+    let scale = file_to_head.x_axis.truncate().length();
+    if !(0.3..=3.0).contains(&scale) {
+        return Err(err(
+            TransferErrorKind::BadLandmarks,
+            format!(
+                "aligning the eye corners needs a scale of {scale:.2}; check that the landmarks are the eye corners"
+            ),
+        ));
+    }
+    let rot = Mat3::from_mat4(file_to_head) / scale;
+    let aligned: Vec<Vec3> = mesh.positions_mm.iter().map(|p| transform_point(&file_to_head, *p)).collect();
+    let normals: Vec<Vec3> = mesh.normals.iter().map(|nm| (rot * *nm).normalize_or_zero()).collect();
+    step("align", 1.0)?;
+
+    // 2. Region: the connected part(s) holding the eye corners (or the largest in the region), within the
+    // subject's skin in the modeling-camera plane plus a margin; eyeball parts excluded.
+    let camera = subject.camera;
+    let (dmin, dmax) = skull_domain(subject);
+    let inside = |p: Vec3| {
+        let (u, _) = camera.project(p);
+        u.x >= dmin[0] && u.x <= dmax[0] && u.y >= dmin[1] && u.y <= dmax[1]
+    };
+    let components = connected_components(n, &mesh.triangles);
+    let mut component_of = vec![usize::MAX; n];
+    for (c, verts) in components.iter().enumerate() {
+        for &v in verts {
+            component_of[v as usize] = c;
+        }
+    }
+    let mut eyeball_vertices = [Vec::new(), Vec::new()];
+    if let Some(e) = &eyeballs {
+        for (k, fit) in e.iter().enumerate() {
+            let part = &mesh.parts[fit.part];
+            eyeball_vertices[k] = (part.first_vertex..part.first_vertex + part.n_vertices).collect();
+        }
+    }
+    let is_eyeball = {
+        let mut v = vec![false; n];
+        for list in &eyeball_vertices {
+            for &i in list {
+                v[i as usize] = true;
+            }
+        }
+        v
+    };
+    let skin_components: Vec<usize> = match corner_vertices {
+        Some(c) => {
+            let mut s: Vec<usize> = c.iter().map(|&v| component_of[v as usize]).collect();
+            s.sort_unstable();
+            s.dedup();
+            s
+        }
+        None => {
+            let mut best = (0usize, usize::MAX);
+            for (ci, verts) in components.iter().enumerate() {
+                let count = verts.iter().filter(|&&v| !is_eyeball[v as usize] && inside(aligned[v as usize])).count();
+                if count > best.0 {
+                    best = (count, ci);
+                }
+            }
+            vec![best.1]
+        }
+    };
+    let active: Vec<bool> =
+        (0..n).map(|i| !is_eyeball[i] && skin_components.contains(&component_of[i]) && inside(aligned[i])).collect();
+    let n_active = active.iter().filter(|a| **a).count();
+    if n_active < 10 {
+        return Err(err(
+            TransferErrorKind::RegistrationFailed,
+            format!(
+                "only {n_active} vertices of the mesh lie in the subject's eye region after alignment; check the \
+                 landmarks (they must be the eye corners) or {LANDMARKS_HINT}"
+            ),
+        ));
+    }
+
+    // 3. Non-rigid ICP onto the subject's skin.
+    step("register", 0.0)?;
+    let subject_positions: Vec<Vec3> =
+        subject.skin.rest_x_mm.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])).collect();
+    let subject_tris: Vec<[u32; 3]> = subject.skin.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
+    let surface = Surface { positions: subject_positions.clone(), triangles: subject_tris.clone() };
+    let index = SurfaceIndex::new(&surface).map_err(|e| err(TransferErrorKind::BadSubject, e.message))?;
+    let nicp_landmarks: Vec<Landmark> = match corner_vertices {
+        Some(c) => c
+            .iter()
+            .zip(subject_corners)
+            .filter(|(v, _)| active[**v as usize])
+            .map(|(&vertex, target)| Landmark { vertex, target })
+            .collect(),
+        None => Vec::new(),
+    };
+    let (registered, _stats) =
+        register(&aligned, &mesh.triangles, &active, &index, &nicp_landmarks, &config.nicp, cancel).map_err(
+            |e| match e.kind {
+                crate::nicp::NicpErrorKind::Cancelled => cancelled(),
+                _ => err(TransferErrorKind::RegistrationFailed, format!("registration failed: {}", e.message)),
+            },
+        )?;
+    step("register", 1.0)?;
+
+    // 4. Snap and B.
+    step("bind", 0.0)?;
+    let mut roles = vec![VertexRole::Still as u8; n];
+    let mut row_start = Vec::with_capacity(n + 1);
+    let mut cols = Vec::new();
+    let mut weights = Vec::new();
+    let (mut reg_sum, mut reg_max, mut n_cov) = (0.0f64, 0.0f32, 0usize);
+    row_start.push(0u32);
+    for i in 0..n {
+        if active[i] {
+            let c = index.closest(registered[i]);
+            if !c.on_boundary && c.distance <= config.cover_distance_mm {
+                for (&v, &w) in subject_tris[c.triangle as usize].iter().zip(&c.barycentric) {
+                    cols.push(v);
+                    weights.push(w);
+                }
+                roles[i] = VertexRole::Covered as u8;
+                reg_sum += c.distance as f64;
+                reg_max = reg_max.max(c.distance);
+                n_cov += 1;
+            }
+        }
+        row_start.push(cols.len() as u32);
+    }
+    for (k, list) in eyeball_vertices.iter().enumerate() {
+        for &v in list {
+            roles[v as usize] = if k == 0 { VertexRole::LeftGlobe as u8 } else { VertexRole::RightGlobe as u8 };
+        }
+    }
+    if n_cov == 0 {
+        return Err(err(
+            TransferErrorKind::RegistrationFailed,
+            "no vertex of the mesh registered onto the subject's skin; check the landmarks".to_string(),
+        ));
+    }
+    let eye_corner_error_mm: Vec<f32> = match corner_vertices {
+        Some(c) => c.iter().zip(subject_corners).map(|(&v, q)| registered[v as usize].distance(q)).collect(),
+        None => Vec::new(),
+    };
+
+    // 5. Globes: the mesh's eyeballs when present, else the subject's.
+    let (eyes, globes) = match &eyeballs {
+        Some(e) => {
+            let g = |k: usize| {
+                let r = e[k].radius_mm * scale;
+                let f = r / GlobeShape::ADULT.sclera_radius_mm;
+                EyeGeometry {
+                    center_mm: transform_point(&file_to_head, e[k].center_mm).to_array(),
+                    globe: GlobeShape {
+                        sclera_radius_mm: r,
+                        cornea_radius_mm: GlobeShape::ADULT.cornea_radius_mm * f,
+                        limbus_radius_mm: GlobeShape::ADULT.limbus_radius_mm * f,
+                    },
+                    closed_plane_y_mm: subject.eyes[k].closed_plane_y_mm,
+                }
+            };
+            ([g(0), g(1)], "mesh eyeballs")
+        }
+        None => (subject.eyes, "subject"),
+    };
+
+    // 6. Extrapolation: non-covered, non-globe vertices near covered skin.
+    let covered: Vec<u32> = (0..n as u32).filter(|&i| roles[i as usize] == VertexRole::Covered as u8).collect();
+    let covered_points: Vec<[f32; 3]> = covered.iter().map(|&v| aligned[v as usize].to_array()).collect();
+    let tree = ImmutableKdTree::<f32, 3>::new_from_slice(&covered_points)
+        .map_err(|e| err(TransferErrorKind::Internal, format!("kd-tree of covered vertices: {e:?}")))?;
+    let k_nn = config.n_neighbors.max(1).min(covered.len());
+    let k_nz = std::num::NonZeroUsize::new(k_nn).unwrap_or(std::num::NonZeroUsize::MIN);
+    let mut ex = Extrapolation {
+        n_neighbors: k_nn as u32,
+        vertices: Vec::new(),
+        neighbors: Vec::new(),
+        weights: Vec::new(),
+        blend: Vec::new(),
+        globe_offset_mm: Vec::new(),
+        globe: Vec::new(),
+    };
+    for i in 0..n {
+        if roles[i] != VertexRole::Still as u8 {
+            continue;
+        }
+        let p = aligned[i];
+        let nn = tree.query(&p.to_array()).nearest_n::<SquaredEuclidean<f32>>(k_nz).execute();
+        let d_min = nn.first().map(|x| x.distance.sqrt()).unwrap_or(f32::INFINITY);
+        if d_min >= config.blend_mm {
+            continue;
+        }
+        let t = (d_min / config.blend_mm).clamp(0.0, 1.0);
+        let blend = 1.0 - t * t * (3.0 - 2.0 * t);
+        let inv: Vec<f32> = nn.iter().map(|x| 1.0 / x.distance.sqrt().max(1e-3)).collect();
+        let total: f32 = inv.iter().sum();
+        ex.vertices.push(i as u32);
+        for (x, w) in nn.iter().zip(&inv) {
+            ex.neighbors.push(covered[x.item as usize]);
+            ex.weights.push(w / total);
+        }
+        ex.blend.push(blend);
+        let gk = if p.distance(Vec3::from_array(eyes[0].center_mm)) <= p.distance(Vec3::from_array(eyes[1].center_mm)) {
+            0
+        } else {
+            1
+        };
+        let c = Vec3::from_array(eyes[gk].center_mm);
+        let dir = (p - c).normalize_or(Vec3::Z);
+        let r = eyes[gk].globe.radius_mm_at(dir.z.clamp(-1.0, 1.0).acos());
+        ex.globe_offset_mm.push(p.distance(c) - r);
+        ex.globe.push(gk as u8);
+        roles[i] = VertexRole::Extrapolated as u8;
+    }
+    step("bind", 1.0)?;
+
+    // 7. The target's reduced model: U~ rows from B U (covered) and the extrapolation (extrapolated).
+    let k = subject.reduced.n_components();
+    let u_sub = &subject.reduced.u;
+    let mut u_t = Matrix::zeros(2 * n, k);
+    for i in 0..n {
+        let (a, b) = (row_start[i] as usize, row_start[i + 1] as usize);
+        for c in 0..k {
+            let (mut x, mut y) = (0.0f32, 0.0f32);
+            for e in a..b {
+                let j = cols[e] as usize;
+                x += weights[e] * u_sub.get(2 * j, c);
+                y += weights[e] * u_sub.get(2 * j + 1, c);
+            }
+            u_t.set(2 * i, c, x);
+            u_t.set(2 * i + 1, c, y);
+        }
+    }
+    for (m, &v) in ex.vertices.iter().enumerate() {
+        let v = v as usize;
+        for c in 0..k {
+            let (mut x, mut y) = (0.0f32, 0.0f32);
+            for q in 0..k_nn {
+                let nb = ex.neighbors[m * k_nn + q] as usize;
+                let w = ex.weights[m * k_nn + q] * ex.blend[m];
+                x += w * u_t.get(2 * nb, c);
+                y += w * u_t.get(2 * nb + 1, c);
+            }
+            u_t.set(2 * v, c, x);
+            u_t.set(2 * v + 1, c, y);
+        }
+    }
+    let rest_u: Vec<f32> = aligned.iter().flat_map(|p| camera.project(*p).0.to_array()).collect();
+    let g_rest = neutral_gaze(subject);
+    let mut e_rest = vec![0.0f32; k];
+    subject
+        .reduced_evaluator()
+        .weights_into(&g_rest, &mut e_rest)
+        .map_err(|e| err(TransferErrorKind::BadSubject, e.to_string()))?;
+    let u0: Vec<f32> = (0..2 * n).map(|r| rest_u[r] - (0..k).map(|c| u_t.get(r, c) * e_rest[c]).sum::<f32>()).collect();
+
+    // 8. The target's own maps, from its skin in the eye region.
+    step("bake", 0.0)?;
+    // Only the outer skin seen by the modeling camera: inner surfaces (eye and mouth sockets, the inside of
+    // the lids) project onto the same u with other depths and would fold the depth map.
+    let keep: Vec<bool> =
+        (0..n).map(|i| skin_components.contains(&component_of[i]) && !is_eyeball[i] && normals[i].z > -0.2).collect();
+    let mut remap = vec![u32::MAX; n];
+    let mut positions = Vec::new();
+    for i in 0..n {
+        if keep[i] {
+            remap[i] = (positions.len() / 3) as u32;
+            positions.extend(aligned[i].to_array());
+        }
+    }
+    let tri: Vec<u32> = mesh
+        .triangles
+        .iter()
+        .filter(|t| t.iter().all(|&v| keep[v as usize]))
+        .flat_map(|t| t.map(|v| remap[v as usize]))
+        .collect();
+    let skull = TriMesh { positions_mm: positions, triangles: tri };
+    let bake_err = |e: crate::bake::BakeError| err(TransferErrorKind::Internal, format!("bake: {e}"));
+    let threads = config.bake.threads;
+    let (depth_info, depth) =
+        bake_skull_depth(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
+    let (normal_info, normal) =
+        bake_skull_normal(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
+    let mut textures = Vec::new();
+    for (info, texels) in [(depth_info, depth), (normal_info, normal)] {
+        let png = encode_png16(info.width, info.height, info.channels, &texels).map_err(bake_err)?;
+        textures.push(BakedTexture { info, png });
+    }
+    for (eye, geometry) in Eye::BOTH.iter().zip(&eyes) {
+        let (info, texels) = bake_globe_depth(*eye, &geometry.globe, config.bake.globe_resolution).map_err(bake_err)?;
+        let png = encode_png16(info.width, info.height, info.channels, &texels).map_err(bake_err)?;
+        textures.push(BakedTexture { info, png });
+    }
+    step("bake", 1.0)?;
+
+    let report = TransferReport {
+        n_registered: n_active as u32,
+        n_covered: n_cov as u32,
+        n_extrapolated: ex.vertices.len() as u32,
+        registration_mean_mm: (reg_sum / n_cov as f64) as f32,
+        registration_max_mm: reg_max,
+        eye_corner_error_mm,
+        alignment: alignment.to_string(),
+        globes: globes.to_string(),
+        seconds: started.elapsed().as_secs_f32(),
+    };
+    let target = TargetModel {
+        name: name.to_string(),
+        subject_id: subject_id.to_string(),
+        gaze_layout_version: subject.gaze_layout_version,
+        camera,
+        mesh: TargetRestMesh {
+            n_vertices: n as u32,
+            positions_mm: aligned.iter().flat_map(|p| p.to_array()).collect(),
+            normals: normals.iter().flat_map(|p| p.to_array()).collect(),
+            uvs: mesh.uvs.as_ref().map(|uv| uv.iter().flat_map(|p| p.to_array()).collect()).unwrap_or_default(),
+            triangles: mesh.triangles.iter().flatten().copied().collect(),
+            file_to_head: (file_to_head * Mat4::from_scale(Vec3::splat(mesh.source_units.to_mm()))).to_cols_array(),
+        },
+        roles,
+        rest_u,
+        reduced: ReducedModel { u0, u: u_t, w: subject.reduced.w.clone() },
+        binding: SparseRows { row_start, cols, weights },
+        extrapolation: ex,
+        eyes,
+        report,
+    };
+    target
+        .validate(Some(subject.n_vertices()))
+        .map_err(|e| err(TransferErrorKind::Internal, e.message().to_string()))?;
+    Ok(TransferOutput { target, textures })
+}
+
+fn nearest_vertex(positions: &[Vec3], p: Vec3) -> u32 {
+    let mut best = (f32::INFINITY, 0u32);
+    for (i, q) in positions.iter().enumerate() {
+        let d = q.distance_squared(p);
+        if d < best.0 {
+            best = (d, i as u32);
+        }
+    }
+    best.1
+}

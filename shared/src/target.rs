@@ -1,0 +1,268 @@
+//! A character mesh bound to a subject model (paper section 5): everything the client needs to animate a
+//! target with the subject's reduced model, as one MessagePack document (`gazeskin-target`, version 1).
+//!
+//! Per target vertex i, in modeling-camera coordinates of the subject's camera P (the target is aligned into
+//! the subject's head frame first):
+//! - covered vertices (on the subject's skin after non-rigid registration): `u~_i = (B u)_i`, with B the
+//!   barycentric matrix of the nearest subject triangle (three weights per row);
+//! - extrapolated vertices (inner lid margins, canthi, lashes: near the eyes but not covered): the motion of
+//!   the 10 nearest covered vertices in the rest frame, inverse-distance weighted, faded by a blend weight to
+//!   zero toward the still part of the head, plus a radial offset `o` from the globe;
+//! - still vertices: never move.
+//!
+//! Because B and the extrapolation are linear, the server folds them into a reduced model of the target's
+//! own: `u~ = u~0 + U~ e` with the subject's `e = W g` (`U~ = B U` for covered rows, the weighted sums for
+//! extrapolated ones, zero for still ones). The client lifts `u~` with the target's own skull depth map, so
+//! the skin slides on the target's surface.
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::ModelingCamera;
+use crate::error::{FormatError, FormatErrorKind};
+use crate::format::{DocumentKind, decode_document, encode_document};
+use crate::gaze::{GAZE_LAYOUT_VERSION, GAZE_LEN};
+use crate::matrix::f32_bytes;
+use crate::model::{EyeGeometry, ReducedModel};
+
+/// Target documents.
+pub const TARGET_DOCUMENT: DocumentKind = DocumentKind {
+    magic: "gazeskin-target",
+    version: 1,
+    noun: "target",
+    producer: "a target document from GET /api/subjects/{id}/targets/{target}/model",
+};
+
+/// How a target vertex moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum VertexRole {
+    /// Never moves.
+    Still = 0,
+    /// Bound to the subject's skin by B.
+    Covered = 1,
+    /// Follows nearby covered vertices (inverse-distance weights) with a radial globe offset.
+    Extrapolated = 2,
+    /// Part of the left eyeball: rotates with the left globe's Fick angles about its centre.
+    LeftGlobe = 3,
+    /// Part of the right eyeball.
+    RightGlobe = 4,
+}
+
+/// The target's rest mesh in the subject's head frame (mm).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetRestMesh {
+    /// Vertices.
+    pub n_vertices: u32,
+    /// Positions, `3 n`, head frame, mm.
+    #[serde(with = "f32_bytes")]
+    pub positions_mm: Vec<f32>,
+    /// Unit normals, `3 n`.
+    #[serde(with = "f32_bytes")]
+    pub normals: Vec<f32>,
+    /// Texture coordinates, `2 n`, or empty when the mesh has none.
+    #[serde(with = "f32_bytes")]
+    pub uvs: Vec<f32>,
+    /// Triangles, three indices each.
+    pub triangles: Vec<u32>,
+    /// The similarity from the uploaded file's coordinates to the head frame (column-major 4x4).
+    pub file_to_head: [f32; 16],
+}
+
+/// B as compressed rows: row i's entries are `cols[row_start[i]..row_start[i + 1]]` with their weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SparseRows {
+    /// Row starts, `n_rows + 1`.
+    pub row_start: Vec<u32>,
+    /// Column (subject vertex) of each entry.
+    pub cols: Vec<u32>,
+    /// Weight of each entry.
+    #[serde(with = "f32_bytes")]
+    pub weights: Vec<f32>,
+}
+
+/// Movement extrapolation data of the extrapolated vertices.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Extrapolation {
+    /// Neighbours per extrapolated vertex (the paper uses 10).
+    pub n_neighbors: u32,
+    /// The extrapolated vertices, in increasing order.
+    pub vertices: Vec<u32>,
+    /// Their neighbours (covered target vertices), `n_neighbors` each.
+    pub neighbors: Vec<u32>,
+    /// Normalized inverse-distance weights, `n_neighbors` each.
+    #[serde(with = "f32_bytes")]
+    pub weights: Vec<f32>,
+    /// Blend weight in [0, 1] per extrapolated vertex: 1 next to covered skin, 0 where the head is still.
+    #[serde(with = "f32_bytes")]
+    pub blend: Vec<f32>,
+    /// Radial distance o (mm) from the globe surface at rest, per extrapolated vertex.
+    #[serde(with = "f32_bytes")]
+    pub globe_offset_mm: Vec<f32>,
+    /// Which globe (0 left, 1 right) the offset refers to.
+    pub globe: Vec<u8>,
+}
+
+/// Registration quality, measured at build time.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransferReport {
+    /// Vertices of the target that took part in the registration (the eye region).
+    pub n_registered: u32,
+    /// Covered vertices (bound by B).
+    pub n_covered: u32,
+    /// Extrapolated vertices.
+    pub n_extrapolated: u32,
+    /// Mean distance (mm) of covered vertices from the subject's surface after registration.
+    pub registration_mean_mm: f32,
+    /// Largest such distance (mm).
+    pub registration_max_mm: f32,
+    /// Distance (mm) of each eye corner (left outer, left inner, right inner, right outer) from the subject's
+    /// after registration; empty when the corners are unknown.
+    pub eye_corner_error_mm: Vec<f32>,
+    /// How the target was aligned ("landmarks", "eye holes", "eyeballs").
+    pub alignment: String,
+    /// Where the globes came from ("mesh eyeballs" or "subject").
+    pub globes: String,
+    /// Seconds the whole transfer took.
+    pub seconds: f32,
+}
+
+/// A target bound to a subject.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetModel {
+    /// Target name.
+    pub name: String,
+    /// The subject whose model drives it.
+    pub subject_id: String,
+    /// Layout of g ([`GAZE_LAYOUT_VERSION`]).
+    pub gaze_layout_version: u32,
+    /// The subject's modeling camera P.
+    pub camera: ModelingCamera,
+    /// The rest mesh.
+    pub mesh: TargetRestMesh,
+    /// Role of each vertex ([`VertexRole`] as u8).
+    pub roles: Vec<u8>,
+    /// Rest positions in modeling-camera coordinates, `2 n`.
+    #[serde(with = "f32_bytes")]
+    pub rest_u: Vec<f32>,
+    /// The target's reduced model: `u~ = u0 + U e` with `e = W g` (W is the subject's).
+    pub reduced: ReducedModel,
+    /// B: per target vertex, the subject vertices and barycentric weights (empty rows for non-covered).
+    pub binding: SparseRows,
+    /// Movement extrapolation.
+    pub extrapolation: Extrapolation,
+    /// The target's globes (from its own eyeballs when it has them).
+    pub eyes: [EyeGeometry; 2],
+    /// Quality of the registration.
+    pub report: TransferReport,
+}
+
+fn bad(kind: FormatErrorKind, what: String) -> FormatError {
+    FormatError::new(kind, format!("target field {what}"))
+}
+
+impl TargetModel {
+    /// Number of vertices.
+    pub fn n_vertices(&self) -> usize {
+        self.mesh.n_vertices as usize
+    }
+
+    /// Checks shapes, indices and numbers.
+    pub fn validate(&self, n_subject_vertices: Option<usize>) -> Result<(), FormatError> {
+        use FormatErrorKind::{NonFinite, OutOfRange, Shape};
+        let n = self.n_vertices();
+        if self.gaze_layout_version != GAZE_LAYOUT_VERSION {
+            return Err(bad(FormatErrorKind::UnsupportedVersion, "gaze_layout_version: unknown layout".into()));
+        }
+        let m = &self.mesh;
+        let lens = [
+            ("mesh.positions_mm", m.positions_mm.len(), 3 * n),
+            ("mesh.normals", m.normals.len(), 3 * n),
+            ("rest_u", self.rest_u.len(), 2 * n),
+            ("roles", self.roles.len(), n),
+            ("reduced.u0", self.reduced.u0.len(), 2 * n),
+            ("binding.row_start", self.binding.row_start.len(), n + 1),
+        ];
+        for (what, got, expect) in lens {
+            if got != expect {
+                return Err(bad(Shape, format!("{what}: {got} values, expected {expect}")));
+            }
+        }
+        if !(m.uvs.is_empty() || m.uvs.len() == 2 * n) {
+            return Err(bad(Shape, "mesh.uvs: one pair per vertex or none".into()));
+        }
+        for (what, v) in [
+            ("mesh.positions_mm", &m.positions_mm),
+            ("mesh.normals", &m.normals),
+            ("mesh.uvs", &m.uvs),
+            ("rest_u", &self.rest_u),
+            ("reduced.u0", &self.reduced.u0),
+            ("reduced.u", &self.reduced.u.data),
+            ("reduced.w", &self.reduced.w.data),
+            ("binding.weights", &self.binding.weights),
+        ] {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(bad(NonFinite, format!("{what}: non-finite value")));
+            }
+        }
+        if !m.triangles.len().is_multiple_of(3) || m.triangles.iter().any(|&i| i as usize >= n) {
+            return Err(bad(OutOfRange, "mesh.triangles: index out of range".into()));
+        }
+        let k = self.reduced.w.n_rows();
+        if k == 0
+            || k > GAZE_LEN
+            || self.reduced.w.n_cols() != GAZE_LEN
+            || !self.reduced.w.has_consistent_shape()
+            || !self.reduced.u.has_consistent_shape()
+            || self.reduced.u.n_rows() != 2 * n
+            || self.reduced.u.n_cols() != k
+        {
+            return Err(bad(Shape, "reduced: U must be 2n x k and W k x 16".into()));
+        }
+        let b = &self.binding;
+        let mut prev = 0u32;
+        for &s in &b.row_start {
+            if s < prev || s as usize > b.cols.len() {
+                return Err(bad(OutOfRange, "binding.row_start: not increasing within the entries".into()));
+            }
+            prev = s;
+        }
+        if b.cols.len() != b.weights.len() || b.row_start.first() != Some(&0) || prev as usize != b.cols.len() {
+            return Err(bad(Shape, "binding: cols, weights and row starts disagree".into()));
+        }
+        if let Some(ns) = n_subject_vertices
+            && b.cols.iter().any(|&c| c as usize >= ns)
+        {
+            return Err(bad(OutOfRange, "binding.cols: subject vertex out of range".into()));
+        }
+        let e = &self.extrapolation;
+        let ne = e.vertices.len();
+        let nn = e.n_neighbors as usize;
+        if e.neighbors.len() != ne * nn
+            || e.weights.len() != ne * nn
+            || e.blend.len() != ne
+            || e.globe_offset_mm.len() != ne
+            || e.globe.len() != ne
+        {
+            return Err(bad(Shape, "extrapolation: arrays disagree in length".into()));
+        }
+        if e.vertices.iter().chain(&e.neighbors).any(|&v| v as usize >= n) || e.globe.iter().any(|&g| g > 1) {
+            return Err(bad(OutOfRange, "extrapolation: vertex or globe index out of range".into()));
+        }
+        if self.roles.iter().any(|&r| r > 4) {
+            return Err(bad(OutOfRange, "roles: unknown role".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Encodes a target document.
+pub fn encode_target(target: &TargetModel) -> Result<Vec<u8>, FormatError> {
+    encode_document(&TARGET_DOCUMENT, target)
+}
+
+/// Decodes and validates a target document.
+pub fn decode_target(bytes: &[u8]) -> Result<TargetModel, FormatError> {
+    let t: TargetModel = decode_document(&TARGET_DOCUMENT, bytes)?;
+    t.validate(None)?;
+    Ok(t)
+}
