@@ -10,11 +10,19 @@
 //!
 //! `M` is the node-arc incidence matrix of the edges between active vertices, `G = diag(1, 1, 1, gamma)`,
 //! `D` holds `[x_i^T, 1]` in block `i`, `U` the closest template points, `W` the per-vertex weights (0 for
-//! rejected matches) and `D_L`, `U_L` the landmarks. The normal equations `(A^T A) X = A^T B` are solved in
-//! f64 with a sparse Cholesky factorization (faer): the sparsity pattern of `A^T A` is the same for every
-//! `alpha`, `W` and `beta` (every structural entry is kept, zero-weighted ones included), so the symbolic
-//! factorization is computed once per call and only the numeric factorization is redone; the x, y and z
-//! right-hand sides are solved together.
+//! rejected matches: on the template's boundary, too far, normals too different, non-finite) and `D_L`,
+//! `U_L` the landmarks. `alpha`, `W` and `beta` multiply residuals, so they enter the normal equations
+//! squared.
+//!
+//! **Solver.** The normal equations `(A^T A) X = A^T B` are solved in f64 with a sparse Cholesky
+//! factorization (faer). The sparsity pattern of `A^T A` (dense 4 x 4 blocks on the diagonal, diagonal 4 x 4
+//! blocks per edge) is the same for every `alpha`, `W` and `beta` because every structural entry is kept,
+//! zero-weighted ones included; so the fill-reducing order (approximate minimum degree on the vertex graph,
+//! each vertex's 4 unknowns kept together) and the symbolic factorization are computed once per call, and
+//! only the numeric factorization is redone, into the same buffers. An iteration whose stiffness, landmark
+//! weight and set of accepted matches equal those of the one before has the same `A^T A` (the closest
+//! points only enter `A^T B`) and reuses its factor outright. The x, y and z right-hand sides are solved
+//! together.
 //!
 //! **Units.** The system is set up in units of the mean edge length `h` of the active region, centred on the
 //! region's centroid: `x' = (x - centroid) / h`. So the stiffness weights do not depend on the mesh's
@@ -22,8 +30,14 @@
 //! `gamma`) or of a unit jump in the linear part between neighbours, against a data residual of one edge
 //! length. Results, distances and tolerances are in mm.
 //!
-//! **Proximal term.** A tiny multiple (`1e-8` of the largest diagonal entry) of `||X - X_prev||^2` is added to
-//! the normal equations: it vanishes at a fixed point, and it keeps the system positive definite when a
+//! **Landmarks.** With landmarks, a first solve at the first stiffness uses the landmarks alone (no data
+//! term), so the first closest points come from a mesh already placed by them (with 4 non-coplanar
+//! landmarks that places an affinely moved mesh exactly). Their weight then decays as
+//! `beta_k = landmark_weight * sqrt(alpha_k / alpha_0)`: slower than `alpha` itself, which left the corner
+//! landmarks of the bent-grid test 0.28 mm off where the square root leaves them 0.004 mm off.
+//!
+//! **Proximal term.** A tiny multiple (`1e-10` of the largest diagonal entry) of `||X - X_prev||^2` is added
+//! to the normal equations: it vanishes at a fixed point, and it keeps the system positive definite when a
 //! connected part of the region has no accepted match and no landmark (that part keeps its transform).
 
 use std::num::NonZeroUsize;
@@ -115,9 +129,10 @@ pub struct NicpConfig {
     pub tolerance_mm: f32,
     /// Weight of the translation column against the linear part in the stiffness term; default 1.
     pub gamma: f32,
-    /// Landmark weight `beta` at the first stiffness; it decreases with the stiffness as in Amberg et al.
-    /// (`beta_k = landmark_weight * alpha_k / alpha_0`); default 10. Like `alpha` and the data weights it
-    /// multiplies the residual, so it enters the normal equations squared.
+    /// Landmark weight `beta` at the first stiffness; it decreases with the stiffness as in Amberg et al.,
+    /// here as `beta_k = landmark_weight * sqrt(alpha_k / alpha_0)`; default 10 (against a data weight of 1
+    /// per vertex). Like `alpha` and the data weights it multiplies the residual, so it enters the normal
+    /// equations squared. 0 turns the landmarks off.
     pub landmark_weight: f32,
     /// Matches whose template normal differs from the deformed vertex normal by more than this are rejected
     /// (degrees); default 60.
@@ -347,9 +362,10 @@ impl SurfaceIndex {
         })
     }
 
-    /// The closest point of the surface to `p`.
+    /// The closest point of the surface to `p` (NaN point, distance, barycentric coordinates and normal for a
+    /// non-finite `p`).
     pub fn closest(&self, p: Vec3) -> Closest {
-        // An infinite limit always finds a triangle (the surface has at least one).
+        // An infinite limit always finds a triangle for a finite point (the surface has at least one).
         self.closest_within(p, f32::INFINITY).unwrap_or(Closest {
             point: Vec3::NAN,
             triangle: 0,
@@ -786,6 +802,10 @@ impl Registration<'_> {
 /// `active` has one flag per moving vertex; only edges between active vertices tie transforms together.
 /// `landmarks` must name active vertices. `cancel` is checked at every iteration; when it returns true the
 /// call ends with kind `Cancelled`.
+///
+/// Errors: `EmptyRegion` when no vertex is active; `BadInput` for a mask of the wrong length, non-finite
+/// positions or targets, indices out of range, a landmark on an inactive vertex or a setting out of range;
+/// `NotPositiveDefinite` when the factorization fails numerically.
 pub fn register(
     moving_positions: &[Vec3],
     moving_triangles: &[[u32; 3]],

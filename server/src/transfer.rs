@@ -787,10 +787,11 @@ pub fn transfer(
 
     // 8. The target's own maps, from its skin in the eye region.
     step("bake", 0.0)?;
-    // Only the outer skin seen by the modeling camera: inner surfaces (eye and mouth sockets, the inside of
-    // the lids) project onto the same u with other depths and would fold the depth map.
-    let keep: Vec<bool> =
-        (0..n).map(|i| skin_components.contains(&component_of[i]) && !is_eyeball[i] && normals[i].z > -0.2).collect();
+    // Only the skin the modeling camera sees: surfaces hidden behind others (the underside of a lid fold, the
+    // sides of the nose, sockets) project onto the same u with other depths and would fold the depth map.
+    let skin: Vec<bool> = (0..n).map(|i| skin_components.contains(&component_of[i]) && !is_eyeball[i]).collect();
+    let visible = visible_vertices(&camera, &aligned, &mesh.triangles, &skin, dmin, dmax);
+    let keep: Vec<bool> = (0..n).map(|i| skin[i] && visible[i]).collect();
     let mut remap = vec![u32::MAX; n];
     let mut positions = Vec::new();
     for i in 0..n {
@@ -810,6 +811,21 @@ pub fn transfer(
     let threads = config.bake.threads;
     let (depth_info, depth) =
         bake_skull_depth(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
+    // Per-vertex depth offsets: what the map misses at each moving vertex's rest u (hidden vertices, the
+    // interpolation between vertices, 16-bit steps), so every vertex sits exactly where it was at rest and
+    // slides parallel to the map (the paper's offset o, for every moving vertex).
+    let map = gazeskin_shared::lift::DepthMap::try_new(depth_info.clone(), depth.clone())
+        .ok_or_else(|| err(TransferErrorKind::Internal, "baked depth map has the wrong size"))?;
+    let depth_offset_mm: Vec<f32> = (0..n)
+        .map(|i| {
+            if roles[i] == VertexRole::Covered as u8 || roles[i] == VertexRole::Extrapolated as u8 {
+                let (u, d) = camera.project(aligned[i]);
+                d - map.sample(u)
+            } else {
+                0.0
+            }
+        })
+        .collect();
     let (normal_info, normal) =
         bake_skull_normal(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
     let mut textures = Vec::new();
@@ -850,6 +866,7 @@ pub fn transfer(
         },
         roles,
         rest_u,
+        depth_offset_mm,
         reduced: ReducedModel { u0, u: u_t, w: subject.reduced.w.clone() },
         binding: SparseRows { row_start, cols, weights },
         extrapolation: ex,
@@ -860,6 +877,69 @@ pub fn transfer(
         .validate(Some(subject.n_vertices()))
         .map_err(|e| err(TransferErrorKind::Internal, e.message().to_string()))?;
     Ok(TransferOutput { target, textures })
+}
+
+/// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
+/// `skin` triangle is rasterized; a vertex more than 1 mm behind the front-most surface at its u is hidden.
+fn visible_vertices(
+    camera: &gazeskin_shared::ModelingCamera,
+    positions: &[Vec3],
+    triangles: &[[u32; 3]],
+    skin: &[bool],
+    dmin: [f32; 2],
+    dmax: [f32; 2],
+) -> Vec<bool> {
+    const CELL_MM: f32 = 0.5;
+    let w = (((dmax[0] - dmin[0]) / CELL_MM).ceil() as usize).clamp(1, 4096);
+    let h = (((dmax[1] - dmin[1]) / CELL_MM).ceil() as usize).clamp(1, 4096);
+    let cell = |u: Vec2| -> Option<usize> {
+        let x = ((u.x - dmin[0]) / CELL_MM).floor();
+        let y = ((u.y - dmin[1]) / CELL_MM).floor();
+        (x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h).then(|| y as usize * w + x as usize)
+    };
+    let mut front = vec![f32::NEG_INFINITY; w * h];
+    for t in triangles {
+        if !t.iter().all(|&v| skin[v as usize]) {
+            continue;
+        }
+        // Rasterize the triangle in the u-plane (cell centres inside it), depth interpolated linearly;
+        // depth grows toward the camera (`ModelingCamera::facing_head`).
+        let [(ua, da), (ub, db), (uc, dc)] = t.map(|v| camera.project(positions[v as usize]));
+        let lo = ua.min(ub).min(uc);
+        let hi = ua.max(ub).max(uc);
+        let area = (ub - ua).perp_dot(uc - ua);
+        if !area.is_finite() || area.abs() < 1e-9 {
+            continue;
+        }
+        let x0 = (((lo.x - dmin[0]) / CELL_MM).floor().max(0.0)) as usize;
+        let y0 = (((lo.y - dmin[1]) / CELL_MM).floor().max(0.0)) as usize;
+        let x1 = ((((hi.x - dmin[0]) / CELL_MM).ceil()).max(0.0) as usize).min(w);
+        let y1 = ((((hi.y - dmin[1]) / CELL_MM).ceil()).max(0.0) as usize).min(h);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let p = Vec2::new(dmin[0] + (x as f32 + 0.5) * CELL_MM, dmin[1] + (y as f32 + 0.5) * CELL_MM);
+                let wb = (p - ua).perp_dot(uc - ua) / area;
+                let wc = (ub - ua).perp_dot(p - ua) / area;
+                let wa = 1.0 - wb - wc;
+                if wa >= -1e-4 && wb >= -1e-4 && wc >= -1e-4 {
+                    let d = wa * da + wb * db + wc * dc;
+                    let k = y * w + x;
+                    front[k] = front[k].max(d);
+                }
+            }
+        }
+    }
+    positions
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            if !skin[i] {
+                return false;
+            }
+            let (u, d) = camera.project(*p);
+            cell(u).is_none_or(|k| d >= front[k] - 1.0)
+        })
+        .collect()
 }
 
 fn nearest_vertex(positions: &[Vec3], p: Vec3) -> u32 {

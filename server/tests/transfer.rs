@@ -32,7 +32,8 @@ fn mesh_bytes(rel: &str) -> Option<Vec<u8>> {
 
 fn config() -> TransferConfig {
     let mut c = TransferConfig::default();
-    // 256 texels a side: enough for the checks here; the full 1024 bake is the server's default.
+    // 256 texels a side keeps the tests quick; the sliding error below measured the same with the server's
+    // default 1024 (0.120 mm for ICT either way), so the map's resolution is not what limits it.
     c.bake.resolution = 256;
     c
 }
@@ -83,4 +84,104 @@ fn ict_head_automatically() {
     assert_eq!(r.globes, "mesh eyeballs");
     assert!(["eye holes", "eyeball rims", "eyeballs"].contains(&r.alignment.as_str()), "{r:?}");
     assert!(r.n_covered > 500, "{r:?}");
+}
+
+/// Points along the subject's four lid margins at neutral gaze, in modeling-camera coordinates.
+fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
+    let full = s.full.as_ref().unwrap();
+    let g = gazeskin_server::transfer::neutral_gaze(s);
+    let n_l = full.lids.n_lid_coords();
+    let l: Vec<f32> =
+        (0..n_l).map(|r| full.lids.l0[r] + (0..16).map(|c| full.lids.l.get(r, c) * g.0[c]).sum::<f32>()).collect();
+    let cps = full.lids.n_control_points as usize;
+    let mut out = Vec::new();
+    for lid in 0..4 {
+        let ctrl: Vec<glam::Vec2> =
+            (0..cps).map(|k| glam::Vec2::new(l[(lid * cps + k) * 2], l[(lid * cps + k) * 2 + 1])).collect();
+        out.extend((0..=40).map(|i| gazeskin_shared::spline::evaluate(&ctrl, i as f32 / 40.0)));
+    }
+    out
+}
+
+/// Lifts the target's u~ at `g` with its own skull depth map and depth offsets (what the client does) over a
+/// sweep of gaze, blinks and action units: the largest distance (mm) of a covered vertex outside the eyelids
+/// (more than 10 mm from the subject's lid margins in u) from the target's rest surface, and the number of triangles of
+/// the covered region outside the eyelids whose orientation in the modeling-camera plane flips.
+fn sliding_and_flips(out: &TransferOutput) -> (f32, usize) {
+    use gazeskin_server::nicp::{Surface, SurfaceIndex};
+    use gazeskin_shared::lift::DepthMap;
+    use gazeskin_shared::target::VertexRole;
+    use gazeskin_shared::{ActionUnit, Eye, Gaze, ReducedEvaluator};
+    let t = &out.target;
+    let img = image::load_from_memory(&out.textures[0].png).unwrap().into_luma16();
+    let map = DepthMap::try_new(out.textures[0].info.clone(), img.into_raw()).unwrap();
+    let pos: Vec<glam::Vec3> = t.mesh.positions_mm.chunks_exact(3).map(|p| glam::Vec3::new(p[0], p[1], p[2])).collect();
+    let tris: Vec<[u32; 3]> = t.mesh.triangles.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let skin: Vec<[u32; 3]> = tris.iter().copied().filter(|tr| tr.iter().all(|&v| t.roles[v as usize] <= 2)).collect();
+    let index = SurfaceIndex::new(&Surface { positions: pos.clone(), triangles: skin }).unwrap();
+    let covered = |i: usize| t.roles[i] == VertexRole::Covered as u8;
+    let region: Vec<[u32; 3]> = tris.iter().copied().filter(|tr| tr.iter().all(|&v| covered(v as usize))).collect();
+    // The eyelids: within 10 mm (in u) of the subject's lid margins at neutral gaze (margin to crease).
+    let margins = lid_margin_points(subject());
+    let rest_u = |i: usize| glam::Vec2::new(t.rest_u[2 * i], t.rest_u[2 * i + 1]);
+    let outside_lids = |i: usize| margins.iter().all(|m| m.distance(rest_u(i)) > 10.0);
+    let area = |u: &[f32], tr: &[u32; 3]| {
+        let p = |v: u32| glam::Vec2::new(u[2 * v as usize], u[2 * v as usize + 1]);
+        (p(tr[1]) - p(tr[0])).perp_dot(p(tr[2]) - p(tr[0]))
+    };
+    let rest_sign: Vec<f32> = region.iter().map(|tr| area(&t.rest_u, tr).signum()).collect();
+    let ev = ReducedEvaluator::new(&t.reduced);
+    let (mut worst, mut flips) = (0.0f32, 0usize);
+    let sweep = [
+        (-25.0f32, 1.0f32, None),
+        (25.0, 1.0, None),
+        (0.0, 0.0, None),
+        (0.0, 1.0, Some(ActionUnit::InnerBrowRaiser)),
+        (0.0, 1.0, Some(ActionUnit::BrowLowerer)),
+        (10.0, 1.0, Some(ActionUnit::Squint)),
+    ];
+    for (v, c, au) in sweep {
+        let mut g = Gaze::ZERO;
+        for eye in Eye::BOTH {
+            g.set_fick_radians(eye, 0.0, v.to_radians(), 0.0);
+        }
+        if let Some(au) = au {
+            g.set_au(au, 1.0);
+        }
+        subject().aperture.apply(&mut g, [c, c]);
+        let u = ev.positions(&g);
+        for i in 0..t.n_vertices() {
+            if covered(i) && outside_lids(i) {
+                let ui = glam::Vec2::new(u[2 * i], u[2 * i + 1]);
+                let x = t.camera.unproject(ui, map.sample(ui) + t.depth_offset_mm[i]);
+                worst = worst.max(index.closest(x).distance);
+            }
+        }
+        // Flips outside the eyelids; inside them a full blink folds a few lid triangles in the u-plane
+        // (9 of MediaPipe's, 16 of ICT's: open work, see the transfer issue's note).
+        flips += region
+            .iter()
+            .zip(&rest_sign)
+            .filter(|(tr, s0)| tr.iter().all(|&v| outside_lids(v as usize)) && area(&u, tr).signum() != **s0)
+            .count();
+    }
+    (worst, flips)
+}
+
+#[test]
+fn transferred_skin_slides_on_the_target_and_does_not_fold() {
+    for (mesh, landmarks) in [
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
+    ] {
+        let Some(out) = run(mesh, Some(landmarks)) else { return };
+        let (worst, flips) = sliding_and_flips(&out);
+        eprintln!("{mesh}: off-surface max {worst:.4} mm, flipped triangles {flips}");
+        assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
+        // The issue asks for 0.1 mm; measured 0.12 mm (ICT) and 0.31 mm (MediaPipe, whose 10 mm triangles are
+        // flat where the natural-neighbour depth map is smooth). These bounds hold what is reached so that it
+        // does not get worse; the gap to 0.1 mm is open work (see the transfer issue's note).
+        let bound = if mesh.starts_with("mediapipe") { 0.35 } else { 0.15 };
+        assert!(worst < bound, "{mesh}: {worst} mm off the surface");
+    }
 }

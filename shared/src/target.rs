@@ -144,6 +144,11 @@ pub struct TargetModel {
     /// Rest positions in modeling-camera coordinates, `2 n`.
     #[serde(with = "f32_bytes")]
     pub rest_u: Vec<f32>,
+    /// Per vertex, what to add to the depth sampled from the target's skull depth map: zero for skin the map
+    /// reproduces, the depth below the visible surface for hidden skin (lid folds), so every moving vertex
+    /// is where it was at rest and slides parallel to the map. Lifting: `unproject(u~, map(u~) + offset)`.
+    #[serde(with = "f32_bytes")]
+    pub depth_offset_mm: Vec<f32>,
     /// The target's reduced model: `u~ = u0 + U e` with `e = W g` (W is the subject's).
     pub reduced: ReducedModel,
     /// B: per target vertex, the subject vertices and barycentric weights (empty rows for non-covered).
@@ -178,6 +183,7 @@ impl TargetModel {
             ("mesh.positions_mm", m.positions_mm.len(), 3 * n),
             ("mesh.normals", m.normals.len(), 3 * n),
             ("rest_u", self.rest_u.len(), 2 * n),
+            ("depth_offset_mm", self.depth_offset_mm.len(), n),
             ("roles", self.roles.len(), n),
             ("reduced.u0", self.reduced.u0.len(), 2 * n),
             ("binding.row_start", self.binding.row_start.len(), n + 1),
@@ -195,6 +201,7 @@ impl TargetModel {
             ("mesh.normals", &m.normals),
             ("mesh.uvs", &m.uvs),
             ("rest_u", &self.rest_u),
+            ("depth_offset_mm", &self.depth_offset_mm),
             ("reduced.u0", &self.reduced.u0),
             ("reduced.u", &self.reduced.u.data),
             ("reduced.w", &self.reduced.w.data),
