@@ -286,6 +286,34 @@ pub fn bake_skull_normal(
     Ok(normal.expect("normal was asked for"))
 }
 
+/// Both skull maps from one triangulation and one scan (what [`bake_textures`] does): the depth map of
+/// [`bake_skull_depth`] and the normal map of [`bake_skull_normal`], for the same inputs.
+pub fn bake_skull_depth_and_normal(
+    camera: &ModelingCamera,
+    skull: &TriMesh,
+    domain_min: [f32; 2],
+    domain_max: [f32; 2],
+    resolution: u32,
+    threads: usize,
+) -> Result<(RawMap, RawMap), BakeError> {
+    let (depth, normal) = bake_skull_maps(
+        camera,
+        skull,
+        domain_min,
+        domain_max,
+        resolution,
+        threads,
+        Maps { depth: true, normal: true },
+    )?;
+    match (depth, normal) {
+        (Some(d), Some(n)) => Ok((d, n)),
+        _ => Err(BakeError::new(
+            BakeErrorKind::BadMesh,
+            "the skull maps could not be baked; check the skull mesh".to_string(),
+        )),
+    }
+}
+
 /// The globe depth map D(g1, g2) of one eye: over Fick longitude and latitude in [-pi/2, pi/2]^2 (radians,
 /// globe frame), the radius of the globe surface in that direction, `globe.radius_mm_at` of the angle
 /// between `fick::gaze_direction(longitude, latitude)` and +Z. Value range: the scleral radius minus 0.01 mm
@@ -527,7 +555,8 @@ struct SkullTexel {
 }
 
 /// A baked map before encoding: metadata and raw texels.
-type RawMap = (TextureInfo, Vec<u16>);
+/// A baked map: its metadata and raw texels.
+pub type RawMap = (TextureInfo, Vec<u16>);
 
 /// Projects and triangulates the skull once and scans the texels once for the maps asked for.
 fn bake_skull_maps(

@@ -30,7 +30,7 @@ use gazeskin_shared::target::{Extrapolation, SparseRows, TargetModel, TargetRest
 use gazeskin_shared::{GlobeShape, Matrix};
 
 use crate::bake::{
-    BakeConfig, BakedTexture, bake_globe_depth, bake_skull_depth, bake_skull_normal, encode_png16, skull_domain,
+    BakeConfig, BakedTexture, bake_globe_depth, bake_skull_depth_and_normal, encode_png16, skull_domain,
 };
 use crate::mesh::{TargetMesh, connected_components, detect_eyeballs};
 use crate::nicp::{Landmark, NicpConfig, Surface, SurfaceIndex, register};
@@ -809,8 +809,8 @@ pub fn transfer(
     let skull = TriMesh { positions_mm: positions, triangles: tri };
     let bake_err = |e: crate::bake::BakeError| err(TransferErrorKind::Internal, format!("bake: {e}"));
     let threads = config.bake.threads;
-    let (depth_info, depth) =
-        bake_skull_depth(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
+    let ((depth_info, depth), (normal_info, normal)) =
+        bake_skull_depth_and_normal(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
     // Per-vertex depth offsets: what the map misses at each moving vertex's rest u (hidden vertices, the
     // interpolation between vertices, 16-bit steps), so every vertex sits exactly where it was at rest and
     // slides parallel to the map (the paper's offset o, for every moving vertex).
@@ -826,8 +826,6 @@ pub fn transfer(
             }
         })
         .collect();
-    let (normal_info, normal) =
-        bake_skull_normal(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
     let mut textures = Vec::new();
     for (info, texels) in [(depth_info, depth), (normal_info, normal)] {
         let png = encode_png16(info.width, info.height, info.channels, &texels).map_err(bake_err)?;

@@ -185,3 +185,67 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         assert!(worst < bound, "{mesh}: {worst} mm off the surface");
     }
 }
+
+/// The target's lid margin follows the subject's: target vertices lying on the subject's lid margins at rest
+/// (within 1 mm in u) are evaluated over a vertical-gaze sweep and compared with the subject's margin curves
+/// at the same g (distance to the nearest point of the curve, in u, about mm near the face).
+fn lid_margin_following(out: &TransferOutput) -> (usize, f32, f32) {
+    use gazeskin_shared::{Eye, Gaze, ReducedEvaluator};
+    let s = subject();
+    let t = &out.target;
+    let margin_at = |g: &Gaze| -> Vec<glam::Vec2> {
+        let full = s.full.as_ref().unwrap();
+        let n_l = full.lids.n_lid_coords();
+        let l: Vec<f32> =
+            (0..n_l).map(|r| full.lids.l0[r] + (0..16).map(|c| full.lids.l.get(r, c) * g.0[c]).sum::<f32>()).collect();
+        let cps = full.lids.n_control_points as usize;
+        let mut pts = Vec::new();
+        for lid in 0..4 {
+            let ctrl: Vec<glam::Vec2> =
+                (0..cps).map(|k| glam::Vec2::new(l[(lid * cps + k) * 2], l[(lid * cps + k) * 2 + 1])).collect();
+            pts.extend((0..=200).map(|i| gazeskin_shared::spline::evaluate(&ctrl, i as f32 / 200.0)));
+        }
+        pts
+    };
+    let dist = |p: glam::Vec2, curve: &[glam::Vec2]| curve.iter().map(|q| q.distance(p)).fold(f32::INFINITY, f32::min);
+    let rest = margin_at(&gazeskin_server::transfer::neutral_gaze(s));
+    let on_margin: Vec<usize> = (0..t.n_vertices())
+        .filter(|&i| t.roles[i] == 1 || t.roles[i] == 2)
+        .filter(|&i| dist(glam::Vec2::new(t.rest_u[2 * i], t.rest_u[2 * i + 1]), &rest) < 1.0)
+        .collect();
+    let ev = ReducedEvaluator::new(&t.reduced);
+    let (mut sum, mut n, mut max) = (0.0f64, 0usize, 0.0f32);
+    for v in [-20.0f32, -10.0, 10.0, 20.0] {
+        let mut g = Gaze::ZERO;
+        for eye in Eye::BOTH {
+            g.set_fick_radians(eye, 0.0, v.to_radians(), 0.0);
+        }
+        s.aperture.apply(&mut g, [1.0, 1.0]);
+        let curve = margin_at(&g);
+        let u = ev.positions(&g);
+        for &i in &on_margin {
+            let d = dist(glam::Vec2::new(u[2 * i], u[2 * i + 1]), &curve);
+            sum += d as f64;
+            n += 1;
+            max = max.max(d);
+        }
+    }
+    (on_margin.len(), (sum / n.max(1) as f64) as f32, max)
+}
+
+#[test]
+fn target_lid_margins_follow_the_subjects() {
+    for (mesh, landmarks) in [
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
+    ] {
+        let Some(out) = run(mesh, Some(landmarks)) else { return };
+        let (n, mean, max) = lid_margin_following(&out);
+        eprintln!("{mesh}: {n} margin vertices, margin-following error mean {mean:.3} mm, max {max:.3} mm");
+        assert!(n >= 4, "{mesh}: the target has vertices on the subject's lid margins");
+        // Reported, as the issue asks. Guard: on average a margin vertex stays within 1 mm of the moving
+        // margin, the distance it was selected within at rest (measured: MediaPipe 0.63 mean / 2.40 max over
+        // 26 vertices; ICT 0.73 / 3.68 over 1048, lashes and occlusion meshes included).
+        assert!(mean < 1.0, "{mesh}: mean {mean} mm, max {max} mm");
+    }
+}
