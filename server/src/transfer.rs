@@ -327,19 +327,24 @@ pub fn boundary_loops(n_vertices: usize, triangles: &[[u32; 3]]) -> Vec<Vec<u32>
     loops
 }
 
+/// For every vertex, the number of vertices of its connected component.
+fn component_sizes(mesh: &TargetMesh) -> Vec<usize> {
+    let mut size_of = vec![0usize; mesh.positions_mm.len()];
+    for c in connected_components(mesh.positions_mm.len(), &mesh.triangles) {
+        for &v in &c {
+            size_of[v as usize] = c.len();
+        }
+    }
+    size_of
+}
+
 /// Eye corners from the mesh's eye holes: a symmetric pair of boundary loops the size of a palpebral fissure;
 /// corners are each loop's extreme vertices along x. Optionally near known eyeball centres.
 fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<[u32; 4]> {
     let p = &mesh.positions_mm;
     // Only holes in the skin: the mesh's large components (a head's separate lashes, lacrimal or occlusion
     // meshes have fissure-sized holes of their own).
-    let components = connected_components(p.len(), &mesh.triangles);
-    let mut size_of = vec![0usize; p.len()];
-    for c in &components {
-        for &v in c {
-            size_of[v as usize] = c.len();
-        }
-    }
+    let size_of = component_sizes(mesh);
     let large = p.len() / 5;
     let mut holes: Vec<(Vec3, f32, u32, u32)> = Vec::new(); // centroid, width, min-x vertex, max-x vertex
     for cycle in boundary_loops(p.len(), &mesh.triangles) {
@@ -395,13 +400,7 @@ fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<
 /// their extremes along x.
 fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit; 2]) -> Option<[u32; 4]> {
     let p = &mesh.positions_mm;
-    let components = connected_components(p.len(), &mesh.triangles);
-    let mut size_of = vec![0usize; p.len()];
-    for c in &components {
-        for &v in c {
-            size_of[v as usize] = c.len();
-        }
-    }
+    let size_of = component_sizes(mesh);
     let large = (p.len() / 5).min(2000);
     let mut eyeball = vec![false; p.len()];
     for e in eyeballs {

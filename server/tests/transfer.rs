@@ -86,10 +86,9 @@ fn ict_head_automatically() {
     assert!(r.n_covered > 500, "{r:?}");
 }
 
-/// Points along the subject's four lid margins at neutral gaze, in modeling-camera coordinates.
-fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
+/// Points along the subject's four lid margins at `g`, in modeling-camera coordinates (`per_lid` + 1 each).
+fn lid_margin_points_at(s: &SubjectModel, g: &gazeskin_shared::Gaze, per_lid: usize) -> Vec<glam::Vec2> {
     let full = s.full.as_ref().unwrap();
-    let g = gazeskin_server::transfer::neutral_gaze(s);
     let n_l = full.lids.n_lid_coords();
     let l: Vec<f32> =
         (0..n_l).map(|r| full.lids.l0[r] + (0..16).map(|c| full.lids.l.get(r, c) * g.0[c]).sum::<f32>()).collect();
@@ -98,9 +97,14 @@ fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
     for lid in 0..4 {
         let ctrl: Vec<glam::Vec2> =
             (0..cps).map(|k| glam::Vec2::new(l[(lid * cps + k) * 2], l[(lid * cps + k) * 2 + 1])).collect();
-        out.extend((0..=40).map(|i| gazeskin_shared::spline::evaluate(&ctrl, i as f32 / 40.0)));
+        out.extend((0..=per_lid).map(|i| gazeskin_shared::spline::evaluate(&ctrl, i as f32 / per_lid as f32)));
     }
     out
+}
+
+/// The subject's lid margins at neutral gaze.
+fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
+    lid_margin_points_at(s, &gazeskin_server::transfer::neutral_gaze(s), 40)
 }
 
 /// Lifts the target's u~ at `g` with its own skull depth map and depth offsets (what the client does) over a
@@ -193,20 +197,7 @@ fn lid_margin_following(out: &TransferOutput) -> (usize, f32, f32) {
     use gazeskin_shared::{Eye, Gaze, ReducedEvaluator};
     let s = subject();
     let t = &out.target;
-    let margin_at = |g: &Gaze| -> Vec<glam::Vec2> {
-        let full = s.full.as_ref().unwrap();
-        let n_l = full.lids.n_lid_coords();
-        let l: Vec<f32> =
-            (0..n_l).map(|r| full.lids.l0[r] + (0..16).map(|c| full.lids.l.get(r, c) * g.0[c]).sum::<f32>()).collect();
-        let cps = full.lids.n_control_points as usize;
-        let mut pts = Vec::new();
-        for lid in 0..4 {
-            let ctrl: Vec<glam::Vec2> =
-                (0..cps).map(|k| glam::Vec2::new(l[(lid * cps + k) * 2], l[(lid * cps + k) * 2 + 1])).collect();
-            pts.extend((0..=200).map(|i| gazeskin_shared::spline::evaluate(&ctrl, i as f32 / 200.0)));
-        }
-        pts
-    };
+    let margin_at = |g: &Gaze| lid_margin_points_at(s, g, 200);
     let dist = |p: glam::Vec2, curve: &[glam::Vec2]| curve.iter().map(|q| q.distance(p)).fold(f32::INFINITY, f32::min);
     let rest = margin_at(&gazeskin_server::transfer::neutral_gaze(s));
     let on_margin: Vec<usize> = (0..t.n_vertices())

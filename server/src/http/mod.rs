@@ -556,19 +556,24 @@ async fn create_subject(
     }
     let name = name.unwrap_or_else(|| capture.subject.clone());
     let job = state.jobs.start_build(id.clone(), name, CaptureSource::Upload(Box::new(capture)))?;
+    Ok(job_accepted(&job, "subject", &format!("/api/subjects/{id}")))
+}
+
+/// 202 for a started job: the job record, links to follow it and to what it will produce, Location = the job.
+fn job_accepted(job: &crate::storage::JobRecord, product: &str, product_url: &str) -> Response {
     let body = json!({
         "job": job,
         "links": {
             "job": format!("/api/jobs/{}", job.id),
             "events": format!("/api/jobs/{}/events", job.id),
-            "subject": format!("/api/subjects/{id}"),
+            product: product_url,
         }
     });
     let mut resp = (StatusCode::ACCEPTED, Json(body)).into_response();
     if let Ok(v) = format!("/api/jobs/{}", job.id).parse() {
         resp.headers_mut().insert(header::LOCATION, v);
     }
-    Ok(resp)
+    resp
 }
 
 /// Reads a request body whole, turning the body deadline and the size limit into 408 and 413.

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use axum::extract::{Multipart, Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
-use axum::response::{IntoResponse, Json, Response};
+use axum::response::{Json, Response};
 use serde_json::json;
 
 use gazeskin_shared::decode_model;
@@ -319,17 +319,5 @@ pub(super) async fn create_target(
             Ok(())
         }),
     )?;
-    let body = json!({
-        "job": job,
-        "links": {
-            "job": format!("/api/jobs/{}", job.id),
-            "events": format!("/api/jobs/{}/events", job.id),
-            "target": format!("/api/subjects/{subject}/targets/{id}"),
-        }
-    });
-    let mut resp = (StatusCode::ACCEPTED, Json(body)).into_response();
-    if let Ok(v) = format!("/api/jobs/{}", job.id).parse() {
-        resp.headers_mut().insert(header::LOCATION, v);
-    }
-    Ok(resp)
+    Ok(super::job_accepted(&job, "target", &format!("/api/subjects/{subject}/targets/{id}")))
 }
