@@ -259,7 +259,7 @@ pub fn bake_skull_depth(
         threads,
         Maps { depth: true, normal: false },
     )?;
-    Ok(depth.expect("depth was asked for"))
+    depth.ok_or_else(|| BakeError::new(BakeErrorKind::BadMesh, "the skull depth map could not be baked".to_string()))
 }
 
 /// The skull normal map: over the same rectangle as [`bake_skull_depth`], the skull's area-weighted vertex
@@ -283,7 +283,7 @@ pub fn bake_skull_normal(
         threads,
         Maps { depth: false, normal: true },
     )?;
-    Ok(normal.expect("normal was asked for"))
+    normal.ok_or_else(|| BakeError::new(BakeErrorKind::BadMesh, "the skull normal map could not be baked".to_string()))
 }
 
 /// Both skull maps from one triangulation and one scan (what [`bake_textures`] does): the depth map of

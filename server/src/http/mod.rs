@@ -312,6 +312,19 @@ async fn load_subject(state: &AppState, id: &str) -> Result<Arc<SubjectRecord>, 
     })
 }
 
+/// One artifact as the API describes it; `url` is where the describing resource points for it.
+fn artifact_json(a: &crate::storage::ArtifactRef, url: String) -> serde_json::Value {
+    json!({
+        "name": a.name,
+        "url": url,
+        "immutable_url": format!("/api/artifacts/{}/{}", a.blob.hash, a.name),
+        "hash": a.blob.hash,
+        "bytes": a.blob.bytes,
+        "media_type": a.blob.media_type,
+        "encodings": a.blob.encodings.iter().filter_map(|e| e.header_value()).collect::<Vec<_>>(),
+    })
+}
+
 /// The public description of a subject: metadata, report, textures and artifact URLs with hashes.
 fn describe(record: &SubjectRecord) -> serde_json::Value {
     let meta: Option<SubjectMeta> = serde_json::from_value(record.meta.clone()).ok();
@@ -319,16 +332,7 @@ fn describe(record: &SubjectRecord) -> serde_json::Value {
     let artifacts: Vec<_> = record
         .artifacts
         .iter()
-        .map(|a| {
-            json!({
-                "name": a.name,
-                "url": format!("/api/artifacts/{}/{}", a.blob.hash, a.name),
-                "hash": a.blob.hash,
-                "bytes": a.blob.bytes,
-                "media_type": a.blob.media_type,
-                "encodings": a.blob.encodings.iter().filter_map(|e| e.header_value()).collect::<Vec<_>>(),
-            })
-        })
+        .map(|a| artifact_json(a, format!("/api/artifacts/{}/{}", a.blob.hash, a.name)))
         .collect();
     let textures: Vec<_> = meta
         .iter()

@@ -56,20 +56,8 @@ async fn load_target(state: &AppState, subject: &str, id: &str) -> Result<Arc<Su
 fn describe(record: &SubjectRecord) -> serde_json::Value {
     let subject = record.meta["subject_id"].as_str().unwrap_or_default();
     let base = format!("/api/subjects/{subject}/targets/{}", record.id);
-    let artifacts: Vec<_> = record
-        .artifacts
-        .iter()
-        .map(|a| {
-            json!({
-                "name": a.name,
-                "url": format!("{base}/files/{}", a.name),
-                "immutable_url": format!("/api/artifacts/{}/{}", a.blob.hash, a.name),
-                "hash": a.blob.hash,
-                "bytes": a.blob.bytes,
-                "media_type": a.blob.media_type,
-            })
-        })
-        .collect();
+    let artifacts: Vec<_> =
+        record.artifacts.iter().map(|a| super::artifact_json(a, format!("{base}/files/{}", a.name))).collect();
     json!({
         "id": record.id,
         "name": record.name,
