@@ -137,16 +137,17 @@ pub fn build_subject(
     let encode = |m: &SubjectModel| {
         encode_model(m).map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("encode: {e}") })
     };
+    let mut stage = repo.stage();
     let mut artifacts = vec![
         ArtifactRef {
             name: REDUCED_MODEL.to_string(),
-            blob: repo.put_blob(&encode(&model.to_reduced())?, MODEL_MEDIA_TYPE)?,
+            blob: stage.put(&encode(&model.to_reduced())?, MODEL_MEDIA_TYPE)?,
         },
-        ArtifactRef { name: FULL_MODEL.to_string(), blob: repo.put_blob(&encode(&model)?, MODEL_MEDIA_TYPE)? },
+        ArtifactRef { name: FULL_MODEL.to_string(), blob: stage.put(&encode(&model)?, MODEL_MEDIA_TYPE)? },
     ];
     for t in &textures {
         artifacts
-            .push(ArtifactRef { name: t.info.kind.file_name().to_string(), blob: repo.put_blob(&t.png, "image/png")? });
+            .push(ArtifactRef { name: t.info.kind.file_name().to_string(), blob: stage.put(&t.png, "image/png")? });
     }
     let meta = SubjectMeta {
         n_vertices: model.skin.n_vertices,
@@ -166,7 +167,7 @@ pub fn build_subject(
     if !progress(BuildStage::Store, 0.99) {
         return Err(cancelled());
     }
-    repo.commit_subject(&record)?;
+    stage.commit_subject(&record)?;
     progress(BuildStage::Store, 1.0);
     Ok(record)
 }

@@ -13,7 +13,7 @@
 //!
 //! Everything here is synchronous; the HTTP layer calls it through `tokio::task::spawn_blocking`.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
 use std::fmt;
 use std::fs::{self, File};
 use std::io::{self, Write};
@@ -594,6 +594,50 @@ pub struct RecoveryReport {
 pub struct Repository {
     store: Arc<dyn ObjectStore>,
     fault: Option<(FaultPoint, FaultAction)>,
+    /// Blobs that a [`BlobStage`] holds and has not committed, counted per hash over all stages (shared by
+    /// clones). A stage that ends uncommitted deletes its blobs under this lock unless another stage holds
+    /// them or a committed record names them.
+    staged: Arc<Mutex<HashMap<String, usize>>>,
+}
+
+/// The blobs of one job on their way to a record: [`BlobStage::put`] stores them, and
+/// [`BlobStage::commit_subject`] or [`BlobStage::commit_target`] commits the record that names them. A stage
+/// dropped without a commit (the job was cancelled or failed, or the commit failed) deletes the blobs it
+/// stored that nothing else holds or names, so a cancelled or failed job leaves no artifacts; a crash in
+/// between leaves them to the orphan sweep of [`Repository::open`].
+#[derive(Debug)]
+pub struct BlobStage<'a> {
+    repo: &'a Repository,
+    hashes: Vec<String>,
+}
+
+impl BlobStage<'_> {
+    /// Stores `bytes` like [`Repository::put_blob`] and holds the blob for this stage.
+    pub fn put(&mut self, bytes: &[u8], media_type: &str) -> Result<BlobRef, StorageError> {
+        let hash = hex::encode(Sha256::digest(bytes));
+        // Held before it is stored: a stage ending elsewhere must not delete it between the two.
+        *self.repo.staged_map().entry(hash.clone()).or_insert(0) += 1;
+        self.hashes.push(hash);
+        self.repo.put_blob(bytes, media_type)
+    }
+
+    /// Commits a subject record (see [`Repository::commit_subject`]); its blobs are then named by it.
+    pub fn commit_subject(self, record: &SubjectRecord) -> Result<(), StorageError> {
+        self.repo.commit_subject(record)
+    }
+
+    /// Commits a target record (see [`Repository::commit_target`]); its blobs are then named by it.
+    pub fn commit_target(self, record: &SubjectRecord) -> Result<(), StorageError> {
+        self.repo.commit_target(record)
+    }
+}
+
+impl Drop for BlobStage<'_> {
+    fn drop(&mut self) {
+        if let Err(e) = self.repo.release_staged(&self.hashes) {
+            tracing::warn!(error = %e, "could not remove the blobs of an uncommitted job; the next start removes them");
+        }
+    }
 }
 
 const SUBJECTS_PREFIX: &str = "subjects/";
@@ -646,7 +690,7 @@ impl Repository {
     /// failed with [`INTERRUPTED_MESSAGE`] (written back durably), blobs that no committed subject names are
     /// removed, and metadata that cannot be parsed is reported and skipped (never deleted, never fatal).
     pub fn open(store: Arc<dyn ObjectStore>) -> Result<(Repository, RecoveryReport), StorageError> {
-        let repo = Repository { store, fault: None };
+        let repo = Repository { store, fault: None, staged: Arc::default() };
         let mut report = RecoveryReport::default();
 
         let (mut subjects, corrupt_subjects) = repo.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
@@ -717,6 +761,57 @@ impl Repository {
             }
             _ => Ok(()),
         }
+    }
+
+    /// A new [`BlobStage`] for the blobs of one record.
+    pub fn stage(&self) -> BlobStage<'_> {
+        BlobStage { repo: self, hashes: Vec::new() }
+    }
+
+    fn staged_map(&self) -> std::sync::MutexGuard<'_, HashMap<String, usize>> {
+        // The map holds plain counts; a panic elsewhere while it was locked leaves it consistent.
+        self.staged.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Lets go of a stage's blobs: each hash's count drops, and a blob that no stage holds any more and no
+    /// committed record names is deleted (identity first, as in the orphan sweep). When a record cannot be
+    /// read, nothing is deleted: it may name them.
+    fn release_staged(&self, hashes: &[String]) -> Result<(), StorageError> {
+        if hashes.is_empty() {
+            return Ok(());
+        }
+        let mut staged = self.staged_map();
+        let mut free = Vec::new();
+        for hash in hashes {
+            if let Some(count) = staged.get_mut(hash) {
+                *count -= 1;
+                if *count == 0 {
+                    staged.remove(hash);
+                    free.push(hash.as_str());
+                }
+            }
+        }
+        if free.is_empty() {
+            return Ok(());
+        }
+        let (subjects, bad_subjects) = self.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
+        let (targets, bad_targets) = self.load_all::<SubjectRecord>(TARGETS_PREFIX, |s| &s.id)?;
+        if !bad_subjects.is_empty() || !bad_targets.is_empty() {
+            return Ok(());
+        }
+        let named: BTreeSet<&str> =
+            subjects.iter().chain(&targets).flat_map(|s| s.artifacts.iter().map(|a| a.blob.hash.as_str())).collect();
+        let mut removed = 0;
+        for hash in free.into_iter().filter(|h| !named.contains(h)) {
+            for encoding in [Encoding::Identity, Encoding::Brotli, Encoding::Gzip] {
+                self.store.delete(&blob_key(hash, encoding)?)?;
+            }
+            removed += 1;
+        }
+        if removed > 0 {
+            tracing::info!(n_blobs = removed, "removed the blobs of a job that did not commit");
+        }
+        Ok(())
     }
 
     /// Stores `bytes` as a content-addressed blob under `blobs/<hash>`, with `blobs/<hash>.gz` and
@@ -1171,6 +1266,64 @@ mod tests {
         validate_id(&new_id("-Bad Prefix!")).unwrap();
         validate_id(&new_id(&"j".repeat(100))).unwrap();
         validate_id(&new_id("")).unwrap();
+    }
+
+    /// A record naming `blob`, for the stage tests.
+    fn record_of(id: &str, blob: BlobRef) -> SubjectRecord {
+        SubjectRecord {
+            id: id.into(),
+            name: id.into(),
+            created_unix_ms: 1,
+            artifacts: vec![ArtifactRef { name: "model.bin".into(), blob }],
+            meta: serde_json::Value::Null,
+        }
+    }
+
+    #[test]
+    fn an_uncommitted_stage_removes_its_blobs_and_only_those() {
+        let dir = TempDir::new("stage");
+        let (repo, _) = open(&dir);
+        let kept = subject(&repo, "s-kept", 1, &compressible());
+        repo.commit_subject(&kept).unwrap();
+        let before = files_in(&dir, "blobs");
+        {
+            // A cancelled job: a new blob (with its variants) and one a committed subject already names.
+            let mut stage = repo.stage();
+            let mine = stage.put(&b"cancelled job's bytes ".repeat(100), "text/plain").unwrap();
+            assert!(!mine.encodings.is_empty());
+            stage.put(&compressible(), "application/octet-stream").unwrap();
+            assert!(files_in(&dir, "blobs").len() > before.len());
+        }
+        assert_eq!(files_in(&dir, "blobs"), before, "the committed subject's blob stays, the job's are gone");
+        assert_eq!(repo.blob(&kept.artifacts[0].blob.hash, Encoding::Identity).unwrap().unwrap(), compressible());
+
+        // A failed commit (here an injected fault right before the record write) leaves nothing either.
+        let faulty = repo.clone().with_fault(FaultPoint::AfterBlobsBeforeMetadata, FaultAction::Error);
+        let mut stage = faulty.stage();
+        let blob = stage.put(&incompressible(3000), "application/octet-stream").unwrap();
+        check_err(stage.commit_subject(&record_of("s-failed", blob)), StorageErrorKind::Injected, "injected");
+        assert_eq!(files_in(&dir, "blobs"), before);
+        assert_eq!(faulty.subject("s-failed").unwrap(), None);
+    }
+
+    #[test]
+    fn a_blob_two_stages_hold_survives_the_one_that_gives_up() {
+        let dir = TempDir::new("stage-shared");
+        let (repo, _) = open(&dir);
+        let bytes = incompressible(2000);
+        let mut winner = repo.stage();
+        let mut loser = repo.stage();
+        let blob = winner.put(&bytes, "application/octet-stream").unwrap();
+        assert_eq!(loser.put(&bytes, "application/octet-stream").unwrap(), blob);
+        drop(loser);
+        assert_eq!(repo.blob_len(&blob.hash, Encoding::Identity).unwrap(), Some(2000), "still held by the winner");
+        winner.commit_target(&record_of("t-won", blob.clone())).unwrap();
+        assert_eq!(repo.blob_len(&blob.hash, Encoding::Identity).unwrap(), Some(2000), "named by the target");
+        assert!(repo.staged_map().is_empty());
+        // And the next start's sweep agrees that nothing is orphaned.
+        drop(repo);
+        let (_, report) = open(&dir);
+        assert_eq!(report.orphan_blobs_removed, 0);
     }
 
     #[test]

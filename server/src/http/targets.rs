@@ -318,22 +318,24 @@ pub(crate) fn start_transfer(
             }
             let internal = |e: crate::storage::StorageError| JobFailure::internal(e.to_string());
             let doc = encode_target(&out.target).map_err(|e| JobFailure::internal(e.to_string()))?;
+            // Dropped uncommitted (cancelled or failed below), the stage deletes the blobs it stored.
+            let mut stage = repo.stage();
             let mut artifacts = vec![ArtifactRef {
                 name: TARGET_MODEL.to_string(),
-                blob: repo.put_blob(&doc, TARGET_MEDIA_TYPE).map_err(internal)?,
+                blob: stage.put(&doc, TARGET_MEDIA_TYPE).map_err(internal)?,
             }];
             let mut textures: Vec<TextureInfo> = Vec::new();
             for t in &out.textures {
                 artifacts.push(ArtifactRef {
                     name: t.info.kind.file_name().to_string(),
-                    blob: repo.put_blob(&t.png, "image/png").map_err(internal)?,
+                    blob: stage.put(&t.png, "image/png").map_err(internal)?,
                 });
                 textures.push(t.info.clone());
             }
             if let Some((png, info)) = &albedo {
                 artifacts.push(ArtifactRef {
                     name: info.kind.file_name().to_string(),
-                    blob: repo.put_blob(png, "image/png").map_err(internal)?,
+                    blob: stage.put(png, "image/png").map_err(internal)?,
                 });
                 textures.push(info.clone());
             }
@@ -353,7 +355,7 @@ pub(crate) fn start_transfer(
             if ctx.is_cancelled() {
                 return Err(JobFailure::cancelled());
             }
-            repo.commit_target(&record).map_err(internal)?;
+            stage.commit_target(&record).map_err(internal)?;
             ctx.progress("store", 1.0);
             Ok(())
         }),
