@@ -54,6 +54,7 @@ fn main() {
     );
     println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut peer_inputs = Vec::new();
+    let mut stage_splits = Vec::new();
     for (label, rel, landmarks, corners) in cases {
         let Ok(bytes) = std::fs::read(data.join(rel)) else {
             println!("| {label} | missing {rel} | | | | | | |");
@@ -61,10 +62,13 @@ fn main() {
         };
         let mut times = Vec::new();
         let mut last = None;
+        let mut stage_runs: Vec<Vec<(String, f64)>> = Vec::new();
         for _ in 0..3 {
             let t = Instant::now();
             let mesh = import_mesh(&bytes, None, &ImportLimits::default()).unwrap();
             let lm = landmarks.map(|j| Landmarks::parse(j.as_bytes(), mesh.positions_mm.len()).unwrap());
+            // Each stage from its first progress call to its last.
+            let mut marks: Vec<(String, Instant, Instant)> = vec![("import".into(), t, Instant::now())];
             let r = transfer(
                 &subject,
                 "default",
@@ -72,13 +76,27 @@ fn main() {
                 &mesh,
                 lm.as_ref(),
                 &TransferConfig::default(),
-                &mut |_, _| true,
+                &mut |stage, _| {
+                    let now = Instant::now();
+                    match marks.last_mut() {
+                        Some(m) if m.0 == stage => m.2 = now,
+                        _ => marks.push((stage.to_string(), now, now)),
+                    }
+                    true
+                },
                 &|| false,
             )
             .expect("transfer succeeds");
             times.push(t.elapsed().as_secs_f64());
+            stage_runs.push(marks.iter().map(|(s, a, b)| (s.clone(), (*b - *a).as_secs_f64())).collect());
             last = Some(r);
         }
+        let median_run = {
+            let mut order: Vec<usize> = (0..times.len()).collect();
+            order.sort_by(|&a, &b| times[a].total_cmp(&times[b]));
+            order[order.len() / 2]
+        };
+        stage_splits.push((label, stage_runs.swap_remove(median_run)));
         times.sort_by(f64::total_cmp);
         let r = last.unwrap();
         let rep = &r.target.report;
@@ -113,6 +131,13 @@ fn main() {
             std::fs::write(out.join(format!("{stem}-landmarks.json")), serde_json::to_vec(&lms).unwrap()).unwrap();
             peer_inputs.push((label, moving, stem.to_string(), times[1]));
         }
+    }
+    println!();
+    println!("Stage split of each mesh's median run (s):");
+    println!();
+    for (label, stages) in &stage_splits {
+        let cells: Vec<String> = stages.iter().map(|(s, d)| format!("{s} {d:.3}")).collect();
+        println!("| {label} | {} |", cells.join(" | "));
     }
     let template = out.join("subject-skin.obj");
     let st: Vec<[u32; 3]> = subject.skin.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();

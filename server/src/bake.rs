@@ -557,38 +557,81 @@ struct SkullTexel {
 /// A baked map: its metadata and raw texels.
 pub type RawMap = (TextureInfo, Vec<u16>);
 
-/// Largest side (texels) of a target's skull normal map. The normals only shade (the pose reads positions
-/// from the depth map), and the skull under the skin is smooth at the scale of 256 texels over the face
-/// (about 0.6 mm per texel): the 1024^2 16-bit RGB map was 3.4 MB of a 4.9 MB model download.
+/// Largest side (texels) of a target's skull normal map, baked at this resolution. The normals only shade
+/// (the pose reads positions from the depth map), and the skull under the skin is smooth at the scale of
+/// 256 texels over the face (about 0.6 mm per texel): the 1024^2 16-bit RGB map was 3.4 MB of a 4.9 MB
+/// model download.
 pub const MAX_NORMAL_RESOLUTION: u32 = 256;
 
-/// A three-channel unit-normal map box-filtered down to at most `max_side` texels a side (by the largest
-/// integer factor that divides the side), each averaged normal renormalized; the domain is kept. Maps
-/// already small enough, and maps whose side the factor does not divide, are returned as they are.
-pub fn downsample_normal_map(map: RawMap, max_side: u32) -> RawMap {
-    let (info, texels) = map;
-    let (w, h) = (info.width, info.height);
-    let factor = w.max(h).div_ceil(max_side.max(1));
-    if factor <= 1 || info.channels != 3 || !w.is_multiple_of(factor) || !h.is_multiple_of(factor) {
-        return (info, texels);
-    }
-    let (nw, nh) = (w / factor, h / factor);
-    let mut out = Vec::with_capacity((nw * nh * 3) as usize);
-    for j in 0..nh {
-        for i in 0..nw {
-            let mut sum = DVec3::ZERO;
-            for y in j * factor..(j + 1) * factor {
-                for x in i * factor..(i + 1) * factor {
-                    let at = ((y * w + x) * 3) as usize;
-                    let v = |c: usize| info.value_of(texels[at + c]) as f64;
-                    sum += DVec3::new(v(0), v(1), v(2));
+/// A skull depth map at `resolution` texels a side made exact on a triangle mesh: every texel whose centre
+/// lies on a triangle of `surface` (in the u-plane) takes the depth of the front-most such triangle there,
+/// the others the bilinear sample of `fill` (a natural-neighbour map of the same domain, which may be
+/// coarser: it only extends the surface over holes and beyond the mesh). Within a triangle the depth is the
+/// linear interpolation of its corners' `(u, depth)`, which is exact: the modeling camera is a projective
+/// map, and it maps planes to planes. A point lifted from the map then lies on the mesh itself, up to the
+/// bilinear blend of texels across an edge, where natural-neighbour interpolation of the vertices alone
+/// leaves a flat triangle's interior off by its sag (0.3 mm on the 10 mm triangles of a coarse face). The
+/// value range is set the way [`bake_skull_depth`] sets it.
+pub fn rasterize_surface_depth(camera: &ModelingCamera, surface: &TriMesh, fill: RawMap, resolution: u32) -> RawMap {
+    let mut info = TextureInfo { width: resolution.max(1), height: resolution.max(1), ..fill.0.clone() };
+    let (w, h) = (info.width as usize, info.height as usize);
+    let fill = gazeskin_shared::lift::DepthMap::try_new(fill.0, fill.1);
+    let mut depth: Vec<f32> = (0..w * h)
+        .map(|k| {
+            let c = info.texel_center((k % w) as u32, (k / w) as u32);
+            fill.as_ref().map_or(0.0, |m| m.sample(Vec2::new(c[0], c[1])))
+        })
+        .collect();
+    let mut front = vec![f32::NEG_INFINITY; w * h];
+    let projected: Vec<(Vec2, f32)> =
+        surface.positions_mm.chunks_exact(3).map(|p| camera.project(Vec3::new(p[0], p[1], p[2]))).collect();
+    let (dx, dy) =
+        ((info.domain_max[0] - info.domain_min[0]) / w as f32, (info.domain_max[1] - info.domain_min[1]) / h as f32);
+    // Texel (i, j) has its centre at domain_min.x + (i + 0.5) dx, domain_max.y - (j + 0.5) dy.
+    let col = |x: f32| (x - info.domain_min[0]) / dx - 0.5;
+    let row = |y: f32| (info.domain_max[1] - y) / dy - 0.5;
+    for t in surface.triangles.chunks_exact(3) {
+        let Some(&[(ua, da), (ub, db), (uc, dc)]) =
+            t.iter().map(|&v| projected.get(v as usize).copied()).collect::<Option<Vec<_>>>().as_deref()
+        else {
+            continue;
+        };
+        let area = (ub - ua).perp_dot(uc - ua);
+        if !area.is_finite() || area.abs() < 1e-9 || ![da, db, dc].iter().all(|d| d.is_finite()) {
+            continue;
+        }
+        let lo = ua.min(ub).min(uc);
+        let hi = ua.max(ub).max(uc);
+        // The texel centres inside the bounding box (an empty range when it misses the map).
+        let span =
+            |a: f32, b: f32, n: usize| a.ceil().max(0.0) as usize..(b.floor() + 1.0).clamp(0.0, n as f32) as usize;
+        // Centres on a shared edge belong to both triangles: a small tolerance leaves no gaps between them.
+        let tol = -1e-5;
+        for j in span(row(hi.y), row(lo.y), h) {
+            for i in span(col(lo.x), col(hi.x), w) {
+                let c = info.texel_center(i as u32, j as u32);
+                let p = Vec2::new(c[0], c[1]);
+                let wb = (p - ua).perp_dot(uc - ua) / area;
+                let wc = (ub - ua).perp_dot(p - ua) / area;
+                let wa = 1.0 - wb - wc;
+                if wa >= tol && wb >= tol && wc >= tol {
+                    let k = j * w + i;
+                    front[k] = front[k].max(wa * da + wb * db + wc * dc);
                 }
             }
-            let n = sum.normalize_or_zero();
-            out.extend([n.x, n.y, n.z].map(|c| info.raw_of(c as f32)));
         }
     }
-    (TextureInfo { width: nw, height: nh, ..info }, out)
+    for (d, f) in depth.iter_mut().zip(&front) {
+        if f.is_finite() {
+            *d = *f;
+        }
+    }
+    let (lo, hi) = depth.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+    let pad = (0.01 * (hi - lo)).max(0.01);
+    info.value_min = lo - pad;
+    info.value_max = hi + pad;
+    let raw = depth.iter().map(|&d| info.raw_of(d)).collect();
+    (info, raw)
 }
 
 /// Projects and triangulates the skull once and scans the texels once for the maps asked for.
@@ -990,6 +1033,60 @@ mod tests {
     }
 
     #[test]
+    fn rasterized_depth_lifts_onto_the_triangles_of_a_coarse_mesh() {
+        // A tent: two 40 mm triangles meeting at a ridge along x = 0, 8 mm high. Sibson's interpolation of the
+        // four vertices is smooth across the ridge and sags off the flat faces; the rasterized map does not.
+        let cam = ModelingCamera::facing_head(600.0);
+        let mesh = TriMesh {
+            positions_mm: vec![-20.0, -20.0, 0.0, 20.0, -20.0, 0.0, 0.0, 20.0, 8.0, 0.0, -20.0, 8.0, -20.0, 20.0, 0.0],
+            triangles: vec![0, 3, 2, 0, 2, 4, 3, 1, 2],
+        };
+        let (lo, hi) = ([-25.0, -25.0], [25.0, 25.0]);
+        let nn = bake_skull_depth(&cam, &mesh, lo, hi, 128, 1).unwrap();
+        let (info, depth) = rasterize_surface_depth(&cam, &mesh, nn.clone(), 128);
+        // A coarser fill gives the same faces.
+        let from_coarse =
+            rasterize_surface_depth(&cam, &mesh, bake_skull_depth(&cam, &mesh, lo, hi, 32, 1).unwrap(), 128);
+        let positions: Vec<Vec3> = mesh.positions_mm.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])).collect();
+        let off_plane = |p: Vec3| {
+            mesh.triangles
+                .chunks_exact(3)
+                .filter_map(|t| {
+                    let [a, b, c] = [0, 1, 2].map(|k| positions[t[k] as usize]);
+                    let n = (b - a).cross(c - a).normalize();
+                    let (ua, ub, uc) = (cam.project(a).0, cam.project(b).0, cam.project(c).0);
+                    let u = cam.project(p).0;
+                    let area = (ub - ua).perp_dot(uc - ua);
+                    let wb = (u - ua).perp_dot(uc - ua) / area;
+                    let wc = (ub - ua).perp_dot(u - ua) / area;
+                    (wb > 0.01 && wc > 0.01 && 1.0 - wb - wc > 0.01).then(|| (p - a).dot(n).abs())
+                })
+                .next()
+        };
+        let (mut worst_raster, mut worst_nn, mut checked) = (0.0f32, 0.0f32, 0);
+        for j in 0..128 {
+            for i in 0..128 {
+                let k = (j * 128 + i) as usize;
+                let u = Vec2::from(info.texel_center(i, j));
+                if let Some(e) = off_plane(cam.unproject(u, info.value_of(depth[k]))) {
+                    let e2 = off_plane(cam.unproject(u, from_coarse.0.value_of(from_coarse.1[k]))).unwrap_or(0.0);
+                    worst_raster = worst_raster.max(e).max(e2);
+                    checked += 1;
+                }
+                if let Some(e) = off_plane(cam.unproject(u, nn.0.value_of(nn.1[k]))) {
+                    worst_nn = worst_nn.max(e);
+                }
+            }
+        }
+        assert!(checked > 3000, "{checked} texels on the faces");
+        assert!(worst_raster <= 0.5 * info.quantization_step() + 1e-3, "rasterized: {worst_raster} mm off a face");
+        assert!(worst_nn > 0.3, "natural neighbours alone sag {worst_nn} mm (the case this map fixes)");
+        // Beyond the mesh the natural-neighbour extension is kept.
+        let outside = 127 * 128 + 64;
+        assert!((info.value_of(depth[outside]) - nn.0.value_of(nn.1[outside])).abs() < 1e-2);
+    }
+
+    #[test]
     fn depth_range_is_padded_so_nothing_clips() {
         let (info, depth) = bake_actor_depth(32);
         let (min, max) = (*depth.iter().min().unwrap(), *depth.iter().max().unwrap());
@@ -1040,39 +1137,6 @@ mod tests {
             let many = bake_skull_depth(&f.capture.camera, &f.capture.skull, lo, hi, 40, threads).unwrap();
             assert!(many == one, "{threads} threads changed the texels");
         }
-    }
-
-    #[test]
-    fn normal_maps_downsample_to_renormalized_averages_over_the_same_domain() {
-        let info = TextureInfo {
-            kind: TextureKind::SkullNormal,
-            width: 8,
-            height: 4,
-            channels: 3,
-            domain_min: [-1.0, -2.0],
-            domain_max: [1.0, 2.0],
-            value_min: -1.0,
-            value_max: 1.0,
-            unit: String::new(),
-        };
-        // Left half +Z, right half +X: each 4x4 block averages to its own axis.
-        let mut texels = Vec::new();
-        for _y in 0..4 {
-            for x in 0..8 {
-                let n = if x < 4 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
-                texels.extend(n.map(|c: f32| info.raw_of(c)));
-            }
-        }
-        let (small, t) = downsample_normal_map((info.clone(), texels.clone()), 2);
-        assert_eq!(
-            (small.width, small.height, small.domain_min, small.domain_max),
-            (2, 1, info.domain_min, info.domain_max)
-        );
-        let n = |k: usize| [0, 1, 2].map(|c| small.value_of(t[3 * k + c]));
-        assert!((n(0)[2] - 1.0).abs() < 1e-4 && n(0)[0].abs() < 1e-4, "{:?}", n(0));
-        assert!((n(1)[0] - 1.0).abs() < 1e-4, "{:?}", n(1));
-        // Small enough already: unchanged.
-        assert_eq!(downsample_normal_map((info.clone(), texels.clone()), 8).1, texels);
     }
 
     #[test]

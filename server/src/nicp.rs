@@ -386,35 +386,39 @@ impl SurfaceIndex {
         let pd = p.as_dvec3();
         let limit = f64::from(max_distance);
         let query = p.to_array();
-        let mut k = FIRST_CANDIDATES.min(n_tri);
+        let k = FIRST_CANDIDATES.min(n_tri);
         let mut best: Option<(f64, u32, DVec3, [f64; 3])> = None;
-        loop {
-            let found = self.tree.query(&query).nearest_n::<SquaredEuclidean<f32>>(NonZeroUsize::new(k)?).execute();
-            for item in &found {
-                let ti = item.item;
-                let [a, b, c] = self.triangles[ti as usize].map(|v| self.positions[v as usize]);
-                let (q, bary) = closest_on_triangle(pd, a, b, c);
-                let d = pd.distance(q);
-                let better = match best {
-                    None => true,
-                    Some((bd, bt, _, _)) => d < bd || (d == bd && ti < bt),
-                };
-                if better {
-                    best = Some((d, ti, q, bary));
-                }
+        let consider = |ti: u32, best: &mut Option<(f64, u32, DVec3, [f64; 3])>| {
+            let [a, b, c] = self.triangles[ti as usize].map(|v| self.positions[v as usize]);
+            let (q, bary) = closest_on_triangle(pd, a, b, c);
+            let d = pd.distance(q);
+            let better = match *best {
+                None => true,
+                Some((bd, bt, _, _)) => d < bd || (d == bd && ti < bt),
+            };
+            if better {
+                *best = Some((d, ti, q, bary));
             }
-            let best_d = best.map_or(f64::INFINITY, |b| b.0);
-            if found.len() < k || k >= n_tri {
-                break;
-            }
+        };
+        let found = self.tree.query(&query).nearest_n::<SquaredEuclidean<f32>>(NonZeroUsize::new(k)?).execute();
+        for item in &found {
+            consider(item.item, &mut best);
+        }
+        if found.len() == k && k < n_tri {
             // Every triangle not fetched has its centroid at least `d_k` away, so its distance is at least
             // `d_k - max_radius`; the slack covers the f32 rounding of the tree's coordinates and distances.
+            let best_d = best.map_or(f64::INFINITY, |b| b.0).min(limit);
             let d_k = f64::from(found[found.len() - 1].distance).sqrt();
             let slack = 1e-5 * (1.0 + d_k + pd.length());
-            if d_k - self.max_radius - slack > best_d.min(limit) {
-                break;
+            if d_k - self.max_radius - slack <= best_d {
+                // A triangle closer than `best_d` has its centroid within `best_d + max_radius`: one radius
+                // query fetches them all (the first ones again, which cannot change the answer).
+                let r = best_d + self.max_radius + slack;
+                let near = self.tree.query(&query).within::<SquaredEuclidean<f32>>((r * r) as f32).unsorted().execute();
+                for item in &near {
+                    consider(item.item, &mut best);
+                }
             }
-            k = (k * 4).min(n_tri);
         }
         let (d, ti, q, bary) = best?;
         if d > limit {

@@ -30,8 +30,8 @@ use gazeskin_shared::target::{Extrapolation, SparseRows, TargetModel, TargetRest
 use gazeskin_shared::{GlobeShape, Matrix};
 
 use crate::bake::{
-    BakeConfig, BakedTexture, MAX_NORMAL_RESOLUTION, bake_globe_depth, bake_skull_depth_and_normal,
-    downsample_normal_map, encode_png16, skull_domain,
+    BakeConfig, BakedTexture, MAX_NORMAL_RESOLUTION, RawMap, bake_globe_depth, bake_skull_depth_and_normal,
+    encode_png16, rasterize_surface_depth, skull_domain,
 };
 use crate::mesh::{TargetMesh, connected_components, detect_eyeballs};
 use crate::nicp::{Landmark, NicpConfig, Surface, SurfaceIndex, register};
@@ -625,13 +625,14 @@ pub fn transfer(
             .collect(),
         None => Vec::new(),
     };
-    let (registered, _stats) =
+    let (registered, stats) =
         register(&aligned, &mesh.triangles, &active, &index, &nicp_landmarks, &config.nicp, cancel).map_err(
             |e| match e.kind {
                 crate::nicp::NicpErrorKind::Cancelled => cancelled(),
                 _ => err(TransferErrorKind::RegistrationFailed, format!("registration failed: {}", e.message)),
             },
         )?;
+    tracing::debug!(?stats, "registration");
     step("register", 1.0)?;
 
     // 4. Snap and B.
@@ -809,8 +810,13 @@ pub fn transfer(
     let skull = TriMesh { positions_mm: positions, triangles: tri };
     let bake_err = |e: crate::bake::BakeError| err(TransferErrorKind::Internal, format!("bake: {e}"));
     let threads = config.bake.threads;
-    let ((depth_info, depth), (normal_info, normal)) =
-        bake_skull_depth_and_normal(&camera, &skull, dmin, dmax, config.bake.resolution, threads).map_err(bake_err)?;
+    // Natural-neighbour maps at the normal map's resolution: the normals (they only shade) and the depth's
+    // extension over holes and beyond the mesh. The depth map itself is then rasterized from the target's
+    // own triangles at the full resolution, so skin lifted from it stays on the target's surface.
+    let coarse = config.bake.resolution.min(MAX_NORMAL_RESOLUTION);
+    let (fill, (normal_info, normal)) =
+        bake_skull_depth_and_normal(&camera, &skull, dmin, dmax, coarse, threads).map_err(bake_err)?;
+    let (depth_info, depth) = rasterize_surface_depth(&camera, &skull, fill, config.bake.resolution);
     // Per-vertex depth offsets: what the map misses at each moving vertex's rest u (hidden vertices, the
     // interpolation between vertices, 16-bit steps), so every vertex sits exactly where it was at rest and
     // slides parallel to the map (the paper's offset o, for every moving vertex).
@@ -826,16 +832,27 @@ pub fn transfer(
             }
         })
         .collect();
-    let (normal_info, normal) = downsample_normal_map((normal_info, normal), MAX_NORMAL_RESOLUTION);
-    let mut textures = Vec::new();
-    for (info, texels) in [(depth_info, depth), (normal_info, normal)] {
-        let png = encode_png16(info.width, info.height, info.channels, &texels).map_err(bake_err)?;
-        textures.push(BakedTexture { info, png });
-    }
+    let mut maps = vec![(depth_info, depth), (normal_info, normal)];
     for (eye, geometry) in Eye::BOTH.iter().zip(&eyes) {
-        let (info, texels) = bake_globe_depth(*eye, &geometry.globe, config.bake.globe_resolution).map_err(bake_err)?;
-        let png = encode_png16(info.width, info.height, info.channels, &texels).map_err(bake_err)?;
-        textures.push(BakedTexture { info, png });
+        maps.push(bake_globe_depth(*eye, &geometry.globe, config.bake.globe_resolution).map_err(bake_err)?);
+    }
+    // PNG at the best compression is most of the bake: the large depth map on a thread of its own, the three
+    // small maps beside it.
+    let encode = |(info, texels): &RawMap| {
+        encode_png16(info.width, info.height, info.channels, texels)
+            .map(|png| BakedTexture { info: info.clone(), png })
+            .map_err(bake_err)
+    };
+    let (first, rest) = maps.split_at(1);
+    let (depth_png, rest_png) = std::thread::scope(|scope| {
+        let depth = scope.spawn(|| encode(&first[0]));
+        let rest: Vec<_> = rest.iter().map(encode).collect();
+        (depth.join(), rest)
+    });
+    let mut textures =
+        vec![depth_png.map_err(|_| err(TransferErrorKind::Internal, "the depth map's encoder panicked"))??];
+    for t in rest_png {
+        textures.push(t?);
     }
     step("bake", 1.0)?;
 

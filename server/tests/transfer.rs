@@ -84,6 +84,30 @@ fn ict_head_automatically() {
     assert_eq!(r.globes, "mesh eyeballs");
     assert!(["eye holes", "eyeball rims", "eyeballs"].contains(&r.alignment.as_str()), "{r:?}");
     assert!(r.n_covered > 500, "{r:?}");
+    // The report's corner error is that of the corners it found (0 by the landmark term). Against the true
+    // corners (the MANIFEST's vertices), where they snapped onto the subject's skin: reported, not bounded
+    // (the rims' corners are not the canthi; the issue's note says how far).
+    let t = &out.target;
+    let q = gazeskin_server::transfer::subject_eye_corners(subject()).unwrap();
+    for (name, (&v, q)) in
+        ["left outer", "left inner", "right inner", "right outer"].iter().zip(ICT_CORNERS.iter().zip(q))
+    {
+        let (a, b) = (t.binding.row_start[v as usize] as usize, t.binding.row_start[v as usize + 1] as usize);
+        if a == b {
+            let p = &t.mesh.positions_mm[3 * v as usize..3 * v as usize + 3];
+            let d = glam::Vec3::new(p[0], p[1], p[2]).distance(q);
+            eprintln!("true {name} corner (vertex {v}): not covered; {d:.2} mm from the subject's after alignment");
+            continue;
+        }
+        let snapped: glam::Vec3 = (a..b)
+            .map(|e| {
+                let j = t.binding.cols[e] as usize;
+                let x = &subject().skin.rest_x_mm[3 * j..3 * j + 3];
+                t.binding.weights[e] * glam::Vec3::new(x[0], x[1], x[2])
+            })
+            .sum();
+        eprintln!("true {name} corner (vertex {v}): {:.2} mm from the subject's", snapped.distance(q));
+    }
 }
 
 /// Points along the subject's four lid margins at `g`, in modeling-camera coordinates (`per_lid` + 1 each).
@@ -109,9 +133,10 @@ fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
 
 /// Lifts the target's u~ at `g` with its own skull depth map and depth offsets (what the client does) over a
 /// sweep of gaze, blinks and action units: the largest distance (mm) of a covered vertex outside the eyelids
-/// (more than 10 mm from the subject's lid margins in u) from the target's rest surface, and the number of triangles of
-/// the covered region outside the eyelids whose orientation in the modeling-camera plane flips.
-fn sliding_and_flips(out: &TransferOutput) -> (f32, usize) {
+/// (more than 10 mm from the subject's lid margins in u) from the target's rest surface, and the numbers of triangles
+/// of the covered region outside the eyelids and inside them whose orientation in the modeling-camera plane flips
+/// (summed over the sweep).
+fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
     use gazeskin_server::nicp::{Surface, SurfaceIndex};
     use gazeskin_shared::lift::DepthMap;
     use gazeskin_shared::target::VertexRole;
@@ -135,7 +160,7 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize) {
     };
     let rest_sign: Vec<f32> = region.iter().map(|tr| area(&t.rest_u, tr).signum()).collect();
     let ev = ReducedEvaluator::new(&t.reduced);
-    let (mut worst, mut flips) = (0.0f32, 0usize);
+    let (mut worst, mut flips, mut lid_flips) = (0.0f32, 0usize, 0usize);
     let sweep = [
         (-25.0f32, 1.0f32, None),
         (25.0, 1.0, None),
@@ -161,15 +186,17 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize) {
                 worst = worst.max(index.closest(x).distance);
             }
         }
-        // Flips outside the eyelids; inside them a full blink folds a few lid triangles in the u-plane
-        // (9 of MediaPipe's, 16 of ICT's: open work, see the transfer issue's note).
-        flips += region
-            .iter()
-            .zip(&rest_sign)
-            .filter(|(tr, s0)| tr.iter().all(|&v| outside_lids(v as usize)) && area(&u, tr).signum() != **s0)
-            .count();
+        for (tr, s0) in region.iter().zip(&rest_sign) {
+            if area(&u, tr).signum() != *s0 {
+                if tr.iter().all(|&v| outside_lids(v as usize)) {
+                    flips += 1;
+                } else {
+                    lid_flips += 1;
+                }
+            }
+        }
     }
-    (worst, flips)
+    (worst, flips, lid_flips)
 }
 
 #[test]
@@ -179,14 +206,21 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
     ] {
         let Some(out) = run(mesh, Some(landmarks)) else { return };
-        let (worst, flips) = sliding_and_flips(&out);
-        eprintln!("{mesh}: off-surface max {worst:.4} mm, flipped triangles {flips}");
+        let (worst, flips, lid_flips) = sliding_and_flips(&out);
+        eprintln!(
+            "{mesh}: off-surface max {worst:.4} mm, flipped triangles {flips} outside the lids, {lid_flips} in them"
+        );
         assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
-        // The issue asks for 0.1 mm; measured 0.12 mm (ICT) and 0.31 mm (MediaPipe, whose 10 mm triangles are
-        // flat where the natural-neighbour depth map is smooth). These bounds hold what is reached so that it
-        // does not get worse; the gap to 0.1 mm is open work (see the transfer issue's note).
-        let bound = if mesh.starts_with("mediapipe") { 0.35 } else { 0.15 };
-        assert!(worst < bound, "{mesh}: {worst} mm off the surface");
+        // Inside the lids the full blink of the sweep folds a few triangles that span the target's eye corners,
+        // where its lid margins, registered by the eye corners alone, do not lie on the subject's (measured over
+        // the sweep: 9 of MediaPipe's, 16 of ICT's, against the issue's none). Open work, see the transfer
+        // issue's note; reported here and held from getting worse.
+        let lid_bound = if mesh.starts_with("mediapipe") { 9 } else { 16 };
+        assert!(lid_flips <= lid_bound, "{mesh}: {lid_flips} lid triangles flip over the sweep");
+        // The issue's bound. The depth map is exact on the target's triangles (rasterized); what remains is
+        // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
+        // 0.062 mm MediaPipe, 0.064 mm ICT; before rasterizing, 0.31 and 0.12 mm).
+        assert!(worst < 0.1, "{mesh}: {worst} mm off the surface");
     }
 }
 
