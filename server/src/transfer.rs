@@ -396,9 +396,13 @@ fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<
     best.map(|(_, c)| c)
 }
 
-/// Eye corners from eyeball parts: the skin vertices resting on the front of each eyeball (within 2.5 mm of
-/// its sphere, in front of its centre, in the mesh's large components) are the lid margins; the corners are
-/// their extremes along x.
+/// Eye corners from eyeball parts, found the way an artist picks them in a front view: each eyeball and the
+/// skin of the mesh's large components around it are rasterized into a depth buffer looking down -z (cells
+/// of about 0.2 mm over the eyeball's silhouette); the cells where the eyeball is the front-most surface,
+/// connected to the one nearest its front pole, are the palpebral fissure, and the fissure's extreme cells
+/// along x are the canthi. Each corner is the skin vertex nearest to the eyeball's surface point there.
+/// Skin that wraps into the socket behind the lids (ICT-FaceKit models the socket) is hidden by the lids,
+/// so it does not pull a corner inward. `None` when a fissure shows fewer than 20 cells.
 fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit; 2]) -> Option<[u32; 4]> {
     let p = &mesh.positions_mm;
     let size_of = component_sizes(mesh);
@@ -410,22 +414,101 @@ fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit;
             eyeball[v as usize] = true;
         }
     }
+    let skin = |v: u32| !eyeball[v as usize] && size_of[v as usize] >= large;
     let mut out = [0u32; 4];
     for (k, e) in eyeballs.iter().enumerate() {
-        let ring: Vec<u32> = (0..p.len() as u32)
-            .filter(|&v| {
-                let q = p[v as usize];
-                !eyeball[v as usize]
-                    && size_of[v as usize] >= large
-                    && q.z > e.center_mm.z
-                    && (q.distance(e.center_mm) - e.radius_mm).abs() < 2.5
-            })
-            .collect();
-        if ring.len() < 6 {
+        let half = 1.6 * e.radius_mm;
+        let n = ((2.0 * half / 0.2).ceil() as usize).clamp(16, 512);
+        let cell = 2.0 * half / n as f32;
+        let origin = Vec2::new(e.center_mm.x - half, e.center_mm.y - half);
+        // Front-most depth (z) per cell and whether the eyeball is what is seen there.
+        let mut front = vec![(f32::NEG_INFINITY, false); n * n];
+        let mut raster = |t: &[u32; 3], is_eye: bool| {
+            let [a, b, c] = t.map(|v| p[v as usize]);
+            let (ua, ub, uc) = (a.truncate(), b.truncate(), c.truncate());
+            let area = (ub - ua).perp_dot(uc - ua);
+            if !area.is_finite() || area.abs() < 1e-9 {
+                return;
+            }
+            let lo = ((ua.min(ub).min(uc) - origin) / cell).floor().max(Vec2::ZERO);
+            let hi = ((ua.max(ub).max(uc) - origin) / cell).ceil().min(Vec2::splat(n as f32));
+            for y in lo.y as usize..hi.y as usize {
+                for x in lo.x as usize..hi.x as usize {
+                    let q = origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell;
+                    let wb = (q - ua).perp_dot(uc - ua) / area;
+                    let wc = (ub - ua).perp_dot(q - ua) / area;
+                    let wa = 1.0 - wb - wc;
+                    if wa >= -1e-4 && wb >= -1e-4 && wc >= -1e-4 {
+                        let z = wa * a.z + wb * b.z + wc * c.z;
+                        let f = &mut front[y * n + x];
+                        if z > f.0 {
+                            *f = (z, is_eye);
+                        }
+                    }
+                }
+            }
+        };
+        for t in mesh.part_triangles(e.part) {
+            raster(t, true);
+        }
+        let near = |v: u32| {
+            let d = p[v as usize].truncate() - e.center_mm.truncate();
+            d.x.abs() <= half + 5.0 && d.y.abs() <= half + 5.0
+        };
+        for t in &mesh.triangles {
+            if t.iter().all(|&v| skin(v)) && t.iter().any(|&v| near(v)) {
+                raster(t, false);
+            }
+        }
+        // The fissure: visible eyeball cells connected to the one nearest the eyeball's front pole.
+        let centre = (n / 2, n / 2);
+        let seen = |x: usize, y: usize| front[y * n + x].1;
+        let start = (0..n * n)
+            .filter(|&i| front[i].1)
+            .min_by_key(|&i| (i % n).abs_diff(centre.0).pow(2) + (i / n).abs_diff(centre.1).pow(2))?;
+        let mut fissure = vec![false; n * n];
+        let mut queue = std::collections::VecDeque::from([start]);
+        fissure[start] = true;
+        let mut cells = Vec::new();
+        while let Some(i) = queue.pop_front() {
+            cells.push(i);
+            let (x, y) = (i % n, i / n);
+            let mut visit = |x: usize, y: usize| {
+                let j = y * n + x;
+                if seen(x, y) && !fissure[j] {
+                    fissure[j] = true;
+                    queue.push_back(j);
+                }
+            };
+            if x > 0 {
+                visit(x - 1, y);
+            }
+            if x + 1 < n {
+                visit(x + 1, y);
+            }
+            if y > 0 {
+                visit(x, y - 1);
+            }
+            if y + 1 < n {
+                visit(x, y + 1);
+            }
+        }
+        if cells.len() < 20 {
             return None;
         }
-        let lo = *ring.iter().min_by(|a, b| p[**a as usize].x.total_cmp(&p[**b as usize].x))?;
-        let hi = *ring.iter().max_by(|a, b| p[**a as usize].x.total_cmp(&p[**b as usize].x))?;
+        // The extreme columns; the corner is the middle of the fissure's cells in that column.
+        let corner = |pick_max: bool| -> Option<u32> {
+            let col = if pick_max { cells.iter().map(|i| i % n).max()? } else { cells.iter().map(|i| i % n).min()? };
+            let mut rows: Vec<usize> = cells.iter().filter(|&&i| i % n == col).map(|i| i / n).collect();
+            rows.sort_unstable();
+            let (x, y) = (col, rows[rows.len() / 2]);
+            let q = origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell;
+            let target = q.extend(front[y * n + x].0);
+            (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
+                p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
+            })
+        };
+        let (lo, hi) = (corner(false)?, corner(true)?);
         // Left eye (+X): outer = max x, inner = min x; right eye: inner = max x, outer = min x.
         if k == 0 {
             out[0] = hi;

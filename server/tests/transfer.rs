@@ -83,20 +83,21 @@ fn ict_head_automatically() {
     let r = &out.target.report;
     assert_eq!(r.globes, "mesh eyeballs");
     assert!(["eye holes", "eyeball rims", "eyeballs"].contains(&r.alignment.as_str()), "{r:?}");
-    assert!(r.n_covered > 500, "{r:?}");
-    // The report's corner error is that of the corners it found (0 by the landmark term). Against the true
-    // corners (the MANIFEST's vertices), where they snapped onto the subject's skin: reported, not bounded
-    // (the rims' corners are not the canthi; the note says how far).
+    assert!(r.n_covered > 2000, "{r:?}");
+    // The report's corner error is that of the corners it found (held by the landmark term). Against the true
+    // corners (the MANIFEST's vertices), where they snapped onto the subject's skin. In the front view the
+    // outer canthi are the fissure's ends (found exactly); the inner ones lie past the caruncle, which hides
+    // the eyeball, so the found ones sit about 2.8 mm lateral of them (measured: 1.85 and 1.95 mm after
+    // registration, against the 1 mm; send landmarks for better, as the docs say).
     let t = &out.target;
     let q = gazeskin_server::transfer::subject_eye_corners(subject()).unwrap();
+    let mut n_checked = 0;
     for (name, (&v, q)) in
         ["left outer", "left inner", "right inner", "right outer"].iter().zip(ICT_CORNERS.iter().zip(q))
     {
         let (a, b) = (t.binding.row_start[v as usize] as usize, t.binding.row_start[v as usize + 1] as usize);
         if a == b {
-            let p = &t.mesh.positions_mm[3 * v as usize..3 * v as usize + 3];
-            let d = glam::Vec3::new(p[0], p[1], p[2]).distance(q);
-            eprintln!("true {name} corner (vertex {v}): not covered; {d:.2} mm from the subject's after alignment");
+            eprintln!("true {name} corner (vertex {v}): not covered (on the subject's lid margin, its boundary)");
             continue;
         }
         let snapped: glam::Vec3 = (a..b)
@@ -106,8 +107,12 @@ fn ict_head_automatically() {
                 t.binding.weights[e] * glam::Vec3::new(x[0], x[1], x[2])
             })
             .sum();
-        eprintln!("true {name} corner (vertex {v}): {:.2} mm from the subject's", snapped.distance(q));
+        let d = snapped.distance(q);
+        eprintln!("true {name} corner (vertex {v}): {d:.2} mm from the subject's after registration");
+        assert!(d < 2.5, "{name}: {d} mm");
+        n_checked += 1;
     }
+    assert!(n_checked >= 2, "the inner corners are covered");
 }
 
 /// Points along the subject's four lid margins at `g`, in modeling-camera coordinates (`per_lid` + 1 each).
