@@ -556,6 +556,8 @@ pub fn default_head(actor: &VirtualActor, config: &HeadConfig) -> Result<Charact
             right_inner: LandmarkSpec::Vertex(corners[2]),
             right_outer: LandmarkSpec::Vertex(corners[3]),
         },
+        // The eye region is the actor's own rest skin: its margins are the subject's already.
+        lid_margins: None,
     };
     let (albedo_png, albedo_info) = paint_albedo(&shape, &fissures, actor, config)?;
     Ok(CharacterHead {

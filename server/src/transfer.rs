@@ -132,11 +132,46 @@ pub struct EyeCorners {
 }
 
 /// The landmarks file.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Landmarks {
     /// The eye corners.
     pub eye_corners: EyeCorners,
+    /// Optional: vertices on the lid margins, between the corners. Registration then places each of them on
+    /// the subject's margin of the same lid (at the same fraction of the way from the inner to the outer
+    /// corner), so the character's lids open and close with the subject's; without them the margins follow
+    /// only as far as the corners and the skin carry them.
+    #[serde(default)]
+    pub lid_margins: Option<LidMargins>,
+}
+
+/// Most vertices one lid margin may list.
+pub const MAX_MARGIN_VERTICES: usize = 2000;
+
+/// Vertex indices (0-based) on each lid margin, in any order, corners excluded or not.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidMargins {
+    /// Upper lid of the left eye (+X).
+    pub left_upper: Vec<u32>,
+    /// Lower lid of the left eye.
+    pub left_lower: Vec<u32>,
+    /// Upper lid of the right eye.
+    pub right_upper: Vec<u32>,
+    /// Lower lid of the right eye.
+    pub right_lower: Vec<u32>,
+}
+
+impl LidMargins {
+    /// The four lists in [`Lid`] order, with their JSON names.
+    pub fn lists(&self) -> [(&'static str, Lid, &[u32]); 4] {
+        [
+            ("left_upper", Lid::LeftUpper, &self.left_upper),
+            ("left_lower", Lid::LeftLower, &self.left_lower),
+            ("right_upper", Lid::RightUpper, &self.right_upper),
+            ("right_lower", Lid::RightLower, &self.right_lower),
+        ]
+    }
 }
 
 impl Landmarks {
@@ -164,6 +199,27 @@ impl Landmarks {
                     return Err(err(TransferErrorKind::BadLandmarks, format!("landmark {name} is not a finite point")));
                 }
                 _ => {}
+            }
+        }
+        if let Some(m) = &l.lid_margins {
+            for (name, _, list) in m.lists() {
+                if list.len() > MAX_MARGIN_VERTICES {
+                    return Err(err(
+                        TransferErrorKind::BadLandmarks,
+                        format!(
+                            "lid_margins.{name} lists {} vertices; at most {MAX_MARGIN_VERTICES} per lid",
+                            list.len()
+                        ),
+                    ));
+                }
+                if let Some(v) = list.iter().find(|&&v| v as usize >= n_vertices) {
+                    return Err(err(
+                        TransferErrorKind::BadLandmarks,
+                        format!(
+                            "lid_margins.{name} names vertex {v}, but the mesh has {n_vertices} vertices (0-based)"
+                        ),
+                    ));
+                }
             }
         }
         Ok(l)
@@ -231,6 +287,106 @@ pub fn subject_eye_corners(subject: &SubjectModel) -> Result<[Vec3; 4], Transfer
         nearest(point(Lid::RightUpper, 0)),
         nearest(point(Lid::RightUpper, cps - 1)),
     ])
+}
+
+/// The subject's four lid margins at neutral gaze (in [`Lid`] order), each as points in the modeling-camera
+/// plane from the inner corner (first) to the outer one.
+pub fn subject_lid_margins(subject: &SubjectModel) -> Result<[Vec<Vec2>; 4], TransferError> {
+    const SAMPLES: usize = 64;
+    let full = subject.full.as_ref().ok_or_else(|| {
+        err(TransferErrorKind::BadSubject, "the subject model has no full part (lids, skull); rebuild the subject")
+    })?;
+    let g = neutral_gaze(subject);
+    let n_l = full.lids.n_lid_coords();
+    let l: Vec<f32> =
+        (0..n_l).map(|r| full.lids.l0[r] + (0..16).map(|c| full.lids.l.get(r, c) * g.0[c]).sum::<f32>()).collect();
+    let cps = full.lids.n_control_points as usize;
+    Ok(Lid::ALL.map(|lid| {
+        let ctrl: Vec<Vec2> =
+            (0..cps).map(|k| Vec2::new(l[(lid.idx() * cps + k) * 2], l[(lid.idx() * cps + k) * 2 + 1])).collect();
+        (0..=SAMPLES).map(|i| gazeskin_shared::spline::evaluate(&ctrl, i as f32 / SAMPLES as f32)).collect()
+    }))
+}
+
+/// How much to scale the subject's displacements at a target point `u` so the target's lids close: the
+/// ratio of the target's eye opening to the subject's at the same fraction of the way between the corners
+/// (from the target's margins, `margins`, and corners `inner_outer` = [left inner, left outer, right inner,
+/// right outer] in u; the subject's from `curves`), clamped to [0.25, 4]. The ratio holds on the margins
+/// and fades to 1 over 10 mm from them and 5 mm beyond the corners, so skin away from the eyes moves as the
+/// subject's does.
+fn aperture_scale<'a>(
+    margins: &'a LidMargins,
+    inner_outer: [Vec2; 4],
+    tu: &'a dyn Fn(u32) -> Vec2,
+    curves: &'a [Vec<Vec2>; 4],
+) -> impl Fn(Vec2) -> f32 + 'a {
+    const FADE_MM: f32 = 10.0;
+    const CORNER_FADE_MM: f32 = 5.0;
+    let axes = [(inner_outer[0], inner_outer[1]), (inner_outer[2], inner_outer[3])];
+    let param = move |eye: usize, u: Vec2| {
+        let (a, b) = axes[eye];
+        (u - a).dot(b - a) / (b - a).length_squared().max(1e-6)
+    };
+    // Each lid as (t, u) sorted by t, the corners at its ends: the target's and the subject's.
+    let lists = margins.lists();
+    let target: Vec<Vec<(f32, Vec2)>> = (0..4)
+        .map(|lid| {
+            let eye = lid / 2;
+            let mut pts: Vec<(f32, Vec2)> = lists[lid].2.iter().map(|&v| (param(eye, tu(v)), tu(v))).collect();
+            pts.push((0.0, axes[eye].0));
+            pts.push((1.0, axes[eye].1));
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            pts
+        })
+        .collect();
+    let subject: Vec<Vec<(f32, Vec2)>> = curves
+        .iter()
+        .map(|c| {
+            let (a, b) = (c[0], c[c.len() - 1]);
+            let mut pts: Vec<(f32, Vec2)> =
+                c.iter().map(|u| ((*u - a).dot(b - a) / (b - a).length_squared().max(1e-6), *u)).collect();
+            pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+            pts
+        })
+        .collect();
+    let at = move |pts: &[(f32, Vec2)], t: f32| -> Vec2 {
+        let t = t.clamp(0.0, 1.0);
+        for w in pts.windows(2) {
+            if w[0].0 <= t && t <= w[1].0 {
+                let f = if w[1].0 - w[0].0 > 1e-6 { (t - w[0].0) / (w[1].0 - w[0].0) } else { 0.0 };
+                return w[0].1.lerp(w[1].1, f);
+            }
+        }
+        pts.last().map_or(Vec2::ZERO, |p| p.1)
+    };
+    move |u: Vec2| {
+        // The eye on this side of the face (left eye at +X).
+        let eye = if u.x >= 0.0 { 0 } else { 1 };
+        let t = param(eye, u);
+        let opening = |lids: &[Vec<(f32, Vec2)>]| at(&lids[2 * eye], t).distance(at(&lids[2 * eye + 1], t));
+        let (a_t, a_s) = (opening(&target), opening(&subject));
+        if a_s.is_nan() || a_s <= 0.5 {
+            return 1.0;
+        }
+        let ratio = (a_t / a_s).clamp(0.25, 4.0);
+        let near_margin = target[2 * eye..2 * eye + 2]
+            .iter()
+            .flat_map(|lid| lid.windows(2))
+            .map(|w| {
+                let ab = w[1].1 - w[0].1;
+                let f = ((u - w[0].1).dot(ab) / ab.length_squared().max(1e-9)).clamp(0.0, 1.0);
+                u.distance(w[0].1 + f * ab)
+            })
+            .fold(f32::INFINITY, f32::min);
+        let smooth = |x: f32| {
+            let x = x.clamp(0.0, 1.0);
+            x * x * (3.0 - 2.0 * x)
+        };
+        let axis_len = axes[eye].0.distance(axes[eye].1);
+        let beyond = ((-t).max(t - 1.0).max(0.0)) * axis_len;
+        let w = smooth(1.0 - near_margin / FADE_MM) * smooth(1.0 - beyond / CORNER_FADE_MM);
+        1.0 + w * (ratio - 1.0)
+    }
 }
 
 /// Least-squares similarity `q = s R p + t` (Umeyama 1991) from point pairs; `None` when degenerate.
@@ -860,6 +1016,24 @@ pub fn transfer(
             u_t.set(2 * v + 1, c, y);
         }
     }
+    // With the lid margins known, the lids' motion is scaled to the target's own eye opening: the subject's
+    // displacements close the subject's opening, so on a narrower eye they would carry the lids past each
+    // other and on a wider one leave it open.
+    if let (Some(m), Some(cv)) = (landmarks.and_then(|l| l.lid_margins.as_ref()), corner_vertices) {
+        let curves = subject_lid_margins(subject)?;
+        let tu = |v: u32| camera.project(aligned[v as usize]).0;
+        let scale = aperture_scale(m, [tu(cv[1]), tu(cv[0]), tu(cv[2]), tu(cv[3])], &tu, &curves);
+        for i in 0..n {
+            if roles[i] == VertexRole::Covered as u8 || roles[i] == VertexRole::Extrapolated as u8 {
+                let f = scale(camera.project(aligned[i]).0);
+                for r in [2 * i, 2 * i + 1] {
+                    for c in 0..k {
+                        u_t.set(r, c, u_t.get(r, c) * f);
+                    }
+                }
+            }
+        }
+    }
     let rest_u: Vec<f32> = aligned.iter().flat_map(|p| camera.project(*p).0.to_array()).collect();
     let g_rest = neutral_gaze(subject);
     let mut e_rest = vec![0.0f32; k];
@@ -1050,4 +1224,76 @@ fn nearest_vertex(positions: &[Vec3], p: Vec3) -> u32 {
         }
     }
     best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CORNERS: &str = r#""eye_corners": {"left_outer": 0, "left_inner": 1, "right_inner": 2, "right_outer": 3}"#;
+
+    #[test]
+    fn lid_margins_are_optional_and_checked_against_the_mesh() {
+        let l = Landmarks::parse(format!("{{{CORNERS}}}").as_bytes(), 10).unwrap();
+        assert_eq!(l.lid_margins, None);
+        let json = format!(
+            r#"{{{CORNERS}, "lid_margins": {{"left_upper": [4], "left_lower": [5], "right_upper": [6], "right_lower": [7]}}}}"#
+        );
+        let l = Landmarks::parse(json.as_bytes(), 10).unwrap();
+        assert_eq!(l.lid_margins.unwrap().right_lower, vec![7]);
+        let bad = json.replace("[7]", "[70]");
+        let e = Landmarks::parse(bad.as_bytes(), 10).unwrap_err();
+        assert_eq!(e.kind, TransferErrorKind::BadLandmarks);
+        assert!(
+            e.message.contains("lid_margins.right_lower names vertex 70") && e.message.contains("10 vertices"),
+            "{e}"
+        );
+        let many: Vec<String> = (0..=MAX_MARGIN_VERTICES).map(|_| "4".to_string()).collect();
+        let big = json.replace("[4]", &format!("[{}]", many.join(",")));
+        let e = Landmarks::parse(big.as_bytes(), 10).unwrap_err();
+        assert!(e.message.contains("at most 2000"), "{e}");
+        let e = Landmarks::parse(json.replace("left_upper", "upper_left").as_bytes(), 10).unwrap_err();
+        assert!(e.message.contains("upper_left"), "{e}");
+    }
+
+    #[test]
+    fn lid_motion_scales_to_the_targets_opening_on_the_margins_and_not_far_away() {
+        // Subject: each eye a 30 mm wide fissure, lids arcs 5 mm above and below its axis (10 mm open).
+        let arc = |x0: f32, x1: f32, h: f32| -> Vec<Vec2> {
+            (0..=32)
+                .map(|i| {
+                    let t = i as f32 / 32.0;
+                    Vec2::new(x0 + (x1 - x0) * t, h * (std::f32::consts::PI * t).sin())
+                })
+                .collect()
+        };
+        let curves = [arc(15.0, 45.0, 5.0), arc(15.0, 45.0, -5.0), arc(-15.0, -45.0, 5.0), arc(-15.0, -45.0, -5.0)];
+        // Target: the same corners, margins half as far from the axis (5 mm open), as vertices 0..28.
+        let mut pts = Vec::new();
+        let mut lists: [Vec<u32>; 4] = Default::default();
+        for (lid, (x0, x1, h)) in
+            [(15.0, 45.0, 2.5), (15.0, 45.0, -2.5), (-15.0, -45.0, 2.5), (-15.0, -45.0, -2.5)].into_iter().enumerate()
+        {
+            for i in 1..8 {
+                let t = i as f32 / 8.0;
+                lists[lid].push(pts.len() as u32);
+                pts.push(Vec2::new(x0 + (x1 - x0) * t, h * (std::f32::consts::PI * t).sin()));
+            }
+        }
+        let [left_upper, left_lower, right_upper, right_lower] = lists;
+        let margins = LidMargins { left_upper, left_lower, right_upper, right_lower };
+        let tu = |v: u32| pts[v as usize];
+        let corners = [Vec2::new(15.0, 0.0), Vec2::new(45.0, 0.0), Vec2::new(-15.0, 0.0), Vec2::new(-45.0, 0.0)];
+        let scale = aperture_scale(&margins, corners, &tu, &curves);
+        for u in [Vec2::new(30.0, 2.5), Vec2::new(30.0, -2.5), Vec2::new(-30.0, 2.5), Vec2::new(-25.0, -2.0)] {
+            assert!((scale(u) - 0.5).abs() < 0.03, "{u}: {}", scale(u));
+        }
+        // 10 mm from the margins, or 5 mm beyond a corner, the subject's motion is kept.
+        for u in [Vec2::new(30.0, 13.0), Vec2::new(-30.0, -13.0), Vec2::new(51.0, 0.0), Vec2::new(0.0, 0.0)] {
+            assert!((scale(u) - 1.0).abs() < 1e-4, "{u}: {}", scale(u));
+        }
+        // In between it changes monotonically.
+        let s: Vec<f32> = (0..=10).map(|k| scale(Vec2::new(30.0, 2.5 + k as f32))).collect();
+        assert!(s.windows(2).all(|w| w[1] >= w[0] - 1e-5), "{s:?}");
+    }
 }

@@ -50,6 +50,12 @@ fn run(rel: &str, landmarks: Option<&str>) -> Option<TransferOutput> {
 const MEDIAPIPE_CORNERS: &str =
     r#"{"eye_corners": {"left_outer": 263, "left_inner": 362, "right_inner": 133, "right_outer": 33}}"#;
 
+/// MediaPipe's eye contours (its face-mesh connections FACEMESH_LEFT_EYE and FACEMESH_RIGHT_EYE) as lid
+/// margins, with the corners.
+const MEDIAPIPE_MARGINS: &str = r#"{"eye_corners": {"left_outer": 263, "left_inner": 362, "right_inner": 133, "right_outer": 33},
+    "lid_margins": {"left_upper": [466, 388, 387, 386, 385, 384, 398], "left_lower": [249, 390, 373, 374, 380, 381, 382],
+    "right_upper": [246, 161, 160, 159, 158, 157, 173], "right_lower": [7, 163, 144, 145, 153, 154, 155]}}"#;
+
 #[test]
 fn mediapipe_face_with_landmarks() {
     let Some(out) = run("mediapipe/canonical_face_model.obj", Some(MEDIAPIPE_CORNERS)) else { return };
@@ -64,6 +70,10 @@ const ICT_CORNERS: [u32; 4] = [3721, 3742, 1528, 1507];
 
 const ICT_LANDMARKS: &str =
     r#"{"eye_corners": {"left_outer": 3721, "left_inner": 3742, "right_inner": 1528, "right_outer": 1507}}"#;
+
+/// ICT's Multi-PIE eye points (vertex_indices.json, landmarks 36-47): the corners and two points on each lid.
+const ICT_MARGINS: &str = r#"{"eye_corners": {"left_outer": 3721, "left_inner": 3742, "right_inner": 1528, "right_outer": 1507},
+    "lid_margins": {"left_upper": [3751, 3756], "left_lower": [3725, 3732], "right_upper": [1542, 1537], "right_lower": [1518, 1511]}}"#;
 
 #[test]
 fn ict_head_with_landmarks() {
@@ -206,21 +216,29 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
 
 #[test]
 fn transferred_skin_slides_on_the_target_and_does_not_fold() {
-    for (mesh, landmarks) in [
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
+    let mut results = Vec::new();
+    for (mesh, landmarks, lid_bound) in [
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS, 9),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS, 16),
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS, 0),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS, 23),
     ] {
         let Some(out) = run(mesh, Some(landmarks)) else { return };
         let (worst, flips, lid_flips) = sliding_and_flips(&out);
+        let mesh = format!("{mesh}{}", if landmarks.contains("lid_margins") { " (with margins)" } else { "" });
         eprintln!(
             "{mesh}: off-surface max {worst:.4} mm, flipped triangles {flips} outside the lids, {lid_flips} in them"
         );
+        results.push((mesh, worst, flips, lid_flips, lid_bound));
+    }
+    for (mesh, worst, flips, lid_flips, lid_bound) in results {
         assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
-        // Inside the lids the full blink of the sweep folds a few triangles that span the target's eye corners,
-        // where its lid margins, registered by the eye corners alone, do not lie on the subject's (measured over
-        // the sweep: 9 of MediaPipe's, 16 of ICT's, against the issue's none). Open work, see the transfer
-        // issue's note; reported here and held from getting worse.
-        let lid_bound = if mesh.starts_with("mediapipe") { 9 } else { 16 };
+        // Inside the lids, with the eye corners alone, the full blink of the sweep folds the triangles that
+        // MediaPipe spans across its eye opening (9): the subject's displacements close the subject's taller
+        // opening and carry the target's lids past each other. Its lid margins scale them to its own opening,
+        // and none folds. ICT's 16 are small triangles just lateral of the outer canthi, where the subject's
+        // own field folds at full closure; its two Multi-PIE points per lid give a rough opening and 23. Open
+        // work (the issue asks for none), see the transfer issue's note; held here from getting worse.
         assert!(lid_flips <= lid_bound, "{mesh}: {lid_flips} lid triangles flip over the sweep");
         // The issue's bound. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
@@ -268,9 +286,12 @@ fn target_lid_margins_follow_the_subjects() {
     for (mesh, landmarks) in [
         ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
         ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS),
     ] {
         let Some(out) = run(mesh, Some(landmarks)) else { return };
         let (n, mean, max) = lid_margin_following(&out);
+        let mesh = &format!("{mesh}{}", if landmarks.contains("lid_margins") { " (with margins)" } else { "" });
         eprintln!("{mesh}: {n} margin vertices, margin-following error mean {mean:.3} mm, max {max:.3} mm");
         assert!(n >= 4, "{mesh}: the target has vertices on the subject's lid margins");
         // Reported, as the issue asks. Guard: on average a margin vertex stays within 1 mm of the moving

@@ -242,7 +242,13 @@ pub(super) async fn create_target(
         Ok((mesh, landmarks))
     })
     .await?;
-    let job = start_transfer(&state, &subject_record, id.clone(), name, TargetSource::Upload { mesh, landmarks })?;
+    let job = start_transfer(
+        &state,
+        &subject_record,
+        id.clone(),
+        name,
+        TargetSource::Upload { mesh, landmarks: landmarks.map(Box::new) },
+    )?;
     Ok(super::job_accepted(&job, "target", &format!("/api/subjects/{subject}/targets/{id}")))
 }
 
@@ -252,8 +258,8 @@ pub(crate) enum TargetSource {
     Upload {
         /// The imported mesh.
         mesh: TargetMesh,
-        /// Its landmarks, if sent.
-        landmarks: Option<Landmarks>,
+        /// Its landmarks, if sent (boxed: with lid margins they are larger than the other variant).
+        landmarks: Option<Box<Landmarks>>,
     },
     /// The built-in default head of the virtual actor (`character.rs`), generated inside the job; it brings
     /// its own landmarks and an albedo texture.
@@ -287,7 +293,7 @@ pub(crate) fn start_transfer(
                 .ok_or_else(|| JobFailure::internal("subject model blob missing".to_string()))?;
             let model = decode_model(&bytes).map_err(|e| JobFailure::internal(e.to_string()))?;
             let (mesh, landmarks, albedo) = match source {
-                TargetSource::Upload { mesh, landmarks } => (mesh, landmarks, None),
+                TargetSource::Upload { mesh, landmarks } => (mesh, landmarks.map(|l| *l), None),
                 TargetSource::DefaultHead(actor_config, head_config) => {
                     if !ctx.progress("generate", 0.02) {
                         return Err(JobFailure::cancelled());
