@@ -300,3 +300,4 @@ fn target_lid_margins_follow_the_subjects() {
         assert!(mean < 1.0, "{mesh}: mean {mean} mm, max {max} mm");
     }
 }
+

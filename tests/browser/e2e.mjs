@@ -101,9 +101,13 @@ try {
     if (!down) await new Promise((r) => setTimeout(r, 200));
   }
   check(down, "the server is stopped");
+  // Frames keep coming: six more, however slowly a loaded machine draws them (up to 30 s).
   const before = await page.evaluate(() => window.gazeskin.frames);
-  await new Promise((r) => setTimeout(r, 1500));
-  const after = await page.evaluate(() => window.gazeskin.frames);
+  let after = before;
+  for (let i = 0; i < 300 && after <= before + 5; i++) {
+    await new Promise((r) => setTimeout(r, 100));
+    after = await page.evaluate(() => window.gazeskin.frames);
+  }
   check(after > before + 5, `frames keep coming with the server stopped (${before} -> ${after})`);
   await moveTo(0.98, 0.45);
   await page.evaluate(() => window.gazeskin.snap("right"));
@@ -111,13 +115,17 @@ try {
   const off = await page.evaluate(() => window.gazeskin.compare("left", "right"));
   check(off.inside > 300, `offline, looking right changes ${off.inside} pixels in the eye region`);
   // Every driver, from files, still offline: the face moves as the file says.
-  const range = async (seconds) => {
+  // The range of the left eye's horizontal gaze over `seconds`, sampled every 100 ms; on a loaded machine
+  // (fewer frames, so less animation time) it keeps sampling until the range reaches `minDeg`, up to four
+  // times as long.
+  const range = async (seconds, minDeg) => {
     const hs = [];
-    for (let i = 0; i < seconds * 10; i++) {
+    const spread = () => Math.max(...hs) - Math.min(...hs);
+    for (let i = 0; i < seconds * 40 && (i < seconds * 10 || spread() < minDeg); i++) {
       hs.push(await page.evaluate(() => window.gazeskin.gaze()[0] * 180 / Math.PI));
       await new Promise((r) => setTimeout(r, 100));
     }
-    return Math.max(...hs) - Math.min(...hs);
+    return spread();
   };
   const drive = async (value, files, what, minRangeDeg, seconds) => {
     await page.selectOption("#driver", value);
@@ -125,7 +133,7 @@ try {
     await page.waitForFunction((v) => window.gazeskin.driver === v || window.gazeskin.errors.length, value, { timeout: 30000 });
     await framesAfter(3);
     await page.evaluate(() => window.gazeskin.snap("driver-start"));
-    const r = await range(seconds);
+    const r = await range(seconds, minRangeDeg);
     await page.evaluate(() => window.gazeskin.snap("driver-end"));
     const px = await page.evaluate(() => window.gazeskin.compare("driver-start", "driver-end"));
     await shot(`driver-${value}`);
