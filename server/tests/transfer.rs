@@ -32,8 +32,9 @@ fn mesh_bytes(rel: &str) -> Option<Vec<u8>> {
 
 fn config() -> TransferConfig {
     let mut c = TransferConfig::default();
-    // 256 texels a side keeps the tests quick; the sliding error below measured the same with the server's
-    // default 1024 (0.120 mm for ICT either way), so the map's resolution is not what limits it.
+    // 256 texels a side keeps the tests quick. The sliding error below is what the bilinear blend of texels
+    // across the target's edges leaves, so it shrinks with the texel: 0.062 / 0.064 mm (MediaPipe / ICT) here,
+    // 0.019 / 0.018 mm at the server's default 1024.
     c.bake.resolution = 256;
     c
 }
@@ -242,7 +243,7 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         assert!(lid_flips <= lid_bound, "{mesh}: {lid_flips} lid triangles flip over the sweep");
         // The bound. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
-        // 0.062 mm MediaPipe, 0.064 mm ICT; before rasterizing, 0.31 and 0.12 mm).
+        // 0.062 mm MediaPipe, 0.064 mm ICT; before rasterizing, 0.31 and 0.12 mm; see `config`).
         assert!(worst < 0.1, "{mesh}: {worst} mm off the surface");
     }
 }
@@ -300,4 +301,3 @@ fn target_lid_margins_follow_the_subjects() {
         assert!(mean < 1.0, "{mesh}: mean {mean} mm, max {max} mm");
     }
 }
-
