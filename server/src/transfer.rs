@@ -203,6 +203,15 @@ impl Landmarks {
         }
         if let Some(m) = &l.lid_margins {
             for (name, _, list) in m.lists() {
+                if list.is_empty() {
+                    return Err(err(
+                        TransferErrorKind::BadLandmarks,
+                        format!(
+                            "lid_margins.{name} is empty; list the vertices along that lid's margin, or leave \
+                             lid_margins out"
+                        ),
+                    ));
+                }
                 if list.len() > MAX_MARGIN_VERTICES {
                     return Err(err(
                         TransferErrorKind::BadLandmarks,
@@ -1252,6 +1261,8 @@ mod tests {
         let big = json.replace("[4]", &format!("[{}]", many.join(",")));
         let e = Landmarks::parse(big.as_bytes(), 10).unwrap_err();
         assert!(e.message.contains("at most 2000"), "{e}");
+        let e = Landmarks::parse(json.replace("[5]", "[]").as_bytes(), 10).unwrap_err();
+        assert!(e.message.contains("lid_margins.left_lower is empty"), "{e}");
         let e = Landmarks::parse(json.replace("left_upper", "upper_left").as_bytes(), 10).unwrap_err();
         assert!(e.message.contains("upper_left"), "{e}");
     }
