@@ -563,6 +563,44 @@ pub type RawMap = (TextureInfo, Vec<u16>);
 /// model download.
 pub const MAX_NORMAL_RESOLUTION: u32 = 256;
 
+/// A triangle in a plane with a value (a depth) at each corner: the one point-in-triangle test and linear
+/// interpolation of every rasterization in the server (the target's depth map, its visibility buffer, the
+/// front view of its eyes).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PlaneTriangle {
+    corners: [Vec2; 3],
+    depths: [f32; 3],
+    /// Twice the signed area.
+    area: f32,
+}
+
+impl PlaneTriangle {
+    /// `None` for a triangle of (nearly) no area or with a non-finite depth.
+    pub(crate) fn new(tri: [(Vec2, f32); 3]) -> Option<PlaneTriangle> {
+        let [(ua, da), (ub, db), (uc, dc)] = tri;
+        let area = (ub - ua).perp_dot(uc - ua);
+        (area.is_finite() && area.abs() >= 1e-9 && [da, db, dc].iter().all(|d| d.is_finite()))
+            .then_some(PlaneTriangle { corners: [ua, ub, uc], depths: [da, db, dc], area })
+    }
+
+    /// The corners' bounding box (min, max).
+    pub(crate) fn bounds(&self) -> (Vec2, Vec2) {
+        let [a, b, c] = self.corners;
+        (a.min(b).min(c), a.max(b).max(c))
+    }
+
+    /// The interpolated depth at `p` when `p` lies in the triangle, each barycentric weight at least
+    /// `-tolerance` (a small tolerance gives centres on a shared edge to both triangles).
+    pub(crate) fn depth_at(&self, p: Vec2, tolerance: f32) -> Option<f32> {
+        let [ua, ub, uc] = self.corners;
+        let wb = (p - ua).perp_dot(uc - ua) / self.area;
+        let wc = (ub - ua).perp_dot(p - ua) / self.area;
+        let wa = 1.0 - wb - wc;
+        (wa >= -tolerance && wb >= -tolerance && wc >= -tolerance)
+            .then(|| wa * self.depths[0] + wb * self.depths[1] + wc * self.depths[2])
+    }
+}
+
 /// A skull depth map at `resolution` texels a side made exact on a triangle mesh: every texel whose centre
 /// lies on a triangle of `surface` (in the u-plane) takes the depth of the front-most such triangle there,
 /// the others the bilinear sample of `fill` (a natural-neighbour map of the same domain, which may be
@@ -591,32 +629,20 @@ pub fn rasterize_surface_depth(camera: &ModelingCamera, surface: &TriMesh, fill:
     let col = |x: f32| (x - info.domain_min[0]) / dx - 0.5;
     let row = |y: f32| (info.domain_max[1] - y) / dy - 0.5;
     for t in surface.triangles.chunks_exact(3) {
-        let Some(&[(ua, da), (ub, db), (uc, dc)]) =
-            t.iter().map(|&v| projected.get(v as usize).copied()).collect::<Option<Vec<_>>>().as_deref()
-        else {
+        let Some(corners) = t.iter().map(|&v| projected.get(v as usize).copied()).collect::<Option<Vec<_>>>() else {
             continue;
         };
-        let area = (ub - ua).perp_dot(uc - ua);
-        if !area.is_finite() || area.abs() < 1e-9 || ![da, db, dc].iter().all(|d| d.is_finite()) {
-            continue;
-        }
-        let lo = ua.min(ub).min(uc);
-        let hi = ua.max(ub).max(uc);
+        let Some(tri) = PlaneTriangle::new([corners[0], corners[1], corners[2]]) else { continue };
+        let (lo, hi) = tri.bounds();
         // The texel centres inside the bounding box (an empty range when it misses the map).
         let span =
             |a: f32, b: f32, n: usize| a.ceil().max(0.0) as usize..(b.floor() + 1.0).clamp(0.0, n as f32) as usize;
-        // Centres on a shared edge belong to both triangles: a small tolerance leaves no gaps between them.
-        let tol = -1e-5;
         for j in span(row(hi.y), row(lo.y), h) {
             for i in span(col(lo.x), col(hi.x), w) {
                 let c = info.texel_center(i as u32, j as u32);
-                let p = Vec2::new(c[0], c[1]);
-                let wb = (p - ua).perp_dot(uc - ua) / area;
-                let wc = (ub - ua).perp_dot(p - ua) / area;
-                let wa = 1.0 - wb - wc;
-                if wa >= tol && wb >= tol && wc >= tol {
+                if let Some(d) = tri.depth_at(Vec2::new(c[0], c[1]), 1e-5) {
                     let k = j * w + i;
-                    front[k] = front[k].max(wa * da + wb * db + wc * dc);
+                    front[k] = front[k].max(d);
                 }
             }
         }

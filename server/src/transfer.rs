@@ -30,8 +30,8 @@ use gazeskin_shared::target::{Extrapolation, SparseRows, TargetModel, TargetRest
 use gazeskin_shared::{GlobeShape, Matrix};
 
 use crate::bake::{
-    BakeConfig, BakedTexture, MAX_NORMAL_RESOLUTION, RawMap, bake_globe_depth, bake_skull_depth_and_normal,
-    encode_png16, rasterize_surface_depth, skull_domain,
+    BakeConfig, BakedTexture, MAX_NORMAL_RESOLUTION, PlaneTriangle, RawMap, bake_globe_depth,
+    bake_skull_depth_and_normal, encode_png16, rasterize_surface_depth, skull_domain,
 };
 use crate::mesh::{TargetMesh, connected_components, detect_eyeballs};
 use crate::nicp::{Landmark, NicpConfig, Surface, SurfaceIndex, register};
@@ -589,22 +589,14 @@ fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit;
         // Front-most depth (z) per cell and whether the eyeball is what is seen there.
         let mut front = vec![(f32::NEG_INFINITY, false); n * n];
         let mut raster = |t: &[u32; 3], is_eye: bool| {
-            let [a, b, c] = t.map(|v| p[v as usize]);
-            let (ua, ub, uc) = (a.truncate(), b.truncate(), c.truncate());
-            let area = (ub - ua).perp_dot(uc - ua);
-            if !area.is_finite() || area.abs() < 1e-9 {
-                return;
-            }
-            let lo = ((ua.min(ub).min(uc) - origin) / cell).floor().max(Vec2::ZERO);
-            let hi = ((ua.max(ub).max(uc) - origin) / cell).ceil().min(Vec2::splat(n as f32));
+            let Some(tri) = PlaneTriangle::new(t.map(|v| (p[v as usize].truncate(), p[v as usize].z))) else { return };
+            let (lo, hi) = tri.bounds();
+            let lo = ((lo - origin) / cell).floor().max(Vec2::ZERO);
+            let hi = ((hi - origin) / cell).ceil().min(Vec2::splat(n as f32));
             for y in lo.y as usize..hi.y as usize {
                 for x in lo.x as usize..hi.x as usize {
                     let q = origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell;
-                    let wb = (q - ua).perp_dot(uc - ua) / area;
-                    let wc = (ub - ua).perp_dot(q - ua) / area;
-                    let wa = 1.0 - wb - wc;
-                    if wa >= -1e-4 && wb >= -1e-4 && wc >= -1e-4 {
-                        let z = wa * a.z + wb * b.z + wc * c.z;
+                    if let Some(z) = tri.depth_at(q, 1e-4) {
                         let f = &mut front[y * n + x];
                         if z > f.0 {
                             *f = (z, is_eye);
@@ -1186,13 +1178,8 @@ fn visible_vertices(
         }
         // Rasterize the triangle in the u-plane (cell centres inside it), depth interpolated linearly;
         // depth grows toward the camera (`ModelingCamera::facing_head`).
-        let [(ua, da), (ub, db), (uc, dc)] = t.map(|v| camera.project(positions[v as usize]));
-        let lo = ua.min(ub).min(uc);
-        let hi = ua.max(ub).max(uc);
-        let area = (ub - ua).perp_dot(uc - ua);
-        if !area.is_finite() || area.abs() < 1e-9 {
-            continue;
-        }
+        let Some(tri) = PlaneTriangle::new(t.map(|v| camera.project(positions[v as usize]))) else { continue };
+        let (lo, hi) = tri.bounds();
         let x0 = (((lo.x - dmin[0]) / CELL_MM).floor().max(0.0)) as usize;
         let y0 = (((lo.y - dmin[1]) / CELL_MM).floor().max(0.0)) as usize;
         let x1 = ((((hi.x - dmin[0]) / CELL_MM).ceil()).max(0.0) as usize).min(w);
@@ -1200,11 +1187,7 @@ fn visible_vertices(
         for y in y0..y1 {
             for x in x0..x1 {
                 let p = Vec2::new(dmin[0] + (x as f32 + 0.5) * CELL_MM, dmin[1] + (y as f32 + 0.5) * CELL_MM);
-                let wb = (p - ua).perp_dot(uc - ua) / area;
-                let wc = (ub - ua).perp_dot(p - ua) / area;
-                let wa = 1.0 - wb - wc;
-                if wa >= -1e-4 && wb >= -1e-4 && wc >= -1e-4 {
-                    let d = wa * da + wb * db + wc * dc;
+                if let Some(d) = tri.depth_at(p, 1e-4) {
                     let k = y * w + x;
                     front[k] = front[k].max(d);
                 }
