@@ -570,7 +570,27 @@ impl VirtualActor {
             }
             false
         };
+        // The canthi get a ring of spokes: up, out and down. A blink shears the lid skin medial of a canthus
+        // down (the margin falls, the skin straight above the canthus stays, see `skin_displacement`), and
+        // a triangle that spans from the margin past the vertical there would turn over at full closure
+        // (one did: 129 degrees at the corner, 189 when closed). The vertical spokes bound every corner angle
+        // on the skin side to 90 degrees, so the 60 degrees a closing lid turns through leave it under 180.
+        let ring_radius = 0.42 * spacing;
+        let mut canthi: Vec<(Vec2, f32)> = Vec::new();
+        for (eye_idx, eye) in self.eyes.iter().enumerate() {
+            let upper = &margins[2 * eye_idx];
+            // Outward along x: medial toward the nose, lateral toward the temple.
+            canthi.push((upper[0], -eye.side));
+            canthi.push((upper[n_margin - 1], eye.side));
+        }
+        let near_canthus = |p: Vec2| canthi.iter().any(|(c, _)| c.distance(p) < 1.7 * ring_radius);
         let mut points: Vec<Vec2> = Vec::new();
+        for (c, out) in &canthi {
+            for deg in [-90.0f32, -45.0, 0.0, 45.0, 90.0] {
+                let (sin, cos) = (deg * DEG).sin_cos();
+                points.push(*c + ring_radius * Vec2::new(out * cos, sin));
+            }
+        }
         let nx = ((x_range.1 - x_range.0) / spacing).round() as usize;
         let ny = ((y_range.1 - y_range.0) / spacing).round() as usize;
         for j in 0..=ny {
@@ -582,7 +602,7 @@ impl VirtualActor {
                     continue;
                 }
                 let p = Vec2::new(x, y_range.0 + j as f32 * spacing);
-                if !inside_fissure(p, 0.45 * spacing) {
+                if !inside_fissure(p, 0.45 * spacing) && !near_canthus(p) {
                     points.push(p);
                 }
             }
@@ -958,6 +978,35 @@ mod tests {
         assert!(rest.x - now.x > 1.0, "lower lid moved {} mm medially", rest.x - now.x);
         let au43 = a.truth(&with_au(ActionUnit::EyesClosed, 1.0)).apertures_mm[1];
         assert!(au43.0.abs() < 0.3 && au43.1.abs() < 0.3, "AU43 {au43:?}");
+    }
+
+    #[test]
+    fn no_skin_triangle_turns_over_at_the_extremes() {
+        // A blink shears the lid skin beside each canthus; the canthal spokes keep every triangle there from
+        // turning over (before them, one at the right outer canthus did at full closure).
+        let a = actor();
+        let mesh = a.skin_mesh();
+        let rest = a.truth(&ActorState::REST).skin_mm;
+        let area = |x: &[Vec3], t: &[u32]| {
+            let p = |i: u32| Vec2::new(x[i as usize].x, x[i as usize].y);
+            (p(t[1]) - p(t[0])).perp_dot(p(t[2]) - p(t[0]))
+        };
+        let mut states = Vec::new();
+        for (h, v) in [(0.0, 0.0), (-25.0, 0.0), (25.0, 0.0), (0.0, -25.0), (0.0, 25.0)] {
+            states.push(looking(h, v));
+            states.push(ActorState { closing: [0.0; 2], ..looking(h, v) });
+        }
+        states.push(ActorState { closing: [1.2; 2], ..ActorState::REST });
+        for au in ActionUnit::ALL {
+            states.push(with_au(au, 1.0));
+        }
+        for (k, st) in states.iter().enumerate() {
+            let x = a.truth(st).skin_mm;
+            for t in mesh.triangles.chunks_exact(3) {
+                assert!(area(&rest, t) > 0.0, "triangle {t:?} is not counter-clockwise at rest");
+                assert!(area(&x, t) > 0.0, "triangle {t:?} turns over in state {k}: {st:?}");
+            }
+        }
     }
 
     #[test]
