@@ -567,8 +567,10 @@ fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<
 /// connected to the one nearest its front pole, are the palpebral fissure, and the fissure's extreme cells
 /// along x are the canthi. Each corner is the skin vertex nearest to the eyeball's surface point there.
 /// Skin that wraps into the socket behind the lids (ICT-FaceKit models the socket) is hidden by the lids,
-/// so it does not pull a corner inward. `None` when a fissure shows fewer than 20 cells.
-fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit; 2]) -> Option<[u32; 4]> {
+/// so it does not pull a corner inward. The fissure's top and bottom edges, in columns spread between the
+/// canthi, give the lid margins: the skin vertex nearest to the skin seen just above (below) the fissure.
+/// `None` when a fissure shows fewer than 20 cells.
+fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit; 2]) -> Option<([u32; 4], LidMargins)> {
     let p = &mesh.positions_mm;
     let size_of = component_sizes(mesh);
     let large = (p.len() / 5).min(2000);
@@ -581,6 +583,7 @@ fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit;
     }
     let skin = |v: u32| !eyeball[v as usize] && size_of[v as usize] >= large;
     let mut out = [0u32; 4];
+    let mut margins = LidMargins::default();
     for (k, e) in eyeballs.iter().enumerate() {
         let half = 1.6 * e.radius_mm;
         let n = ((2.0 * half / 0.2).ceil() as usize).clamp(16, 512);
@@ -674,9 +677,46 @@ fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit;
             out[2] = hi;
             out[3] = lo;
         }
+        // The margins: in columns spread over the fissure, the skin seen just past its top and bottom cells.
+        let cols = cells.iter().map(|i| i % n);
+        let (c0, c1) = (cols.clone().min()?, cols.max()?);
+        let mut upper = Vec::new();
+        let mut lower = Vec::new();
+        for j in 1..FISSURE_MARGIN_SAMPLES {
+            let col = c0 + (c1 - c0) * j / FISSURE_MARGIN_SAMPLES;
+            let rows = cells.iter().filter(|&&i| i % n == col).map(|i| i / n);
+            let (Some(bottom), Some(top)) = (rows.clone().min(), rows.max()) else { continue };
+            for (row, list) in [(top + 1, &mut upper), (bottom.wrapping_sub(1), &mut lower)] {
+                if row >= n {
+                    continue;
+                }
+                let q = origin + (Vec2::new(col as f32, row as f32) + 0.5) * cell;
+                let z = front[row * n + col].0;
+                if !z.is_finite() {
+                    continue;
+                }
+                let target = q.extend(z);
+                if let Some(v) = (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
+                    p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
+                }) && !list.contains(&v)
+                {
+                    list.push(v);
+                }
+            }
+        }
+        if k == 0 {
+            margins.left_upper = upper;
+            margins.left_lower = lower;
+        } else {
+            margins.right_upper = upper;
+            margins.right_lower = lower;
+        }
     }
-    Some(out)
+    Some((out, margins))
 }
+
+/// Columns between the canthi at which [`corners_from_eyeballs`] samples the lid margins (one fewer samples).
+const FISSURE_MARGIN_SAMPLES: usize = 16;
 
 fn transform_point(m: &Mat4, p: Vec3) -> Vec3 {
     m.transform_point3(p)
@@ -720,6 +760,13 @@ pub fn transfer(
     let n = mesh.positions_mm.len();
     let subject_corners = subject_eye_corners(subject)?;
     let eyeballs = detect_eyeballs(mesh);
+    // The fissures seen in front of the mesh's own eyeballs: corners when no landmarks are sent, lid margins
+    // when none are.
+    let fissures = if landmarks.is_some_and(|l| l.lid_margins.is_some()) {
+        None
+    } else {
+        eyeballs.as_ref().and_then(|e| corners_from_eyeballs(mesh, e))
+    };
 
     // 1. Alignment.
     let corner_vertices: Option<[u32; 4]>;
@@ -746,7 +793,7 @@ pub fn transfer(
         (m, "landmarks")
     } else if let Some(c) = corners_from_eye_holes(mesh, eyeballs.as_ref().map(|e| [e[0].center_mm, e[1].center_mm]))
         .map(|c| (c, "eye holes"))
-        .or_else(|| eyeballs.as_ref().and_then(|e| corners_from_eyeballs(mesh, e)).map(|c| (c, "eyeball rims")))
+        .or_else(|| fissures.as_ref().map(|(c, _)| (*c, "eyeball rims")))
     {
         let (c, how) = c;
         corner_vertices = Some(c);
@@ -1020,7 +1067,8 @@ pub fn transfer(
     // With the lid margins known, the lids' motion is scaled to the target's own eye opening: the subject's
     // displacements close the subject's opening, so on a narrower eye they would carry the lids past each
     // other and on a wider one leave it open.
-    if let (Some(m), Some(cv)) = (landmarks.and_then(|l| l.lid_margins.as_ref()), corner_vertices) {
+    let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().map(|(_, m)| m));
+    if let (Some(m), Some(cv)) = (margins, corner_vertices) {
         let curves = subject_lid_margins(subject)?;
         let tu = |v: u32| camera.project(aligned[v as usize]).0;
         let scale = aperture_scale(m, [tu(cv[1]), tu(cv[0]), tu(cv[2]), tu(cv[3])], &tu, &curves);
@@ -1042,6 +1090,17 @@ pub fn transfer(
         .reduced_evaluator()
         .weights_into(&g_rest, &mut e_rest)
         .map_err(|e| err(TransferErrorKind::BadSubject, e.to_string()))?;
+    step("untangle", 0.0)?;
+    let probes = probe_weights(subject, &e_rest)?;
+    let moving: Vec<bool> =
+        roles.iter().map(|&r| r == VertexRole::Covered as u8 || r == VertexRole::Extrapolated as u8).collect();
+    let untangled = untangle(&mut u_t, &aligned, &rest_u, &mesh.triangles, &moving, &is_eyeball, &probes);
+    if untangled.folds_left > 0 {
+        tracing::warn!(?untangled, "triangles still fold at the extremes of the model after untangling");
+    } else {
+        tracing::debug!(?untangled, "untangled");
+    }
+    step("untangle", 1.0)?;
     let u0: Vec<f32> = (0..2 * n).map(|r| rest_u[r] - (0..k).map(|c| u_t.get(r, c) * e_rest[c]).sum::<f32>()).collect();
 
     // 8. The target's own maps, from its skin in the eye region.
@@ -1124,6 +1183,9 @@ pub fn transfer(
         alignment: alignment.to_string(),
         globes: globes.to_string(),
         seconds: started.elapsed().as_secs_f32(),
+        n_folding_before: untangled.folds_before as u32,
+        n_untangled: untangled.vertices_smoothed as u32,
+        n_folding: untangled.folds_left as u32,
     };
     let target = TargetModel {
         name: name.to_string(),
@@ -1155,6 +1217,205 @@ pub fn transfer(
 
 /// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
 /// `skin` triangle is rasterized; a vertex more than 1 mm behind the front-most surface at its u is hidden.
+/// Extreme states of the model the target must animate without folding, as reduced weights relative to the
+/// neutral ones (`e - e_rest`): full closure and wide open, gaze at +-25 degrees each way, each action unit at
+/// full strength, and closure looking up and down.
+fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Vec<f32>>, TransferError> {
+    let ev = subject.reduced_evaluator();
+    let mut gazes = Vec::new();
+    let state = |h: f32, v: f32, c: f32, au: Option<gazeskin_shared::ActionUnit>| {
+        let mut g = Gaze::ZERO;
+        for eye in Eye::BOTH {
+            g.set_fick_radians(eye, h.to_radians(), v.to_radians(), 0.0);
+        }
+        if let Some(au) = au {
+            g.set_au(au, 1.0);
+        }
+        subject.aperture.apply(&mut g, [c, c]);
+        g
+    };
+    for (h, v) in [(0.0, 0.0), (-25.0, 0.0), (25.0, 0.0), (0.0, -25.0), (0.0, 25.0)] {
+        gazes.push(state(h, v, 1.0, None));
+        gazes.push(state(h, v, 0.0, None));
+    }
+    gazes.push(state(0.0, 0.0, 1.2, None));
+    for au in gazeskin_shared::ActionUnit::ALL {
+        gazes.push(state(0.0, 0.0, 1.0, Some(au)));
+        gazes.push(state(0.0, 10.0, 1.0, Some(au)));
+    }
+    gazes
+        .iter()
+        .map(|g| {
+            let mut e = vec![0.0f32; e_rest.len()];
+            ev.weights_into(g, &mut e).map_err(|x| err(TransferErrorKind::BadSubject, x.to_string()))?;
+            Ok(e.iter().zip(e_rest).map(|(a, b)| a - b).collect())
+        })
+        .collect()
+}
+
+/// What [`untangle`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Untangled {
+    /// Triangles that folded in some probe state before.
+    pub folds_before: usize,
+    /// Vertices whose rows of U~ were smoothed.
+    pub vertices_smoothed: usize,
+    /// Smoothing passes run.
+    pub passes: usize,
+    /// Triangles that still fold in some probe state.
+    pub folds_left: usize,
+}
+
+/// [`untangle`] looks at triangles whose camera-plane area is at least this fraction of their area (facing the
+/// camera within about 80 degrees).
+const FACING_COS: f32 = 0.15;
+
+/// Most smoothing passes of [`untangle`].
+const UNTANGLE_PASSES: usize = 150;
+
+/// Rings of neighbours around the vertices of folded triangles that [`untangle`] smooths with them.
+const UNTANGLE_RINGS: usize = 2;
+
+/// Removes folds from a target's motion. B carries the subject's displacement field onto the target through
+/// the registration's correspondence, and where the two heads differ that correspondence can map a small
+/// target triangle across the tip of the subject's fissure (ICT's lateral canthi, which sit 4 mm in front of
+/// the subject's) or span the target's lids over the subject's taller opening (MediaPipe's triangles across
+/// its eyes): at the model's extremes the triangle turns over. Each pass finds the triangles of moving skin
+/// whose orientation in the camera plane differs from rest in any probe state (`probes`, reduced weights
+/// relative to rest; the field is linear in them), and moves the U~ rows of their vertices and those
+/// vertices' moving neighbours halfway to the mean of their neighbours' rows (still neighbours count as
+/// zero motion). A discrete Laplacian smoothing of the displacement there: it leaves motion that is locally
+/// affine alone, so folds go and the rest of the field is untouched.
+fn untangle(
+    u_t: &mut Matrix,
+    positions: &[Vec3],
+    rest_u: &[f32],
+    triangles: &[[u32; 3]],
+    moving: &[bool],
+    excluded: &[bool],
+    probes: &[Vec<f32>],
+) -> Untangled {
+    let n = moving.len();
+    let k = u_t.n_cols();
+    let area = |p: [Vec2; 3]| (p[1] - p[0]).perp_dot(p[2] - p[0]);
+    let rest_at = |v: u32| Vec2::new(rest_u[2 * v as usize], rest_u[2 * v as usize + 1]);
+    // Skin that faces the camera: the orientation of a triangle seen edge-on (a crease, the rolled edge of a
+    // lid) or from behind (the underside of a fold) says nothing about a fold one could see.
+    let facing = |t: &[u32; 3]| {
+        let p = t.map(|v| positions[v as usize]);
+        area(t.map(rest_at)) > FACING_COS * (p[1] - p[0]).cross(p[2] - p[0]).length()
+    };
+    let tris: Vec<[u32; 3]> = triangles
+        .iter()
+        .copied()
+        .filter(|t| t.iter().any(|&v| moving[v as usize]) && t.iter().all(|&v| !excluded[v as usize]) && facing(t))
+        .collect();
+    let mut neighbours: Vec<Vec<u32>> = vec![Vec::new(); n];
+    let mut incident: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for (ti, t) in tris.iter().enumerate() {
+        for a in 0..3 {
+            incident[t[a] as usize].push(ti as u32);
+            for b in 0..3 {
+                if a != b && !neighbours[t[a] as usize].contains(&t[b]) {
+                    neighbours[t[a] as usize].push(t[b]);
+                }
+            }
+        }
+    }
+    // Each vertex's position in each probe state, kept up to date as rows change.
+    let n_p = probes.len();
+    let place = |u_t: &Matrix, i: usize, out: &mut [Vec2]| {
+        for (e, o) in probes.iter().zip(out.iter_mut()) {
+            let (mut x, mut y) = (rest_u[2 * i], rest_u[2 * i + 1]);
+            if moving[i] {
+                for (c, w) in e.iter().enumerate() {
+                    x += u_t.get(2 * i, c) * w;
+                    y += u_t.get(2 * i + 1, c) * w;
+                }
+            }
+            *o = Vec2::new(x, y);
+        }
+    };
+    let mut at = vec![Vec2::ZERO; n * n_p];
+    for (i, chunk) in at.chunks_exact_mut(n_p).enumerate() {
+        place(u_t, i, chunk);
+    }
+    // Rest orientation is positive (`facing`).
+    let folds_at = |at: &[Vec2], ti: usize| {
+        let t = tris[ti].map(|v| v as usize * n_p);
+        (0..n_p).any(|q| area([at[t[0] + q], at[t[1] + q], at[t[2] + q]]) <= 0.0)
+    };
+    let mut folded: Vec<bool> = (0..tris.len()).map(|ti| folds_at(&at, ti)).collect();
+    let mut report = Untangled { folds_before: folded.iter().filter(|f| **f).count(), ..Untangled::default() };
+    let mut smoothed = vec![false; n];
+    let mut tri_stamp = vec![usize::MAX; tris.len()];
+    let mut vertex_stamp = vec![usize::MAX; n];
+    while folded.iter().any(|f| *f) && report.passes < UNTANGLE_PASSES {
+        let pass = report.passes;
+        // The moving vertices of folded triangles and their moving neighbours, UNTANGLE_RINGS deep.
+        let mut set: Vec<usize> = Vec::new();
+        for (ti, _) in folded.iter().enumerate().filter(|(_, f)| **f) {
+            for &v in &tris[ti] {
+                let v = v as usize;
+                if moving[v] && vertex_stamp[v] != pass {
+                    vertex_stamp[v] = pass;
+                    set.push(v);
+                }
+            }
+        }
+        let mut frontier = 0;
+        for _ in 0..UNTANGLE_RINGS {
+            let end = set.len();
+            for s_i in frontier..end {
+                for &nb in &neighbours[set[s_i]] {
+                    let nb = nb as usize;
+                    if moving[nb] && vertex_stamp[nb] != pass {
+                        vertex_stamp[nb] = pass;
+                        set.push(nb);
+                    }
+                }
+            }
+            frontier = end;
+        }
+        let mut updates = Vec::with_capacity(set.len());
+        for &v in set.iter().filter(|&&v| !neighbours[v].is_empty()) {
+            let inv = 1.0 / neighbours[v].len() as f32;
+            let mut rows = vec![0.0f32; 2 * k];
+            for (rc, x) in rows.iter_mut().enumerate() {
+                let (r, c) = (rc / k, rc % k);
+                let mean: f32 = neighbours[v]
+                    .iter()
+                    .filter(|&&nb| moving[nb as usize])
+                    .map(|&nb| u_t.get(2 * nb as usize + r, c))
+                    .sum::<f32>()
+                    * inv;
+                *x = 0.5 * u_t.get(2 * v + r, c) + 0.5 * mean;
+            }
+            updates.push((v, rows));
+            smoothed[v] = true;
+        }
+        for (v, rows) in &updates {
+            for (rc, x) in rows.iter().enumerate() {
+                u_t.set(2 * v + rc / k, rc % k, *x);
+            }
+            place(u_t, *v, &mut at[v * n_p..(v + 1) * n_p]);
+        }
+        // Only triangles at the updated vertices can have changed.
+        for (v, _) in &updates {
+            for &ti in &incident[*v] {
+                if tri_stamp[ti as usize] != pass {
+                    tri_stamp[ti as usize] = pass;
+                    folded[ti as usize] = folds_at(&at, ti as usize);
+                }
+            }
+        }
+        report.passes += 1;
+    }
+    report.vertices_smoothed = smoothed.iter().filter(|s| **s).count();
+    report.folds_left = folded.iter().filter(|f| **f).count();
+    report
+}
+
 fn visible_vertices(
     camera: &gazeskin_shared::ModelingCamera,
     positions: &[Vec3],
@@ -1223,6 +1484,54 @@ mod tests {
     use super::*;
 
     const CORNERS: &str = r#""eye_corners": {"left_outer": 0, "left_inner": 1, "right_inner": 2, "right_outer": 3}"#;
+
+    /// A grid of `n` x `n` vertices 1 mm apart, all moving, facing the camera (rest_u = x, y), one component.
+    fn grid(n: usize) -> (Vec<Vec3>, Vec<f32>, Vec<[u32; 3]>) {
+        let mut positions = Vec::new();
+        for y in 0..n {
+            for x in 0..n {
+                positions.push(Vec3::new(x as f32, y as f32, 0.0));
+            }
+        }
+        let rest_u = positions.iter().flat_map(|p| [p.x, p.y]).collect();
+        let mut tris = Vec::new();
+        for y in 0..n - 1 {
+            for x in 0..n - 1 {
+                let i = (y * n + x) as u32;
+                let n = n as u32;
+                tris.push([i, i + 1, i + n + 1]);
+                tris.push([i, i + n + 1, i + n]);
+            }
+        }
+        (positions, rest_u, tris)
+    }
+
+    #[test]
+    fn untangle_removes_a_fold_and_leaves_smooth_motion_alone() {
+        let n = 9;
+        let (positions, rest_u, tris) = grid(n);
+        let moving = vec![true; n * n];
+        let excluded = vec![false; n * n];
+        let probes = vec![vec![1.0], vec![-1.0]];
+        // A smooth (affine) field: a shear. Nothing folds, nothing changes.
+        let mut shear = Matrix::zeros(2 * n * n, 1);
+        for (i, p) in positions.iter().enumerate() {
+            shear.set(2 * i, 0, 0.3 * p.y);
+        }
+        let before = shear.clone();
+        let r = untangle(&mut shear, &positions, &rest_u, &tris, &moving, &excluded, &probes);
+        assert_eq!((r.folds_before, r.vertices_smoothed, r.folds_left), (0, 0, 0));
+        assert_eq!(shear, before);
+        // One vertex in the middle jumps 1.5 mm (more than the spacing) to the right: its triangles fold.
+        let mut spike = Matrix::zeros(2 * n * n, 1);
+        let mid = n * n / 2;
+        spike.set(2 * mid, 0, 1.5);
+        let r = untangle(&mut spike, &positions, &rest_u, &tris, &moving, &excluded, &probes);
+        assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
+        assert!(r.vertices_smoothed <= 49, "smoothing stays local: {r:?}");
+        // Far from the spike the field is untouched.
+        assert_eq!(spike.get(0, 0), 0.0);
+    }
 
     #[test]
     fn lid_margins_are_optional_and_checked_against_the_mesh() {

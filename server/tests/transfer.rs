@@ -63,6 +63,8 @@ fn mediapipe_face_with_landmarks() {
     let r = &out.target.report;
     assert_eq!(r.alignment, "landmarks");
     assert!(r.eye_corner_error_mm.iter().all(|e| *e < 1.0), "{r:?}");
+    // The fold repair found triangles turning over at the model's extremes and left none.
+    assert!(r.n_folding_before > 0 && r.n_untangled > 0 && r.n_folding == 0, "{r:?}");
 }
 
 /// MANIFEST.md: ICT's eye corners (Multi-PIE points 36/39/42/45), as left outer, left inner, right inner,
@@ -165,7 +167,20 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
     let skin: Vec<[u32; 3]> = tris.iter().copied().filter(|tr| tr.iter().all(|&v| t.roles[v as usize] <= 2)).collect();
     let index = SurfaceIndex::new(&Surface { positions: pos.clone(), triangles: skin }).unwrap();
     let covered = |i: usize| t.roles[i] == VertexRole::Covered as u8;
-    let region: Vec<[u32; 3]> = tris.iter().copied().filter(|tr| tr.iter().all(|&v| covered(v as usize))).collect();
+    let moving = |i: usize| covered(i) || t.roles[i] == VertexRole::Extrapolated as u8;
+    // The animated region: triangles of moving skin that face the camera (their counter-clockwise area in the
+    // camera plane at least 0.15 of their area), so that a change of orientation in the plane is a fold one
+    // would see. One seen edge-on (a crease, the rolled edge of a lid) changes sign with any motion, and one
+    // facing away is hidden skin (the underside of the lid fold) that a closing lid rightly unfolds.
+    let facing = |tr: &[u32; 3]| {
+        let p = tr.map(|v| pos[v as usize]);
+        let (a, _) = t.camera.project(p[0]);
+        let (b, _) = t.camera.project(p[1]);
+        let (c, _) = t.camera.project(p[2]);
+        (b - a).perp_dot(c - a) > 0.15 * (p[1] - p[0]).cross(p[2] - p[0]).length()
+    };
+    let region: Vec<[u32; 3]> =
+        tris.iter().copied().filter(|tr| tr.iter().all(|&v| moving(v as usize)) && facing(tr)).collect();
     // The eyelids: within 10 mm (in u) of the subject's lid margins at neutral gaze (margin to crease).
     let margins = lid_margin_points(subject());
     let rest_u = |i: usize| glam::Vec2::new(t.rest_u[2 * i], t.rest_u[2 * i + 1]);
@@ -178,17 +193,24 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
     let ev = ReducedEvaluator::new(&t.reduced);
     let (mut worst, mut flips, mut lid_flips) = (0.0f32, 0usize, 0usize);
     let sweep = [
-        (-25.0f32, 1.0f32, None),
-        (25.0, 1.0, None),
-        (0.0, 0.0, None),
-        (0.0, 1.0, Some(ActionUnit::InnerBrowRaiser)),
-        (0.0, 1.0, Some(ActionUnit::BrowLowerer)),
-        (10.0, 1.0, Some(ActionUnit::Squint)),
+        (0.0f32, -25.0f32, 1.0f32, None),
+        (0.0, 25.0, 1.0, None),
+        (-25.0, 0.0, 1.0, None),
+        (25.0, 10.0, 1.0, None),
+        (0.0, 0.0, 0.0, None),
+        (0.0, -20.0, 0.0, None),
+        (20.0, 20.0, 0.0, None),
+        (0.0, 0.0, 1.0, Some(ActionUnit::InnerBrowRaiser)),
+        (0.0, 0.0, 1.0, Some(ActionUnit::OuterBrowRaiser)),
+        (0.0, 0.0, 1.0, Some(ActionUnit::BrowLowerer)),
+        (0.0, 0.0, 1.0, Some(ActionUnit::UpperLidRaiser)),
+        (0.0, 0.0, 1.0, Some(ActionUnit::EyesClosed)),
+        (0.0, 10.0, 1.0, Some(ActionUnit::Squint)),
     ];
-    for (v, c, au) in sweep {
+    for (h, v, c, au) in sweep {
         let mut g = Gaze::ZERO;
         for eye in Eye::BOTH {
-            g.set_fick_radians(eye, 0.0, v.to_radians(), 0.0);
+            g.set_fick_radians(eye, h.to_radians(), v.to_radians(), 0.0);
         }
         if let Some(au) = au {
             g.set_au(au, 1.0);
@@ -219,10 +241,10 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
 fn transferred_skin_slides_on_the_target_and_does_not_fold() {
     let mut results = Vec::new();
     for (mesh, landmarks, lid_bound) in [
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS, 9),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS, 16),
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS, 0),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS, 290),
         ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS, 0),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS, 23),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS, 234),
     ] {
         let Some(out) = run(mesh, Some(landmarks)) else { return };
         let (worst, flips, lid_flips) = sliding_and_flips(&out);
@@ -234,12 +256,13 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
     }
     for (mesh, worst, flips, lid_flips, lid_bound) in results {
         assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
-        // Inside the lids, with the eye corners alone, the full blink of the sweep folds the triangles that
-        // MediaPipe spans across its eye opening (9): the subject's displacements close the subject's taller
-        // opening and carry the target's lids past each other. Its lid margins scale them to its own opening,
-        // and none folds. ICT's 16 are small triangles just lateral of the outer canthi, where the subject's
-        // own field folds at full closure; its two Multi-PIE points per lid give a rough opening and 23. Open
-        // work (the issue asks for none), see the transfer issue's note; held here from getting worse.
+        // Inside the lids, summed over the 13 states of the sweep. MediaPipe: none (before the fold repair, 56
+        // with the corners alone, where the subject's displacements close the subject's taller opening and carry
+        // the lids past each other, and 7 with its margins). ICT: 290 with the corners (lid margins found from
+        // its eyeballs), 234 with its Multi-PIE lid points; before the repair 2800 and 1553, and 2 outside the
+        // lids. What is left is ICT's lids crossing at full closure over the middle of the eye (the four
+        // closed states): open work (the issue asks for none), see the transfer issue's note; held here from
+        // getting worse.
         assert!(lid_flips <= lid_bound, "{mesh}: {lid_flips} lid triangles flip over the sweep");
         // The issue's bound. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:

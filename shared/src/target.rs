@@ -124,6 +124,17 @@ pub struct TransferReport {
     pub globes: String,
     /// Seconds the whole transfer took.
     pub seconds: f32,
+    /// Triangles facing the camera that turned over at some extreme of the model (full closure, gaze at
+    /// +-25 degrees, an action unit at full strength) before the fold repair.
+    #[serde(default)]
+    pub n_folding_before: u32,
+    /// Vertices whose motion the fold repair smoothed.
+    #[serde(default)]
+    pub n_untangled: u32,
+    /// Triangles that still turn over at some extreme after it: 0 for a clean transfer. Lids that cross at
+    /// full closure (the character's opening is smaller than the subject's) want `lid_margins` landmarks.
+    #[serde(default)]
+    pub n_folding: u32,
 }
 
 /// A target bound to a subject.
