@@ -1477,6 +1477,38 @@ pub fn detect_eyeballs(mesh: &TargetMesh) -> Option<[EyeballFit; 2]> {
     best.map(|(_, pair)| pair)
 }
 
+/// Largest angle from the eyeball's front axis (+Z) of a vertex of an attached part, in degrees (an iris of
+/// 6 mm on a 12 mm globe spans about 30).
+const ATTACHED_MAX_ANGLE_DEG: f32 = 45.0;
+
+/// The vertices of the parts other than `eye.part` that ride on that eyeball: parts whose every vertex lies
+/// between 0.6 of its radius and 4 mm beyond it from its centre, and which either wrap round behind the centre
+/// (another layer of the globe: ICT-FaceKit models iris and cornea as a second, inner sphere) or stay within 45
+/// degrees of its front axis +Z (an iris disc). They must rotate with the globe. Lid-attached shells over the
+/// fissure (tear film, occlusion, ICT's lacrimal fluid) lie only in front and reach farther round, so they
+/// stay with the lids.
+pub fn eyeball_attachments(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<u32> {
+    let cos_max = ATTACHED_MAX_ANGLE_DEG.to_radians().cos();
+    let (r_min, r_max) = (0.6 * eye.radius_mm, eye.radius_mm + 4.0);
+    let mut out = Vec::new();
+    for part_idx in (0..mesh.parts.len()).filter(|&p| p != eye.part) {
+        let mut vertices: Vec<u32> = mesh.part_triangles(part_idx).iter().flatten().copied().collect();
+        vertices.sort_unstable();
+        vertices.dedup();
+        let offsets = || vertices.iter().map(|&v| mesh.positions_mm[v as usize] - eye.center_mm);
+        let in_band = offsets().all(|d| (r_min..=r_max).contains(&d.length()));
+        let wraps = offsets().any(|d| d.z < 0.0);
+        let front_cap = offsets().all(|d| d.z >= cos_max * d.length());
+        let rides = !vertices.is_empty() && in_band && (wraps || front_cap);
+        if rides {
+            out.extend(vertices);
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
 /// Connected components of a set of triangles, as lists of the (global) vertices they use.
 fn local_components(triangles: &[[u32; 3]]) -> Vec<Vec<u32>> {
     let mut vertices: Vec<u32> = triangles.iter().flatten().copied().collect();
@@ -2219,6 +2251,30 @@ mod tests {
         assert!((left.center_mm - Vec3::new(32.0, 35.0, 80.0)).length() < 0.5, "{left:?}");
         assert!((left.radius_mm - 12.0).abs() < 0.5, "{left:?}");
         assert!(left.rms_mm < 0.1, "{left:?}");
+
+        // A second layer inside the left globe (ICT-FaceKit's iris and cornea) rides on it; a strip over the
+        // front that reaches 60 degrees round (a tear film along the lids) does not.
+        let mut layered = text.clone();
+        layered += &sphere(Vec3::new(32.0, 35.0, 80.0), 10.5, "iris_l", 4 + 2 * 86);
+        layered += "o tear_l\n";
+        for deg in [-60.0f32, -20.0, 20.0, 60.0] {
+            let (sin, cos) = deg.to_radians().sin_cos();
+            for dy in [-1.0f32, 1.0] {
+                layered += &format!("v {} {} {}\n", 32.0 + 12.3 * sin, 35.0 + dy, 80.0 + 12.3 * cos);
+            }
+        }
+        let t0 = 4 + 3 * 86 + 1;
+        for k in 0..3 {
+            let (a, b, c, d) = (t0 + 2 * k, t0 + 2 * k + 2, t0 + 2 * k + 3, t0 + 2 * k + 1);
+            layered += &format!("f {a} {b} {c} {d}\n");
+        }
+        let mesh = obj(&layered).unwrap();
+        let [left, right] = detect_eyeballs(&mesh).expect("two spheres");
+        let riding = eyeball_attachments(&mesh, &left);
+        let iris = mesh.parts.iter().position(|p| p.name == "iris_l").unwrap();
+        let iris_first = mesh.parts[iris].first_vertex;
+        assert_eq!(riding, (iris_first..iris_first + 86).collect::<Vec<u32>>());
+        assert_eq!(eyeball_attachments(&mesh, &right), Vec::<u32>::new());
 
         // One eye alone is no pair.
         let lonely = String::from("o skin\nv -100 -100 0\nv 100 -100 0\nv 100 100 0\nv -100 100 0\nf 1 2 3 4\n")

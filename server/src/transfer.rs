@@ -33,7 +33,7 @@ use crate::bake::{
     BakeConfig, BakedTexture, MAX_NORMAL_RESOLUTION, PlaneTriangle, RawMap, bake_globe_depth,
     bake_skull_depth_and_normal, encode_png16, rasterize_surface_depth, skull_domain,
 };
-use crate::mesh::{TargetMesh, connected_components, detect_eyeballs};
+use crate::mesh::{TargetMesh, connected_components, detect_eyeballs, eyeball_attachments};
 use crate::nicp::{Landmark, NicpConfig, Surface, SurfaceIndex, register};
 
 /// Settings of a transfer.
@@ -853,7 +853,11 @@ pub fn transfer(
     if let Some(e) = &eyeballs {
         for (k, fit) in e.iter().enumerate() {
             let part = &mesh.parts[fit.part];
-            eyeball_vertices[k] = (part.first_vertex..part.first_vertex + part.n_vertices).collect();
+            let mut list: Vec<u32> = (part.first_vertex..part.first_vertex + part.n_vertices).collect();
+            list.extend(eyeball_attachments(mesh, fit));
+            list.sort_unstable();
+            list.dedup();
+            eyeball_vertices[k] = list;
         }
     }
     let is_eyeball = {

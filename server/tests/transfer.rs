@@ -9,6 +9,7 @@ use gazeskin_server::fit::{FitConfig, fit};
 use gazeskin_server::mesh::{ImportLimits, import_mesh};
 use gazeskin_server::transfer::{Landmarks, TransferConfig, TransferOutput, transfer};
 use gazeskin_shared::SubjectModel;
+use gazeskin_shared::target::VertexRole;
 
 fn subject() -> &'static SubjectModel {
     static CELL: OnceLock<SubjectModel> = OnceLock::new();
@@ -83,6 +84,13 @@ fn ict_head_with_landmarks() {
     let Some(out) = run("ict-facekit/generic_neutral_mesh.obj", Some(ICT_LANDMARKS)) else { return };
     let r = &out.target.report;
     assert_eq!(r.globes, "mesh eyeballs");
+    // ICT models iris and cornea as a second sphere inside each sclera (its materials M_IrisLeft, vertices
+    // 22221-23020, and M_IrisRight, 23791-24590): they rotate with the globes. Its lacrimal fluid (24591-24998)
+    // lies along the lids and stays with them.
+    let t = &out.target;
+    assert!((22221..=23020).all(|v| t.roles[v] == VertexRole::LeftGlobe as u8));
+    assert!((23791..=24590).all(|v| t.roles[v] == VertexRole::RightGlobe as u8));
+    assert!((24591..=24998).all(|v| t.roles[v] == VertexRole::Extrapolated as u8));
     // The issue's bound: eye corners within 1 mm of the subject's after registration.
     assert!(r.eye_corner_error_mm.len() == 4 && r.eye_corner_error_mm.iter().all(|e| *e < 1.0), "{r:?}");
     assert!(r.registration_mean_mm < 0.5, "{r:?}");
@@ -157,7 +165,6 @@ fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
 fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
     use gazeskin_server::nicp::{Surface, SurfaceIndex};
     use gazeskin_shared::lift::DepthMap;
-    use gazeskin_shared::target::VertexRole;
     use gazeskin_shared::{ActionUnit, Eye, Gaze, ReducedEvaluator};
     let t = &out.target;
     let img = image::load_from_memory(&out.textures[0].png).unwrap().into_luma16();
@@ -242,9 +249,9 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
     let mut results = Vec::new();
     for (mesh, landmarks, lid_bound) in [
         ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS, 0),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS, 290),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS, 28),
         ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS, 0),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS, 234),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS, 10),
     ] {
         let Some(out) = run(mesh, Some(landmarks)) else { return };
         let (worst, flips, lid_flips) = sliding_and_flips(&out);
@@ -258,11 +265,11 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
         // Inside the lids, summed over the 13 states of the sweep. MediaPipe: none (before the fold repair, 56
         // with the corners alone, where the subject's displacements close the subject's taller opening and carry
-        // the lids past each other, and 7 with its margins). ICT: 290 with the corners (lid margins found from
-        // its eyeballs), 234 with its Multi-PIE lid points; before the repair 2800 and 1553, and 2 outside the
-        // lids. What is left is ICT's lids crossing at full closure over the middle of the eye (the four
-        // closed states): open work (the issue asks for none), see the transfer issue's note; held here from
-        // getting worse.
+        // the lids past each other, and 7 with its margins). ICT: 28 with the corners (lid margins found from
+        // its eyeballs), 10 with its Multi-PIE lid points. Before this round 2800 and 1553, most of them its
+        // iris and cornea (a part of their own, then extrapolated from the lids instead of riding on the
+        // globe), and 2 outside the lids. What is left folds at full closure: open work (the issue asks for
+        // none), see the transfer issue's note; held here from getting worse.
         assert!(lid_flips <= lid_bound, "{mesh}: {lid_flips} lid triangles flip over the sweep");
         // The issue's bound. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
