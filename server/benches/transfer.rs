@@ -13,7 +13,6 @@ use gazeskin_server::actor::{ActorConfig, VirtualActor};
 use gazeskin_server::fit::{FitConfig, fit};
 use gazeskin_server::mesh::{ImportLimits, import_mesh};
 use gazeskin_server::transfer::{Landmarks, TransferConfig, subject_eye_corners, transfer};
-use gazeskin_shared::target::VertexRole;
 
 fn write_obj(path: &PathBuf, positions: &[f32], triangles: &[[u32; 3]]) {
     let mut s = String::new();
@@ -113,18 +112,13 @@ fn main() {
             corner_max
         );
         if landmarks.is_some() {
-            // The same registration problem for the peer: the aligned mesh, its moving vertices as the active
-            // set, the subject's skin as the template, the corners as landmarks.
+            // The same registration problem for the peer: the aligned mesh, the vertices our registration moved
+            // as the active set, the subject's skin as the template, the corners as landmarks.
             let stem = rel.split('/').next().unwrap_or("mesh");
             let moving = out.join(format!("{stem}-aligned.obj"));
             let tris: Vec<[u32; 3]> = r.target.mesh.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
             write_obj(&moving, &r.target.mesh.positions_mm, &tris);
-            let active: Vec<u32> = (0..r.target.n_vertices() as u32)
-                .filter(|&i| {
-                    let role = r.target.roles[i as usize];
-                    role == VertexRole::Covered as u8 || role == VertexRole::Extrapolated as u8
-                })
-                .collect();
+            let active: Vec<u32> = (0..r.target.n_vertices() as u32).filter(|&i| r.registered[i as usize]).collect();
             std::fs::write(out.join(format!("{stem}-active.json")), serde_json::to_vec(&active).unwrap()).unwrap();
             let q = subject_eye_corners(&subject).unwrap();
             let lms: Vec<[f32; 4]> = corners.iter().zip(q).map(|(&v, p)| [v as f32, p.x, p.y, p.z]).collect();

@@ -252,6 +252,9 @@ pub struct TransferOutput {
     pub target: TargetModel,
     /// Its skull depth and normal maps and globe depth maps.
     pub textures: Vec<BakedTexture>,
+    /// Per vertex, whether it took part in the registration (the eye region's skin; `report.n_registered` of
+    /// them): what a peer registration must be given to solve the same problem.
+    pub registered: Vec<bool>,
 }
 
 /// The neutral gaze of a subject: primary gaze, baseline apertures, no action units.
@@ -1216,7 +1219,7 @@ pub fn transfer(
     target
         .validate(Some(subject.n_vertices()))
         .map_err(|e| err(TransferErrorKind::Internal, e.message().to_string()))?;
-    Ok(TransferOutput { target, textures })
+    Ok(TransferOutput { target, textures, registered: active })
 }
 
 /// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
