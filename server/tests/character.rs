@@ -94,9 +94,9 @@ fn the_head_is_a_valid_dense_mesh_that_imports_as_it_is() {
     let h = head();
     let m = &h.mesh;
     let n = m.n_vertices();
-    // The issue asks for 20 to 40 thousand vertices, denser than the model's 965 in the eye region.
+    // The issue asks for 20 to 40 thousand vertices, denser than the model's 981 in the eye region.
     assert!((20_000..=40_000).contains(&n), "{n} vertices");
-    assert!(h.n_eye_region_vertices > 5 * 965, "{} eye-region vertices", h.n_eye_region_vertices);
+    assert!(h.n_eye_region_vertices > 5 * 981, "{} eye-region vertices", h.n_eye_region_vertices);
     let uvs = m.uvs.as_ref().unwrap();
     assert_eq!((m.normals.len(), uvs.len()), (n, n));
     assert!(m.positions_mm.iter().all(|p| p.is_finite()));
