@@ -571,9 +571,13 @@ fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<
 /// along x are the canthi. Each corner is the skin vertex nearest to the eyeball's surface point there.
 /// Skin that wraps into the socket behind the lids (ICT-FaceKit models the socket) is hidden by the lids,
 /// so it does not pull a corner inward. The fissure's top and bottom edges, in columns spread between the
-/// canthi, give the lid margins: the skin vertex nearest to the skin seen just above (below) the fissure.
-/// `None` when a fissure shows fewer than 20 cells.
-fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit; 2]) -> Option<([u32; 4], LidMargins)> {
+/// canthi, give the lid margins: the skin vertex nearest to the skin seen just above (below) the fissure;
+/// `None` for them when any lid gets fewer than [`MIN_FOUND_MARGIN_VERTICES`] (a lid known by its corners
+/// alone would read as closed). `None` when a fissure shows fewer than 20 cells.
+fn corners_from_eyeballs(
+    mesh: &TargetMesh,
+    eyeballs: &[crate::mesh::EyeballFit; 2],
+) -> Option<([u32; 4], Option<LidMargins>)> {
     let p = &mesh.positions_mm;
     let size_of = component_sizes(mesh);
     let large = (p.len() / 5).min(2000);
@@ -715,8 +719,12 @@ fn corners_from_eyeballs(mesh: &TargetMesh, eyeballs: &[crate::mesh::EyeballFit;
             margins.right_lower = lower;
         }
     }
-    Some((out, margins))
+    let enough = margins.lists().iter().all(|(_, _, list)| list.len() >= MIN_FOUND_MARGIN_VERTICES);
+    Some((out, enough.then_some(margins)))
 }
+
+/// Fewest margin vertices per lid that [`corners_from_eyeballs`] must find for its margins to be used.
+const MIN_FOUND_MARGIN_VERTICES: usize = 4;
 
 /// Columns between the canthi at which [`corners_from_eyeballs`] samples the lid margins (one fewer samples).
 const FISSURE_MARGIN_SAMPLES: usize = 16;
@@ -1074,7 +1082,7 @@ pub fn transfer(
     // With the lid margins known, the lids' motion is scaled to the target's own eye opening: the subject's
     // displacements close the subject's opening, so on a narrower eye they would carry the lids past each
     // other and on a wider one leave it open.
-    let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().map(|(_, m)| m));
+    let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().and_then(|(_, m)| m.as_ref()));
     if let (Some(m), Some(cv)) = (margins, corner_vertices) {
         let curves = subject_lid_margins(subject)?;
         let tu = |v: u32| camera.project(aligned[v as usize]).0;
