@@ -664,16 +664,22 @@ fn corners_from_eyeballs(
             return None;
         }
         // The extreme columns; the corner is the middle of the fissure's cells in that column.
+        // The skin vertex nearest to the front-most surface seen in cell (x, y).
+        let skin_at = |x: usize, y: usize| -> Option<u32> {
+            let z = front[y * n + x].0;
+            if !z.is_finite() {
+                return None;
+            }
+            let target = (origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell).extend(z);
+            (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
+                p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
+            })
+        };
         let corner = |pick_max: bool| -> Option<u32> {
             let col = if pick_max { cells.iter().map(|i| i % n).max()? } else { cells.iter().map(|i| i % n).min()? };
             let mut rows: Vec<usize> = cells.iter().filter(|&&i| i % n == col).map(|i| i / n).collect();
             rows.sort_unstable();
-            let (x, y) = (col, rows[rows.len() / 2]);
-            let q = origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell;
-            let target = q.extend(front[y * n + x].0);
-            (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
-                p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
-            })
+            skin_at(col, rows[rows.len() / 2])
         };
         let (lo, hi) = (corner(false)?, corner(true)?);
         // Left eye (+X): outer = max x, inner = min x; right eye: inner = max x, outer = min x.
@@ -694,18 +700,9 @@ fn corners_from_eyeballs(
             let rows = cells.iter().filter(|&&i| i % n == col).map(|i| i / n);
             let (Some(bottom), Some(top)) = (rows.clone().min(), rows.max()) else { continue };
             for (row, list) in [(top + 1, &mut upper), (bottom.wrapping_sub(1), &mut lower)] {
-                if row >= n {
-                    continue;
-                }
-                let q = origin + (Vec2::new(col as f32, row as f32) + 0.5) * cell;
-                let z = front[row * n + col].0;
-                if !z.is_finite() {
-                    continue;
-                }
-                let target = q.extend(z);
-                if let Some(v) = (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
-                    p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
-                }) && !list.contains(&v)
+                if row < n
+                    && let Some(v) = skin_at(col, row)
+                    && !list.contains(&v)
                 {
                     list.push(v);
                 }
@@ -1233,8 +1230,8 @@ pub fn transfer(
 /// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
 /// `skin` triangle is rasterized; a vertex more than 1 mm behind the front-most surface at its u is hidden.
 /// Extreme states of the model the target must animate without folding, as reduced weights relative to the
-/// neutral ones (`e - e_rest`): full closure and wide open, gaze at +-25 degrees each way, each action unit at
-/// full strength, and closure looking up and down.
+/// neutral ones (`e - e_rest`): primary gaze and gaze at +-25 degrees each way, each open and fully closed;
+/// wide open; each action unit at full strength, looking ahead and 10 degrees up.
 fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Vec<f32>>, TransferError> {
     let ev = subject.reduced_evaluator();
     let mut gazes = Vec::new();
@@ -1299,8 +1296,10 @@ const UNTANGLE_RINGS: usize = 2;
 /// whose orientation in the camera plane differs from rest in any probe state (`probes`, reduced weights
 /// relative to rest; the field is linear in them), and moves the U~ rows of their vertices and those
 /// vertices' moving neighbours halfway to the mean of their neighbours' rows (still neighbours count as
-/// zero motion). A discrete Laplacian smoothing of the displacement there: it leaves motion that is locally
-/// affine alone, so folds go and the rest of the field is untouched.
+/// zero motion), for at most [`UNTANGLE_PASSES`] passes. A discrete Laplacian smoothing of the displacement
+/// there: it leaves motion that is locally affine alone and the field away from folds untouched. Small folds
+/// go; a fold as wide as the smoothed rings (lids that cross by millimetres) can outlast the passes, and
+/// [`Untangled::folds_left`] says so.
 fn untangle(
     u_t: &mut Matrix,
     positions: &[Vec3],
