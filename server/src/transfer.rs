@@ -1106,7 +1106,8 @@ pub fn transfer(
     let probes = probe_weights(subject, &e_rest)?;
     let moving: Vec<bool> =
         roles.iter().map(|&r| r == VertexRole::Covered as u8 || r == VertexRole::Extrapolated as u8).collect();
-    let untangled = untangle(&mut u_t, &aligned, &rest_u, &mesh.triangles, &moving, &is_eyeball, &probes);
+    let untangled =
+        untangle(&mut u_t, &aligned, &rest_u, &mesh.triangles, &moving, &is_eyeball, &probes, UNTANGLE_PASSES);
     if untangled.folds_left > 0 {
         tracing::warn!(?untangled, "triangles still fold at the extremes of the model after untangling");
     } else {
@@ -1227,11 +1228,10 @@ pub fn transfer(
     Ok(TransferOutput { target, textures, registered: active })
 }
 
-/// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
-/// `skin` triangle is rasterized; a vertex more than 1 mm behind the front-most surface at its u is hidden.
 /// Extreme states of the model the target must animate without folding, as reduced weights relative to the
-/// neutral ones (`e - e_rest`): primary gaze and gaze at +-25 degrees each way, each open and fully closed;
-/// wide open; each action unit at full strength, looking ahead and 10 degrees up.
+/// neutral ones (`e - e_rest`): primary gaze and gaze at 25 degrees each way (the four sides and the four
+/// diagonals, inside the capture's gaze grid), each open and fully closed; wide open; each action unit at full
+/// strength, looking ahead and 10 degrees up.
 fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Vec<f32>>, TransferError> {
     let ev = subject.reduced_evaluator();
     let mut gazes = Vec::new();
@@ -1246,7 +1246,11 @@ fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Vec<f32>>
         subject.aperture.apply(&mut g, [c, c]);
         g
     };
-    for (h, v) in [(0.0, 0.0), (-25.0, 0.0), (25.0, 0.0), (0.0, -25.0), (0.0, 25.0)] {
+    let mut directions = vec![(0.0, 0.0)];
+    for (h, v) in [(1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, -1.0)] {
+        directions.extend([(25.0 * h, 25.0 * v), (-25.0 * h, -25.0 * v)]);
+    }
+    for (h, v) in directions {
         gazes.push(state(h, v, 1.0, None));
         gazes.push(state(h, v, 0.0, None));
     }
@@ -1270,9 +1274,9 @@ fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Vec<f32>>
 pub struct Untangled {
     /// Triangles that folded in some probe state before.
     pub folds_before: usize,
-    /// Vertices whose rows of U~ were smoothed.
+    /// Vertices whose rows of U~ were smoothed or contracted.
     pub vertices_smoothed: usize,
-    /// Smoothing passes run.
+    /// Smoothing and contraction passes run.
     pub passes: usize,
     /// Triangles that still fold in some probe state.
     pub folds_left: usize,
@@ -1282,24 +1286,33 @@ pub struct Untangled {
 /// camera within about 80 degrees).
 const FACING_COS: f32 = 0.15;
 
-/// Most smoothing passes of [`untangle`].
+/// Most smoothing passes of [`untangle`] in a transfer.
 const UNTANGLE_PASSES: usize = 150;
 
 /// Rings of neighbours around the vertices of folded triangles that [`untangle`] smooths with them.
 const UNTANGLE_RINGS: usize = 2;
 
+/// Most passes of [`untangle`]'s contraction of the triangles smoothing leaves folded (each halves the
+/// relative motion of their vertices).
+const CONTRACT_PASSES: usize = 60;
+
 /// Removes folds from a target's motion. B carries the subject's displacement field onto the target through
 /// the registration's correspondence, and where the two heads differ that correspondence can map a small
 /// target triangle across the tip of the subject's fissure (ICT's lateral canthi, which sit 4 mm in front of
 /// the subject's) or span the target's lids over the subject's taller opening (MediaPipe's triangles across
-/// its eyes): at the model's extremes the triangle turns over. Each pass finds the triangles of moving skin
-/// whose orientation in the camera plane differs from rest in any probe state (`probes`, reduced weights
-/// relative to rest; the field is linear in them), and moves the U~ rows of their vertices and those
-/// vertices' moving neighbours halfway to the mean of their neighbours' rows (still neighbours count as
-/// zero motion), for at most [`UNTANGLE_PASSES`] passes. A discrete Laplacian smoothing of the displacement
-/// there: it leaves motion that is locally affine alone and the field away from folds untouched. Small folds
-/// go; a fold as wide as the smoothed rings (lids that cross by millimetres) can outlast the passes, and
-/// [`Untangled::folds_left`] says so.
+/// its eyes): at the model's extremes the triangle turns over. Extrapolated shells along the lids (ICT's
+/// lacrimal fluid) mix the lids' motions and fold the same way.
+///
+/// Each pass finds the triangles of moving skin whose orientation in the camera plane differs from rest in any
+/// probe state (`probes`, reduced weights relative to rest; the field is linear in them). First, for at most
+/// `smoothing_passes` passes, the U~ rows of their vertices and those vertices' moving neighbours move halfway
+/// to the mean of their neighbours' rows (still neighbours count as zero motion): a discrete Laplacian
+/// smoothing of the displacement there, which leaves a translation alone (and an affine motion, where a vertex
+/// is the centroid of its neighbours) and the field away from folds untouched. That removes small folds; a wide
+/// one (lids that cross by millimetres) or a tiny triangle at a canthus can outlast it. Then, for at most
+/// [`CONTRACT_PASSES`] passes, the rows of each triangle still folded draw halfway to the triangle's mean,
+/// which ends every fold at the cost of its vertices' relative motion. [`Untangled::folds_left`] counts what
+/// is left.
 fn untangle(
     u_t: &mut Matrix,
     positions: &[Vec3],
@@ -1308,6 +1321,7 @@ fn untangle(
     moving: &[bool],
     excluded: &[bool],
     probes: &[Vec<f32>],
+    smoothing_passes: usize,
 ) -> Untangled {
     let n = moving.len();
     let k = u_t.n_cols();
@@ -1364,7 +1378,7 @@ fn untangle(
     let mut smoothed = vec![false; n];
     let mut tri_stamp = vec![usize::MAX; tris.len()];
     let mut vertex_stamp = vec![usize::MAX; n];
-    while folded.iter().any(|f| *f) && report.passes < UNTANGLE_PASSES {
+    while folded.iter().any(|f| *f) && report.passes < smoothing_passes {
         let pass = report.passes;
         // The moving vertices of folded triangles and their moving neighbours, UNTANGLE_RINGS deep.
         let mut set: Vec<usize> = Vec::new();
@@ -1425,11 +1439,64 @@ fn untangle(
         }
         report.passes += 1;
     }
+    // What smoothing leaves: each pass draws the rows of every still-folded triangle's moving vertices halfway
+    // to the triangle's mean row (still vertices count as zero motion; a vertex of several such triangles goes
+    // halfway to the mean of their means). A triangle whose vertices share one row translates and cannot turn
+    // over, so each fold goes, at the price of the relative motion of its vertices; a fold this moves onto a
+    // neighbouring triangle is drawn in on the next pass.
+    let mut pull: Vec<(Vec<f32>, u32)> = vec![(Vec::new(), 0); n];
+    let mut touched: Vec<usize> = Vec::new();
+    let mut contract_passes = 0;
+    while folded.iter().any(|f| *f) && contract_passes < CONTRACT_PASSES {
+        let pass = report.passes;
+        touched.clear();
+        for (ti, _) in folded.iter().enumerate().filter(|(_, f)| **f) {
+            let t = tris[ti];
+            let mut mean = vec![0.0f32; 2 * k];
+            for &v in t.iter().filter(|&&v| moving[v as usize]) {
+                for (rc, m) in mean.iter_mut().enumerate() {
+                    *m += u_t.get(2 * v as usize + rc / k, rc % k) / 3.0;
+                }
+            }
+            for &v in t.iter().filter(|&&v| moving[v as usize]) {
+                let slot = &mut pull[v as usize];
+                if slot.1 == 0 {
+                    slot.0 = vec![0.0; 2 * k];
+                    touched.push(v as usize);
+                }
+                for (a, m) in slot.0.iter_mut().zip(&mean) {
+                    *a += m;
+                }
+                slot.1 += 1;
+            }
+        }
+        for &v in &touched {
+            let (sum, count) = std::mem::take(&mut pull[v]);
+            for (rc, x) in sum.iter().enumerate() {
+                let (r, c) = (2 * v + rc / k, rc % k);
+                u_t.set(r, c, 0.5 * u_t.get(r, c) + 0.5 * x / count as f32);
+            }
+            place(u_t, v, &mut at[v * n_p..(v + 1) * n_p]);
+            smoothed[v] = true;
+        }
+        for &v in &touched {
+            for &ti in &incident[v] {
+                if tri_stamp[ti as usize] != pass {
+                    tri_stamp[ti as usize] = pass;
+                    folded[ti as usize] = folds_at(&at, ti as usize);
+                }
+            }
+        }
+        report.passes += 1;
+        contract_passes += 1;
+    }
     report.vertices_smoothed = smoothed.iter().filter(|s| **s).count();
     report.folds_left = folded.iter().filter(|f| **f).count();
     report
 }
 
+/// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
+/// `skin` triangle is rasterized; a vertex more than 1 mm behind the front-most surface at its u is hidden.
 fn visible_vertices(
     camera: &gazeskin_shared::ModelingCamera,
     positions: &[Vec3],
@@ -1533,18 +1600,54 @@ mod tests {
             shear.set(2 * i, 0, 0.3 * p.y);
         }
         let before = shear.clone();
-        let r = untangle(&mut shear, &positions, &rest_u, &tris, &moving, &excluded, &probes);
+        let r = untangle(&mut shear, &positions, &rest_u, &tris, &moving, &excluded, &probes, UNTANGLE_PASSES);
         assert_eq!((r.folds_before, r.vertices_smoothed, r.folds_left), (0, 0, 0));
         assert_eq!(shear, before);
         // One vertex in the middle jumps 1.5 mm (more than the spacing) to the right: its triangles fold.
         let mut spike = Matrix::zeros(2 * n * n, 1);
         let mid = n * n / 2;
         spike.set(2 * mid, 0, 1.5);
-        let r = untangle(&mut spike, &positions, &rest_u, &tris, &moving, &excluded, &probes);
+        let r = untangle(&mut spike, &positions, &rest_u, &tris, &moving, &excluded, &probes, UNTANGLE_PASSES);
         assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
         assert!(r.vertices_smoothed <= 49, "smoothing stays local: {r:?}");
         // Far from the spike the field is untouched.
         assert_eq!(spike.get(0, 0), 0.0);
+    }
+
+    #[test]
+    fn untangle_contracts_the_folds_smoothing_leaves() {
+        let n = 13;
+        let (positions, rest_u, tris) = grid(n);
+        let moving = vec![true; n * n];
+        let excluded = vec![false; n * n];
+        let probes = vec![vec![1.0], vec![-1.0]];
+        // "Lids that cross": the upper half (rows 7 and up) moves 3 mm (three rows) down, the lower half
+        // stays. A fold three triangles wide; with no smoothing passes the contraction alone must end it.
+        let crossing = || {
+            let mut m = Matrix::zeros(2 * n * n, 1);
+            for (i, p) in positions.iter().enumerate() {
+                if p.y >= 7.0 {
+                    m.set(2 * i + 1, 0, -3.0);
+                }
+            }
+            m
+        };
+        let mut u = crossing();
+        let r = untangle(&mut u, &positions, &rest_u, &tris, &moving, &excluded, &probes, 0);
+        assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
+        // Only the fold's band moves less: the top row keeps most of its motion.
+        let top = (n - 1) * n + n / 2;
+        assert!(u.get(2 * top + 1, 0) < -2.0, "top row moves {}", u.get(2 * top + 1, 0));
+        // The spike, contracted without smoothing.
+        let mut spike = Matrix::zeros(2 * n * n, 1);
+        spike.set(2 * (n * n / 2), 0, 1.5);
+        let r = untangle(&mut spike, &positions, &rest_u, &tris, &moving, &excluded, &probes, 0);
+        assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
+        assert_eq!(spike.get(0, 0), 0.0);
+        // With smoothing first, as a transfer runs it: no fold left either.
+        let mut u = crossing();
+        let r = untangle(&mut u, &positions, &rest_u, &tris, &moving, &excluded, &probes, UNTANGLE_PASSES);
+        assert!(r.folds_left == 0, "{r:?}");
     }
 
     #[test]

@@ -94,6 +94,8 @@ fn ict_head_with_landmarks() {
     // The issue's bound: eye corners within 1 mm of the subject's after registration.
     assert!(r.eye_corner_error_mm.len() == 4 && r.eye_corner_error_mm.iter().all(|e| *e < 1.0), "{r:?}");
     assert!(r.registration_mean_mm < 0.5, "{r:?}");
+    // The fold repair leaves no triangle turning over in its probe states.
+    assert!(r.n_folding_before > 0 && r.n_folding == 0, "{r:?}");
     assert_eq!(ICT_CORNERS.len(), 4);
 }
 
@@ -105,6 +107,7 @@ fn ict_head_automatically() {
     assert_eq!(r.globes, "mesh eyeballs");
     assert!(["eye holes", "eyeball rims", "eyeballs"].contains(&r.alignment.as_str()), "{r:?}");
     assert!(r.n_covered > 2000, "{r:?}");
+    assert_eq!(r.n_folding, 0, "{r:?}");
     // The report's corner error is that of the corners it found (held by the landmark term). Against the true
     // corners (the MANIFEST's vertices), where they snapped onto the subject's skin. In the front view the
     // outer canthi are the fissure's ends (found exactly); the inner ones lie past the caruncle, which hides
@@ -247,11 +250,11 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
 #[test]
 fn transferred_skin_slides_on_the_target_and_does_not_fold() {
     let mut results = Vec::new();
-    for (mesh, landmarks, lid_bound) in [
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS, 0),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS, 28),
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS, 0),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS, 10),
+    for (mesh, landmarks) in [
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
+        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS),
+        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS),
     ] {
         let Some(out) = run(mesh, Some(landmarks)) else { return };
         let (worst, flips, lid_flips) = sliding_and_flips(&out);
@@ -259,18 +262,17 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         eprintln!(
             "{mesh}: off-surface max {worst:.4} mm, flipped triangles {flips} outside the lids, {lid_flips} in them"
         );
-        results.push((mesh, worst, flips, lid_flips, lid_bound));
+        results.push((mesh, worst, flips, lid_flips));
     }
-    for (mesh, worst, flips, lid_flips, lid_bound) in results {
+    for (mesh, worst, flips, lid_flips) in results {
         assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
-        // Inside the lids, summed over the 13 states of the sweep. MediaPipe: none (before the fold repair, 56
-        // with the corners alone, where the subject's displacements close the subject's taller opening and carry
-        // the lids past each other, and 7 with its margins). ICT: 28 with the corners (lid margins found from
-        // its eyeballs), 10 with its Multi-PIE lid points. Before this round 2800 and 1553, most of them its
-        // iris and cornea (a part of their own, then extrapolated from the lids instead of riding on the
-        // globe), and 2 outside the lids. What is left folds at full closure: open work (the issue asks for
-        // none), see the transfer issue's note; held here from getting worse.
-        assert!(lid_flips <= lid_bound, "{mesh}: {lid_flips} lid triangles flip over the sweep");
+        // Inside the lids too, summed over the 13 states of the sweep (three of them are not among the fold
+        // repair's probe states: gaze at (25, 10) open, closure at (0, -20) and at (20, 20)). Before the repair: MediaPipe 56 with the corners alone (the subject's displacements close
+        // the subject's taller opening and carry the lids past each other) and 7 with its margins; ICT 2800
+        // and 1553, most of them its iris and cornea (then extrapolated from the lids instead of riding on the
+        // globe). With the smoothing alone ICT kept 28 and 10, tiny triangles at its outer canthi and its
+        // lacrimal fluid at full closure, which the contraction ends.
+        assert_eq!(lid_flips, 0, "{mesh}: {lid_flips} lid triangles flip over the sweep");
         // The issue's bound. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
         // 0.062 mm MediaPipe, 0.064 mm ICT; before rasterizing, 0.31 and 0.12 mm; see `config`).

@@ -125,10 +125,10 @@ pub struct TransferReport {
     /// Seconds the whole transfer took.
     pub seconds: f32,
     /// Triangles facing the camera that turned over at some extreme of the model (full closure, gaze at
-    /// +-25 degrees, an action unit at full strength) before the fold repair.
+    /// 25 degrees in eight directions, an action unit at full strength) before the fold repair.
     #[serde(default)]
     pub n_folding_before: u32,
-    /// Vertices whose motion the fold repair smoothed.
+    /// Vertices whose motion the fold repair smoothed or contracted.
     #[serde(default)]
     pub n_untangled: u32,
     /// Triangles that still turn over at some extreme after it: 0 for a clean transfer. Lids that cross at
