@@ -1106,8 +1106,14 @@ pub fn transfer(
     let probes = probe_weights(subject, &e_rest)?;
     let moving: Vec<bool> =
         roles.iter().map(|&r| r == VertexRole::Covered as u8 || r == VertexRole::Extrapolated as u8).collect();
-    let untangled =
-        untangle(&mut u_t, &aligned, &rest_u, &mesh.triangles, &moving, &is_eyeball, &probes, UNTANGLE_PASSES);
+    let fold_skin = FoldSkin {
+        positions: &aligned,
+        rest_u: &rest_u,
+        triangles: &mesh.triangles,
+        moving: &moving,
+        excluded: &is_eyeball,
+    };
+    let untangled = untangle(&mut u_t, &fold_skin, &probes, UNTANGLE_PASSES);
     if untangled.folds_left > 0 {
         tracing::warn!(?untangled, "triangles still fold at the extremes of the model after untangling");
     } else {
@@ -1296,6 +1302,19 @@ const UNTANGLE_RINGS: usize = 2;
 /// relative motion of their vertices).
 const CONTRACT_PASSES: usize = 60;
 
+/// The target's mesh as [`untangle`] sees it.
+struct FoldSkin<'a> {
+    /// Rest positions (mm, head frame).
+    positions: &'a [Vec3],
+    /// Rest positions in the modeling-camera plane, two per vertex.
+    rest_u: &'a [f32],
+    triangles: &'a [[u32; 3]],
+    /// Vertices with rows in U~ (covered or extrapolated); the others stay still.
+    moving: &'a [bool],
+    /// Vertices whose triangles are not looked at (the globes').
+    excluded: &'a [bool],
+}
+
 /// Removes folds from a target's motion. B carries the subject's displacement field onto the target through
 /// the registration's correspondence, and where the two heads differ that correspondence can map a small
 /// target triangle across the tip of the subject's fissure (ICT's lateral canthi, which sit 4 mm in front of
@@ -1313,16 +1332,8 @@ const CONTRACT_PASSES: usize = 60;
 /// [`CONTRACT_PASSES`] passes, the rows of each triangle still folded draw halfway to the triangle's mean,
 /// which ends every fold at the cost of its vertices' relative motion. [`Untangled::folds_left`] counts what
 /// is left.
-fn untangle(
-    u_t: &mut Matrix,
-    positions: &[Vec3],
-    rest_u: &[f32],
-    triangles: &[[u32; 3]],
-    moving: &[bool],
-    excluded: &[bool],
-    probes: &[Vec<f32>],
-    smoothing_passes: usize,
-) -> Untangled {
+fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], smoothing_passes: usize) -> Untangled {
+    let FoldSkin { positions, rest_u, triangles, moving, excluded } = *skin;
     let n = moving.len();
     let k = u_t.n_cols();
     let area = |p: [Vec2; 3]| (p[1] - p[0]).perp_dot(p[2] - p[0]);
@@ -1594,20 +1605,22 @@ mod tests {
         let moving = vec![true; n * n];
         let excluded = vec![false; n * n];
         let probes = vec![vec![1.0], vec![-1.0]];
+        let skin =
+            FoldSkin { positions: &positions, rest_u: &rest_u, triangles: &tris, moving: &moving, excluded: &excluded };
         // A smooth (affine) field: a shear. Nothing folds, nothing changes.
         let mut shear = Matrix::zeros(2 * n * n, 1);
         for (i, p) in positions.iter().enumerate() {
             shear.set(2 * i, 0, 0.3 * p.y);
         }
         let before = shear.clone();
-        let r = untangle(&mut shear, &positions, &rest_u, &tris, &moving, &excluded, &probes, UNTANGLE_PASSES);
+        let r = untangle(&mut shear, &skin, &probes, UNTANGLE_PASSES);
         assert_eq!((r.folds_before, r.vertices_smoothed, r.folds_left), (0, 0, 0));
         assert_eq!(shear, before);
         // One vertex in the middle jumps 1.5 mm (more than the spacing) to the right: its triangles fold.
         let mut spike = Matrix::zeros(2 * n * n, 1);
         let mid = n * n / 2;
         spike.set(2 * mid, 0, 1.5);
-        let r = untangle(&mut spike, &positions, &rest_u, &tris, &moving, &excluded, &probes, UNTANGLE_PASSES);
+        let r = untangle(&mut spike, &skin, &probes, UNTANGLE_PASSES);
         assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
         assert!(r.vertices_smoothed <= 49, "smoothing stays local: {r:?}");
         // Far from the spike the field is untouched.
@@ -1621,6 +1634,8 @@ mod tests {
         let moving = vec![true; n * n];
         let excluded = vec![false; n * n];
         let probes = vec![vec![1.0], vec![-1.0]];
+        let skin =
+            FoldSkin { positions: &positions, rest_u: &rest_u, triangles: &tris, moving: &moving, excluded: &excluded };
         // "Lids that cross": the upper half (rows 7 and up) moves 3 mm (three rows) down, the lower half
         // stays. A fold three triangles wide; with no smoothing passes the contraction alone must end it.
         let crossing = || {
@@ -1633,7 +1648,7 @@ mod tests {
             m
         };
         let mut u = crossing();
-        let r = untangle(&mut u, &positions, &rest_u, &tris, &moving, &excluded, &probes, 0);
+        let r = untangle(&mut u, &skin, &probes, 0);
         assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
         // Only the fold's band moves less: the top row keeps most of its motion.
         let top = (n - 1) * n + n / 2;
@@ -1641,12 +1656,12 @@ mod tests {
         // The spike, contracted without smoothing.
         let mut spike = Matrix::zeros(2 * n * n, 1);
         spike.set(2 * (n * n / 2), 0, 1.5);
-        let r = untangle(&mut spike, &positions, &rest_u, &tris, &moving, &excluded, &probes, 0);
+        let r = untangle(&mut spike, &skin, &probes, 0);
         assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
         assert_eq!(spike.get(0, 0), 0.0);
         // With smoothing first, as a transfer runs it: no fold left either.
         let mut u = crossing();
-        let r = untangle(&mut u, &positions, &rest_u, &tris, &moving, &excluded, &probes, UNTANGLE_PASSES);
+        let r = untangle(&mut u, &skin, &probes, UNTANGLE_PASSES);
         assert!(r.folds_left == 0, "{r:?}");
     }
 
