@@ -1609,7 +1609,7 @@ fn outer(a: DVec4, b: DVec4) -> DMat4 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     // -----------------------------------------------------------------------------------------------------------
@@ -2204,7 +2204,7 @@ mod tests {
     }
 
     /// A UV sphere as OBJ text (mm): `rings` x `segments` quads, poles as triangle fans.
-    fn sphere(center: Vec3, radius: f32, name: &str, first_vertex: usize) -> String {
+    pub(crate) fn sphere(center: Vec3, radius: f32, name: &str, first_vertex: usize) -> String {
         let (rings, segments) = (8, 12);
         let mut text = format!("o {name}\n");
         let ring_vertex = |r: usize, s: usize| first_vertex + 2 + (r - 1) * segments + s % segments;

@@ -1665,6 +1665,71 @@ mod tests {
         assert!(r.folds_left == 0, "{r:?}");
     }
 
+    /// A face plate (z = 93 mm, `spacing` mm grid) with an almond fissure 20 mm wide and 8 mm tall cut in front
+    /// of each of two 12 mm eyeballs at x = +-32, y = 35, z = 80, as OBJ text.
+    fn plate_with_eyes(spacing: f32) -> String {
+        let (nx, ny) = ((120.0 / spacing) as usize, (50.0 / spacing) as usize);
+        let at = |i: usize, j: usize| Vec2::new(-60.0 + i as f32 * spacing, 10.0 + j as f32 * spacing);
+        let mut text = String::from("o skin\n");
+        for j in 0..=ny {
+            for i in 0..=nx {
+                let p = at(i, j);
+                text += &format!("v {} {} 93\n", p.x, p.y);
+            }
+        }
+        let in_fissure = |q: Vec2| {
+            [-32.0f32, 32.0].iter().any(|cx| {
+                let t = (q.x - cx) / 10.0;
+                t.abs() < 1.0 && (q.y - 35.0).abs() < 4.0 * (1.0 - t * t)
+            })
+        };
+        for j in 0..ny {
+            for i in 0..nx {
+                if in_fissure((at(i, j) + at(i + 1, j + 1)) * 0.5) {
+                    continue;
+                }
+                let v = |i: usize, j: usize| j * (nx + 1) + i + 1;
+                text += &format!("f {} {} {} {}\n", v(i, j), v(i + 1, j), v(i + 1, j + 1), v(i, j + 1));
+            }
+        }
+        let n_plate = (nx + 1) * (ny + 1);
+        text += &crate::mesh::tests::sphere(Vec3::new(32.0, 35.0, 80.0), 12.0, "eye_l", n_plate);
+        text += &crate::mesh::tests::sphere(Vec3::new(-32.0, 35.0, 80.0), 12.0, "eye_r", n_plate + 86);
+        text
+    }
+
+    #[test]
+    fn the_fissures_in_front_of_the_eyeballs_give_corners_and_margins() {
+        use crate::mesh::{ImportLimits, import_mesh};
+        let mesh = import_mesh(plate_with_eyes(1.0).as_bytes(), None, &ImportLimits::default()).unwrap();
+        let eyes = detect_eyeballs(&mesh).expect("two eyeballs");
+        let (corners, margins) = corners_from_eyeballs(&mesh, &eyes).expect("fissures");
+        let p = |v: u32| mesh.positions_mm[v as usize];
+        // Left outer, left inner, right inner, right outer: the ends of the almonds, within a grid step.
+        for (v, want) in corners.iter().zip([(42.0, 35.0), (22.0, 35.0), (-22.0, 35.0), (-42.0, 35.0)]) {
+            assert!(p(*v).truncate().distance(Vec2::new(want.0, want.1)) <= 1.5, "{:?} for {want:?}", p(*v));
+        }
+        let margins = margins.expect("margins on a fine grid");
+        for (name, _, list) in margins.lists() {
+            assert!(list.len() >= MIN_FOUND_MARGIN_VERTICES, "{name}: {list:?}");
+            let upper = name.ends_with("upper");
+            for &v in list {
+                // On the almond's edge (4 (1 - t^2) above or below the axis), within a grid step.
+                let q = p(v);
+                let cx = if q.x > 0.0 { 32.0 } else { -32.0 };
+                let t = (q.x - cx) / 10.0;
+                let edge = 35.0 + if upper { 1.0 } else { -1.0 } * 4.0 * (1.0 - t * t).max(0.0);
+                assert!((q.y - edge).abs() <= 1.5, "{name}: vertex {v} at {q}, the edge at y = {edge}");
+            }
+        }
+        // On a 6.5 mm grid the almond is a few quads: each lid has 3 vertices, fewer than 4, and the margins
+        // are not used (they would read as a closed eye); the corners still are.
+        let coarse = import_mesh(plate_with_eyes(6.5).as_bytes(), None, &ImportLimits::default()).unwrap();
+        let eyes = detect_eyeballs(&coarse).expect("two eyeballs");
+        let (_, margins) = corners_from_eyeballs(&coarse, &eyes).expect("fissures");
+        assert_eq!(margins, None);
+    }
+
     #[test]
     fn lid_margins_are_optional_and_checked_against_the_mesh() {
         let l = Landmarks::parse(format!("{{{CORNERS}}}").as_bytes(), 10).unwrap();
