@@ -1578,35 +1578,52 @@ mod tests {
     const CORNERS: &str = r#""eye_corners": {"left_outer": 0, "left_inner": 1, "right_inner": 2, "right_outer": 3}"#;
 
     /// A grid of `n` x `n` vertices 1 mm apart, all moving, facing the camera (rest_u = x, y), one component.
-    fn grid(n: usize) -> (Vec<Vec3>, Vec<f32>, Vec<[u32; 3]>) {
-        let mut positions = Vec::new();
-        for y in 0..n {
-            for x in 0..n {
-                positions.push(Vec3::new(x as f32, y as f32, 0.0));
+    struct Grid {
+        positions: Vec<Vec3>,
+        rest_u: Vec<f32>,
+        tris: Vec<[u32; 3]>,
+        moving: Vec<bool>,
+        excluded: Vec<bool>,
+    }
+
+    impl Grid {
+        fn new(n: usize) -> Grid {
+            let mut positions = Vec::new();
+            for y in 0..n {
+                for x in 0..n {
+                    positions.push(Vec3::new(x as f32, y as f32, 0.0));
+                }
+            }
+            let rest_u = positions.iter().flat_map(|p| [p.x, p.y]).collect();
+            let mut tris = Vec::new();
+            for y in 0..n - 1 {
+                for x in 0..n - 1 {
+                    let i = (y * n + x) as u32;
+                    let n = n as u32;
+                    tris.push([i, i + 1, i + n + 1]);
+                    tris.push([i, i + n + 1, i + n]);
+                }
+            }
+            Grid { positions, rest_u, tris, moving: vec![true; n * n], excluded: vec![false; n * n] }
+        }
+
+        fn skin(&self) -> FoldSkin<'_> {
+            FoldSkin {
+                positions: &self.positions,
+                rest_u: &self.rest_u,
+                triangles: &self.tris,
+                moving: &self.moving,
+                excluded: &self.excluded,
             }
         }
-        let rest_u = positions.iter().flat_map(|p| [p.x, p.y]).collect();
-        let mut tris = Vec::new();
-        for y in 0..n - 1 {
-            for x in 0..n - 1 {
-                let i = (y * n + x) as u32;
-                let n = n as u32;
-                tris.push([i, i + 1, i + n + 1]);
-                tris.push([i, i + n + 1, i + n]);
-            }
-        }
-        (positions, rest_u, tris)
     }
 
     #[test]
     fn untangle_removes_a_fold_and_leaves_smooth_motion_alone() {
         let n = 9;
-        let (positions, rest_u, tris) = grid(n);
-        let moving = vec![true; n * n];
-        let excluded = vec![false; n * n];
+        let grid = Grid::new(n);
+        let (positions, skin) = (&grid.positions, grid.skin());
         let probes = vec![vec![1.0], vec![-1.0]];
-        let skin =
-            FoldSkin { positions: &positions, rest_u: &rest_u, triangles: &tris, moving: &moving, excluded: &excluded };
         // A smooth (affine) field: a shear. Nothing folds, nothing changes.
         let mut shear = Matrix::zeros(2 * n * n, 1);
         for (i, p) in positions.iter().enumerate() {
@@ -1630,12 +1647,9 @@ mod tests {
     #[test]
     fn untangle_contracts_the_folds_smoothing_leaves() {
         let n = 13;
-        let (positions, rest_u, tris) = grid(n);
-        let moving = vec![true; n * n];
-        let excluded = vec![false; n * n];
+        let grid = Grid::new(n);
+        let (positions, skin) = (&grid.positions, grid.skin());
         let probes = vec![vec![1.0], vec![-1.0]];
-        let skin =
-            FoldSkin { positions: &positions, rest_u: &rest_u, triangles: &tris, moving: &moving, excluded: &excluded };
         // "Lids that cross": the upper half (rows 7 and up) moves 3 mm (three rows) down, the lower half
         // stays. A fold three triangles wide; with no smoothing passes the contraction alone must end it.
         let crossing = || {
