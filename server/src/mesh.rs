@@ -1509,6 +1509,29 @@ pub fn eyeball_attachments(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<u32> {
     out
 }
 
+/// Lid-attached shells over an eyeball's fissure (tear film, occlusion, ICT-FaceKit's lacrimal fluid):
+/// connected pieces of the parts other than `eye.part` whose every vertex lies between 0.6 of its radius and
+/// 4 mm beyond it from its centre, all in front of the centre, and which do not ride on the globe (see
+/// [`eyeball_attachments`]). Artists run them along the lid margins from canthus to canthus, past the
+/// caruncle that hides the eyeball at the inner corner. Each shell as the list of its vertices.
+pub fn lid_shells(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<Vec<u32>> {
+    let cos_max = ATTACHED_MAX_ANGLE_DEG.to_radians().cos();
+    let (r_min, r_max) = (0.6 * eye.radius_mm, eye.radius_mm + 4.0);
+    let mut out = Vec::new();
+    for part_idx in (0..mesh.parts.len()).filter(|&p| p != eye.part) {
+        for vertices in local_components(mesh.part_triangles(part_idx)) {
+            let offsets = || vertices.iter().map(|&v| mesh.positions_mm[v as usize] - eye.center_mm);
+            let in_band = offsets().all(|d| (r_min..=r_max).contains(&d.length()));
+            let in_front = offsets().all(|d| d.z > 0.0);
+            let front_cap = offsets().all(|d| d.z >= cos_max * d.length());
+            if !vertices.is_empty() && in_band && in_front && !front_cap {
+                out.push(vertices);
+            }
+        }
+    }
+    out
+}
+
 /// Connected components of a set of triangles, as lists of the (global) vertices they use.
 fn local_components(triangles: &[[u32; 3]]) -> Vec<Vec<u32>> {
     let mut vertices: Vec<u32> = triangles.iter().flatten().copied().collect();
@@ -2275,6 +2298,11 @@ pub(crate) mod tests {
         let iris_first = mesh.parts[iris].first_vertex;
         assert_eq!(riding, (iris_first..iris_first + 86).collect::<Vec<u32>>());
         assert_eq!(eyeball_attachments(&mesh, &right), Vec::<u32>::new());
+        // The strip is a lid-attached shell of the left eye; the inner layer is not.
+        let tear = mesh.parts.iter().position(|p| p.name == "tear_l").unwrap();
+        let tear_first = mesh.parts[tear].first_vertex;
+        assert_eq!(lid_shells(&mesh, &left), vec![(tear_first..tear_first + 8).collect::<Vec<u32>>()]);
+        assert!(lid_shells(&mesh, &right).is_empty());
 
         // One eye alone is no pair.
         let lonely = String::from("o skin\nv -100 -100 0\nv 100 -100 0\nv 100 100 0\nv -100 100 0\nf 1 2 3 4\n")

@@ -33,7 +33,7 @@ use crate::bake::{
     BakeConfig, BakedTexture, MAX_NORMAL_RESOLUTION, PlaneTriangle, RawMap, bake_globe_depth,
     bake_skull_depth_and_normal, encode_png16, rasterize_surface_depth, skull_domain,
 };
-use crate::mesh::{TargetMesh, connected_components, detect_eyeballs, eyeball_attachments};
+use crate::mesh::{TargetMesh, connected_components, detect_eyeballs, eyeball_attachments, lid_shells};
 use crate::nicp::{Landmark, NicpConfig, Surface, SurfaceIndex, register};
 
 /// Settings of a transfer.
@@ -568,7 +568,11 @@ fn corners_from_eye_holes(mesh: &TargetMesh, near: Option<[Vec3; 2]>) -> Option<
 /// skin of the mesh's large components around it are rasterized into a depth buffer looking down -z (cells
 /// of about 0.2 mm over the eyeball's silhouette); the cells where the eyeball is the front-most surface,
 /// connected to the one nearest its front pole, are the palpebral fissure, and the fissure's extreme cells
-/// along x are the canthi. Each corner is the skin vertex nearest to the eyeball's surface point there.
+/// along x are the canthi. Each corner is the skin vertex nearest to the eyeball's surface point there. The
+/// caruncle hides the eyeball over the last millimetres before the inner canthus, so where a lid-attached
+/// shell ([`lid_shells`]: tear film, ICT-FaceKit's lacrimal fluid) runs along most of the fissure and on past
+/// its inner end (by at most [`MAX_CARUNCLE_MM`]), the inner corner is the skin vertex nearest the shell's
+/// medial end instead (on ICT 0.6 mm from the true corner; the fissure's own end lies 2.8 mm lateral of it).
 /// Skin that wraps into the socket behind the lids (ICT-FaceKit models the socket) is hidden by the lids,
 /// so it does not pull a corner inward. The fissure's top and bottom edges, in columns spread between the
 /// canthi, give the lid margins: the skin vertex nearest to the skin seen just above (below) the fissure;
@@ -663,25 +667,56 @@ fn corners_from_eyeballs(
         if cells.len() < 20 {
             return None;
         }
-        // The extreme columns; the corner is the middle of the fissure's cells in that column.
+        let nearest_skin = |target: Vec3| {
+            (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
+                p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
+            })
+        };
         // The skin vertex nearest to the front-most surface seen in cell (x, y).
         let skin_at = |x: usize, y: usize| -> Option<u32> {
             let z = front[y * n + x].0;
             if !z.is_finite() {
                 return None;
             }
-            let target = (origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell).extend(z);
-            (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
-                p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
-            })
+            nearest_skin((origin + (Vec2::new(x as f32, y as f32) + 0.5) * cell).extend(z))
         };
-        let corner = |pick_max: bool| -> Option<u32> {
-            let col = if pick_max { cells.iter().map(|i| i % n).max()? } else { cells.iter().map(|i| i % n).min()? };
+        // The extreme columns; the corner is the middle of the fissure's cells in that column.
+        let cols = cells.iter().map(|i| i % n);
+        let (c0, c1) = (cols.clone().min()?, cols.max()?);
+        let corner = |col: usize| -> Option<u32> {
             let mut rows: Vec<usize> = cells.iter().filter(|&&i| i % n == col).map(|i| i / n).collect();
             rows.sort_unstable();
             skin_at(col, rows[rows.len() / 2])
         };
-        let (lo, hi) = (corner(false)?, corner(true)?);
+        let (mut lo, mut hi) = (corner(c0)?, corner(c1)?);
+        // Left eye (+X): inner = min x; right eye: inner = max x. The caruncle hides the eyeball over the
+        // last millimetres before the inner canthus, so where a lid-attached shell runs along this fissure and
+        // on past its inner end, the canthus is where the shell ends.
+        let column_x = |c: usize| origin.x + (c as f32 + 0.5) * cell;
+        let (x0, x1) = (column_x(c0), column_x(c1));
+        let medial = if k == 0 { -1.0 } else { 1.0 };
+        let inner_end = if k == 0 { x0 } else { x1 };
+        let rows = cells.iter().map(|i| i / n);
+        let (y0, y1) = (origin.y + rows.clone().min()? as f32 * cell, origin.y + (rows.max()? + 1) as f32 * cell);
+        let past_caruncle = lid_shells(mesh, e)
+            .iter()
+            .filter(|shell| {
+                let xs = shell.iter().map(|&v| p[v as usize].x);
+                let (s0, s1) = (xs.clone().fold(f32::INFINITY, f32::min), xs.fold(f32::NEG_INFINITY, f32::max));
+                s0 <= x0 + 0.25 * (x1 - x0) && s1 >= x1 - 0.25 * (x1 - x0)
+            })
+            .flat_map(|shell| shell.iter().map(|&v| p[v as usize]))
+            .filter(|q| {
+                (0.0..=MAX_CARUNCLE_MM).contains(&(medial * (q.x - inner_end))) && q.y >= y0 - 3.0 && q.y <= y1 + 3.0
+            })
+            .max_by(|a, b| (medial * a.x).total_cmp(&(medial * b.x)));
+        if let Some(q) = past_caruncle.and_then(nearest_skin) {
+            if k == 0 {
+                lo = q;
+            } else {
+                hi = q;
+            }
+        }
         // Left eye (+X): outer = max x, inner = min x; right eye: inner = max x, outer = min x.
         if k == 0 {
             out[0] = hi;
@@ -691,8 +726,6 @@ fn corners_from_eyeballs(
             out[3] = lo;
         }
         // The margins: in columns spread over the fissure, the skin seen just past its top and bottom cells.
-        let cols = cells.iter().map(|i| i % n);
-        let (c0, c1) = (cols.clone().min()?, cols.max()?);
         let mut upper = Vec::new();
         let mut lower = Vec::new();
         for j in 1..FISSURE_MARGIN_SAMPLES {
@@ -719,6 +752,10 @@ fn corners_from_eyeballs(
     let enough = margins.lists().iter().all(|(_, _, list)| list.len() >= MIN_FOUND_MARGIN_VERTICES);
     Some((out, enough.then_some(margins)))
 }
+
+/// How far past the inner end of the fissure seen in front of an eyeball [`corners_from_eyeballs`] looks for the
+/// end of a lid-attached shell (the caruncle is about 3 mm wide).
+const MAX_CARUNCLE_MM: f32 = 6.0;
 
 /// Fewest margin vertices per lid that [`corners_from_eyeballs`] must find for its margins to be used.
 const MIN_FOUND_MARGIN_VERTICES: usize = 4;
@@ -1199,6 +1236,7 @@ pub fn transfer(
         registration_mean_mm: (reg_sum / n_cov as f64) as f32,
         registration_max_mm: reg_max,
         eye_corner_error_mm,
+        eye_corner_vertices: corner_vertices.map(|c| c.to_vec()).unwrap_or_default(),
         alignment: alignment.to_string(),
         globes: globes.to_string(),
         seconds: started.elapsed().as_secs_f32(),
@@ -1736,6 +1774,34 @@ mod tests {
                 assert!((q.y - edge).abs() <= 1.5, "{name}: vertex {v} at {q}, the edge at y = {edge}");
             }
         }
+        // A tear strip along the left fissure (1 mm wide, 0.5 mm off the globe, from 75 degrees on the medial
+        // side to 60 on the lateral) reaches 2 mm past the almond's inner end: that is taken as the inner
+        // canthus (ICT-FaceKit's lacrimal fluid ends there, past the caruncle).
+        let mut text = plate_with_eyes(1.0);
+        let first = text.lines().filter(|l| l.starts_with("v ")).count() + 1;
+        text += "o tear_l\n";
+        let angles: Vec<f32> = (0..=9).map(|i| -75.0 + 15.0 * i as f32).collect();
+        for deg in &angles {
+            let (sin, cos) = deg.to_radians().sin_cos();
+            for dy in [-0.5f32, 0.5] {
+                text += &format!("v {} {} {}\n", 32.0 + 12.5 * sin, 35.0 + dy, 80.0 + 12.5 * cos);
+            }
+        }
+        for k in 0..angles.len() - 1 {
+            let (a, b, c, d) = (first + 2 * k, first + 2 * k + 2, first + 2 * k + 3, first + 2 * k + 1);
+            text += &format!("f {a} {b} {c} {d}\n");
+        }
+        let teary = import_mesh(text.as_bytes(), None, &ImportLimits::default()).unwrap();
+        let eyes = detect_eyeballs(&teary).expect("two eyeballs");
+        let (with_tears, _) = corners_from_eyeballs(&teary, &eyes).expect("fissures");
+        let q = teary.positions_mm[with_tears[1] as usize];
+        let end = 32.0 - 12.5 * 75f32.to_radians().sin();
+        assert!(
+            q.truncate().distance(Vec2::new(end, 35.0)) <= 1.0,
+            "left inner corner at {q}, the strip ends at {end}"
+        );
+        assert_eq!((with_tears[0], with_tears[2], with_tears[3]), (corners[0], corners[2], corners[3]));
+
         // On a 6.5 mm grid the almond is a few quads: each lid has 3 vertices, fewer than 4, and the margins
         // are not used (they would read as a closed eye); the corners still are.
         let coarse = import_mesh(plate_with_eyes(6.5).as_bytes(), None, &ImportLimits::default()).unwrap();

@@ -96,7 +96,8 @@ fn ict_head_with_landmarks() {
     assert!(r.registration_mean_mm < 0.5, "{r:?}");
     // The fold repair leaves no triangle turning over in its probe states.
     assert!(r.n_folding_before > 0 && r.n_folding == 0, "{r:?}");
-    assert_eq!(ICT_CORNERS.len(), 4);
+    // The corners the alignment used are the landmarks' vertices.
+    assert_eq!(r.eye_corner_vertices, ICT_CORNERS.to_vec());
 }
 
 #[test]
@@ -105,38 +106,30 @@ fn ict_head_automatically() {
     let Some(out) = run("ict-facekit/generic_neutral_mesh.obj", None) else { return };
     let r = &out.target.report;
     assert_eq!(r.globes, "mesh eyeballs");
-    assert!(["eye holes", "eyeball rims", "eyeballs"].contains(&r.alignment.as_str()), "{r:?}");
-    assert!(r.n_covered > 2000, "{r:?}");
+    assert_eq!(r.alignment, "eyeball rims", "{r:?}");
+    // About as many as with the corner landmarks (1878; 1828 measured), the corners now being nearly the
+    // same (2346 with the fissure's own inner ends).
+    assert!(r.n_covered > 1500, "{r:?}");
     assert_eq!(r.n_folding, 0, "{r:?}");
-    // The report's corner error is that of the corners it found (held by the landmark term). Against the true
-    // corners (the MANIFEST's vertices), where they snapped onto the subject's skin. In the front view the
-    // outer canthi are the fissure's ends (found exactly); the inner ones lie past the caruncle, which hides
-    // the eyeball, so the found ones sit about 2.8 mm lateral of them (measured: 1.85 and 1.95 mm after
-    // registration, against the 1 mm; send landmarks for better, as the docs say).
-    let t = &out.target;
-    let q = gazeskin_server::transfer::subject_eye_corners(subject()).unwrap();
-    let mut n_checked = 0;
-    for (name, (&v, q)) in
-        ["left outer", "left inner", "right inner", "right outer"].iter().zip(ICT_CORNERS.iter().zip(q))
-    {
-        let (a, b) = (t.binding.row_start[v as usize] as usize, t.binding.row_start[v as usize + 1] as usize);
-        if a == b {
-            eprintln!("true {name} corner (vertex {v}): not covered (on the subject's lid margin, its boundary)");
-            continue;
-        }
-        let snapped: glam::Vec3 = (a..b)
-            .map(|e| {
-                let j = t.binding.cols[e] as usize;
-                let x = &subject().skin.rest_x_mm[3 * j..3 * j + 3];
-                t.binding.weights[e] * glam::Vec3::new(x[0], x[1], x[2])
-            })
-            .sum();
-        let d = snapped.distance(q);
-        eprintln!("true {name} corner (vertex {v}): {d:.2} mm from the subject's after registration");
-        assert!(d < 2.5, "{name}: {d} mm");
-        n_checked += 1;
+    // The report names the corners it found and gives their error after registration (held by the landmark
+    // term). Against the true corners (the MANIFEST's vertices): in the front view the outer canthi are the
+    // ends of the fissure seen in front of each eyeball, and the inner ones where ICT's lacrimal fluid ends,
+    // past the caruncle that hides the eyeball there (the fissure's own inner ends lie 2.8 mm lateral of
+    // them; with those, the true inner corners came out 1.85 and 1.95 mm from the subject's after
+    // registration). Upper bound of a true corner's error: its rest distance from the found one plus the
+    // found one's error.
+    assert_eq!(r.eye_corner_vertices.len(), 4, "{r:?}");
+    let pos = |v: u32| {
+        let x = &out.target.mesh.positions_mm[3 * v as usize..3 * v as usize + 3];
+        glam::Vec3::new(x[0], x[1], x[2])
+    };
+    for (k, name) in ["left outer", "left inner", "right inner", "right outer"].iter().enumerate() {
+        let (found, truth) = (r.eye_corner_vertices[k], ICT_CORNERS[k]);
+        let d = pos(found).distance(pos(truth)) + r.eye_corner_error_mm[k];
+        eprintln!("{name} corner: found vertex {found}, true {truth}: within {d:.2} mm of the subject's");
+        // The bound.
+        assert!(d < 1.0, "{name}: {d} mm");
     }
-    assert!(n_checked >= 2, "the inner corners are covered");
 }
 
 /// Points along the subject's four lid margins at `g`, in modeling-camera coordinates (`per_lid` + 1 each).

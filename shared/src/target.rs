@@ -118,6 +118,11 @@ pub struct TransferReport {
     /// Distance (mm) of each eye corner (left outer, left inner, right inner, right outer) from the subject's
     /// after registration; empty when the corners are unknown.
     pub eye_corner_error_mm: Vec<f32>,
+    /// The eye corners' vertices in the uploaded mesh (0-based, in the same order): the landmarks' (a point
+    /// landmark gives its nearest vertex), or the ones the alignment found; empty when the corners are unknown.
+    /// Send them back as `eye_corners` landmarks, corrected where needed.
+    #[serde(default)]
+    pub eye_corner_vertices: Vec<u32>,
     /// How the target was aligned ("landmarks", "eye holes", "eyeballs").
     pub alignment: String,
     /// Where the globes came from ("mesh eyeballs" or "subject").
