@@ -240,23 +240,33 @@ fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
     (worst, flips, lid_flips)
 }
 
+/// The real meshes with their landmarks: the eye corners alone, and with lid margins.
+const LANDMARKED: [(&str, &str); 4] = [
+    ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
+    ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
+    ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS),
+    ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS),
+];
+
+/// Transfers each of [`LANDMARKED`] and hands `f` a label (the mesh, and whether margins were sent) and the
+/// output; stops (with `run`'s notice) at a mesh that is absent outside CI.
+fn for_each_landmarked(mut f: impl FnMut(String, TransferOutput)) {
+    for (mesh, landmarks) in LANDMARKED {
+        let Some(out) = run(mesh, Some(landmarks)) else { return };
+        f(format!("{mesh}{}", if landmarks.contains("lid_margins") { " (with margins)" } else { "" }), out);
+    }
+}
+
 #[test]
 fn transferred_skin_slides_on_the_target_and_does_not_fold() {
     let mut results = Vec::new();
-    for (mesh, landmarks) in [
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS),
-    ] {
-        let Some(out) = run(mesh, Some(landmarks)) else { return };
+    for_each_landmarked(|mesh, out| {
         let (worst, flips, lid_flips) = sliding_and_flips(&out);
-        let mesh = format!("{mesh}{}", if landmarks.contains("lid_margins") { " (with margins)" } else { "" });
         eprintln!(
             "{mesh}: off-surface max {worst:.4} mm, flipped triangles {flips} outside the lids, {lid_flips} in them"
         );
         results.push((mesh, worst, flips, lid_flips));
-    }
+    });
     for (mesh, worst, flips, lid_flips) in results {
         assert_eq!(flips, 0, "{mesh}: triangles of the covered region outside the eyelids flip");
         // Inside the lids too, summed over the 13 states of the sweep (three of them are not among the fold
@@ -309,20 +319,14 @@ fn lid_margin_following(out: &TransferOutput) -> (usize, f32, f32) {
 
 #[test]
 fn target_lid_margins_follow_the_subjects() {
-    for (mesh, landmarks) in [
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_CORNERS),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_LANDMARKS),
-        ("mediapipe/canonical_face_model.obj", MEDIAPIPE_MARGINS),
-        ("ict-facekit/generic_neutral_mesh.obj", ICT_MARGINS),
-    ] {
-        let Some(out) = run(mesh, Some(landmarks)) else { return };
+    for_each_landmarked(|mesh, out| {
         let (n, mean, max) = lid_margin_following(&out);
-        let mesh = &format!("{mesh}{}", if landmarks.contains("lid_margins") { " (with margins)" } else { "" });
         eprintln!("{mesh}: {n} margin vertices, margin-following error mean {mean:.3} mm, max {max:.3} mm");
         assert!(n >= 4, "{mesh}: the target has vertices on the subject's lid margins");
         // Reported, as the issue asks. Guard: on average a margin vertex stays within 1 mm of the moving
-        // margin, the distance it was selected within at rest (measured: MediaPipe 0.63 mean / 2.40 max over
-        // 26 vertices; ICT 0.73 / 3.68 over 1048, lashes and occlusion meshes included).
+        // margin, the distance it was selected within at rest (measured, corners alone: MediaPipe 0.675 mean /
+        // 2.32 max over 28 vertices; ICT 0.723 / 3.61 over 777, lashes and occlusion meshes included; with
+        // margins 0.788 / 2.64 and 0.733 / 3.64).
         assert!(mean < 1.0, "{mesh}: mean {mean} mm, max {max} mm");
-    }
+    });
 }
