@@ -45,6 +45,12 @@ enum Command {
         /// Largest capture-set upload in MiB.
         #[arg(long, default_value_t = 64)]
         max_upload_mib: usize,
+        /// Most vertices of an uploaded character mesh.
+        #[arg(long, default_value_t = 500_000)]
+        max_mesh_vertices: usize,
+        /// Most faces of an uploaded character mesh.
+        #[arg(long, default_value_t = 1_000_000)]
+        max_mesh_faces: usize,
         /// Do not build the default subject from the virtual actor.
         #[arg(long)]
         no_default_subject: bool,
@@ -108,6 +114,8 @@ fn main() -> Result<()> {
             max_jobs,
             texture_resolution,
             max_upload_mib,
+            max_mesh_vertices,
+            max_mesh_faces,
             no_default_subject,
             no_default_head,
         } => {
@@ -125,6 +133,8 @@ fn main() -> Result<()> {
             }
             config.limits.max_concurrent_jobs = max_jobs.max(1);
             config.limits.max_capture_bytes = max_upload_mib.clamp(1, 4096) << 20;
+            config.limits.max_mesh_vertices = max_mesh_vertices.max(3);
+            config.limits.max_mesh_faces = max_mesh_faces.max(1);
             config.build.bake.resolution = texture_resolution;
             config.default_subject = !no_default_subject;
             config.default_head = !no_default_head;

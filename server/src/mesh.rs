@@ -28,7 +28,7 @@
 //! # Untrusted input
 //!
 //! Sizes and counts are checked before anything is parsed ([`ImportLimits`]); the OBJ material loader refuses
-//! every `mtllib` without opening a file; only self-contained `.glb` files are read (no external or data URIs,
+//! every `mtllib` without opening a file (and one naming a path outside the mesh's folder is an error); only self-contained `.glb` files are read (no external or data URIs,
 //! never `gltf::import`); every accessor is bounds- and type-checked before gltf's reader touches it (the reader
 //! asserts or hits `unreachable!` on malformed ones); indices, coordinates and triangles are validated after
 //! parsing. Every failure is a [`MeshError`] whose message says what was wrong and how to fix it.
@@ -655,6 +655,24 @@ fn scan_obj(text: &str) -> Result<ObjScan, MeshError> {
             Some("v") => scan.positions.push(parse_vertex(words, line_no)?),
             Some("vt") => n_texcoords += 1,
             Some("vn") => n_normals += 1,
+            Some("mtllib") => {
+                // Never opened (see `refuse_mtl`); a name beside the mesh is what exporters write, a path out of
+                // its folder is not, and says the file was not made to be shared.
+                for name in words {
+                    let outside = name.starts_with(['/', '\\', '~'])
+                        || name.as_bytes().get(1) == Some(&b':')
+                        || name.split(['/', '\\']).any(|c| c == "..");
+                    if outside {
+                        return fail(
+                            MeshErrorKind::NotAMesh,
+                            format!(
+                                "line {line_no}: `mtllib {name}` names a material file outside the mesh's folder; \
+                                 hint: materials are never read, so remove the line or name a file beside the mesh"
+                            ),
+                        );
+                    }
+                }
+            }
             Some("f" | "l") => {
                 face.clear();
                 for corner in words {
@@ -1929,10 +1947,13 @@ pub(crate) mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let trap = dir.join("trap.mtl");
         std::fs::write(&trap, "newmtl x\nKd 1 2\n").unwrap();
-        for mtllib in ["../../etc/passwd".to_owned(), trap.display().to_string()] {
-            let text = format!("mtllib {mtllib}\nusemtl x\n{TRIANGLE_MM}");
-            let mesh = obj(&text).unwrap();
-            assert_eq!(mesh.triangles, vec![[0, 1, 2]]);
+        // A name beside the mesh (what exporters write) is ignored, even when a file of that name exists.
+        let beside = format!("mtllib trap.mtl\nusemtl x\n{TRIANGLE_MM}");
+        assert_eq!(obj(&beside).unwrap().triangles, vec![[0, 1, 2]]);
+        // A path out of the mesh's folder is refused, naming the line.
+        for mtllib in ["../../etc/passwd".to_owned(), trap.display().to_string(), "C:\\x\\a.mtl".to_owned()] {
+            let text = format!("# exported\nmtllib {mtllib}\nusemtl x\n{TRIANGLE_MM}");
+            check_err(obj(&text), MeshErrorKind::NotAMesh, &["line 2", "outside the mesh's folder", &mtllib]);
         }
         assert!(refuse_mtl(&trap).is_err());
         std::fs::remove_dir_all(&dir).unwrap();

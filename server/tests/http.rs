@@ -504,7 +504,11 @@ fn mediapipe() -> Option<Vec<u8>> {
 #[tokio::test]
 async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refused() {
     let Some(obj) = mediapipe() else { return };
-    let server = TestServer::start("target", |_| {}).await;
+    let server = TestServer::start("target", |c| {
+        c.limits.max_mesh_vertices = 1000;
+        c.limits.max_mesh_faces = 2000;
+    })
+    .await;
     wait_default(&server).await;
     let c = client();
     let url = server.url("/api/subjects/default/targets");
@@ -557,6 +561,36 @@ async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refus
         "99999",
     )
     .await;
+    // The bad meshes, each refused with the importer's message and a hint.
+    let tri = "v 0 0 0\nv 200 0 0\nv 0 150 0\n";
+    let many: String = (0..1001).map(|i| format!("v {i} 0 0\n")).collect::<String>() + "f 1 2 3\n";
+    let outside = [b"mtllib ../../etc/passwd\n".as_slice(), &obj].concat();
+    let cases: [(Vec<u8>, &str); 12] = [
+        (format!("{tri}f 1 2 4\n").into_bytes(), "only 3 are defined"),
+        (format!("{tri}f 0 1 2\n").into_bytes(), "index 0"),
+        (format!("{tri}f -99999999 1 2\n").into_bytes(), "-99999999"),
+        (b"v 0 0 0\nv inf 0 0\nv 0 150 0\nf 1 2 3\n".to_vec(), "vertex 1"),
+        (b"v 0 0 0\nv 1e39 0 0\nv 0 150 0\nf 1 2 3\n".to_vec(), "vertex 1"),
+        (Vec::new(), "empty"),
+        (b"v 0 0 0\n\x01\x02\x03\n".to_vec(), "binary data"),
+        (format!("f 1 2 3\n{tri}").into_bytes(), "before any vertex"),
+        (outside, "outside the mesh's folder"),
+        (many.into_bytes(), "limit of 1000"),
+        (b"v 0 0 0\nv 100 0 0\nv 200 0 0\nf 1 2 3\n".to_vec(), "degenerate"),
+        (b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR".to_vec(), "not text"),
+    ];
+    for (bytes, needle) in cases {
+        let form = reqwest::multipart::Form::new()
+            .part("mesh", reqwest::multipart::Part::bytes(bytes).file_name("head.obj"))
+            .part("landmarks", reqwest::multipart::Part::text(landmarks));
+        check_error(
+            c.post(&url).multipart(form).send().await.unwrap(),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "bad_mesh",
+            needle,
+        )
+        .await;
+    }
     let form = reqwest::multipart::Form::new().text("name", "nothing");
     check_error(c.post(&url).multipart(form).send().await.unwrap(), StatusCode::BAD_REQUEST, "missing_mesh", "no mesh")
         .await;

@@ -54,6 +54,10 @@ pub struct Limits {
     pub max_capture_bytes: usize,
     /// Largest body of every other route.
     pub max_small_body_bytes: usize,
+    /// Most vertices of an uploaded character mesh (checked before it is parsed).
+    pub max_mesh_vertices: usize,
+    /// Most faces of an uploaded character mesh, before and after triangulation.
+    pub max_mesh_faces: usize,
     /// Build jobs that may run at once (each uses one core for about a second).
     pub max_concurrent_jobs: usize,
     /// Deadline of a whole request, except event streams.
@@ -71,6 +75,8 @@ impl Default for Limits {
         Limits {
             max_capture_bytes: 64 << 20,
             max_small_body_bytes: 16 << 10,
+            max_mesh_vertices: crate::mesh::ImportLimits::default().max_vertices,
+            max_mesh_faces: crate::mesh::ImportLimits::default().max_faces,
             max_concurrent_jobs: 2,
             request_timeout: Duration::from_secs(30),
             body_deadline: Duration::from_secs(20),

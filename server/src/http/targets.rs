@@ -213,7 +213,11 @@ pub(super) async fn create_target(
         Some("obj") => Some(MeshFormat::Obj),
         _ => None,
     };
-    let limits = ImportLimits { max_bytes: state.limits.max_capture_bytes, ..ImportLimits::default() };
+    let limits = ImportLimits {
+        max_bytes: state.limits.max_capture_bytes,
+        max_vertices: state.limits.max_mesh_vertices,
+        max_faces: state.limits.max_mesh_faces,
+    };
     let name = name.filter(|n| !n.is_empty()).or(file_name).unwrap_or_else(|| id.clone());
     // Everything that can be wrong with the upload is found here, before a job exists or anything is stored.
     let (mesh, landmarks) = blocking(move || {
