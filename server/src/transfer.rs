@@ -767,11 +767,77 @@ fn transform_point(m: &Mat4, p: Vec3) -> Vec3 {
     m.transform_point3(p)
 }
 
+/// The eye corners named by `l` (positions in mm, and vertices: a point landmark gives its nearest vertex), in
+/// the order left outer, left inner, right inner, right outer.
+fn landmark_corners(mesh: &TargetMesh, l: &Landmarks) -> ([Vec3; 4], [u32; 4]) {
+    let scale = mesh.source_units.to_mm();
+    let mut pts = [Vec3::ZERO; 4];
+    let mut verts = [u32::MAX; 4];
+    for (k, (_, spec)) in l.named().iter().enumerate() {
+        match *spec {
+            LandmarkSpec::Vertex(v) => {
+                pts[k] = mesh.positions_mm[v as usize];
+                verts[k] = v;
+            }
+            LandmarkSpec::Point(p) => {
+                pts[k] = Vec3::from_array(p) * scale;
+                verts[k] = nearest_vertex(&mesh.positions_mm, pts[k]);
+            }
+        }
+    }
+    (pts, verts)
+}
+
+/// Four eye corners fix an alignment only when they are apart and off one line: two within 1 % of the span of
+/// the four (about 1 mm on a face) are one point, and all four within 0.5 % of it (about 0.5 mm) from the line
+/// through the two farthest apart leave the rotation about that line free.
+fn check_corners(l: &Landmarks, pts: &[Vec3; 4]) -> Result<(), TransferError> {
+    let names = l.named().map(|(name, _)| name);
+    let mut far = (0, 1, 0.0f32);
+    for a in 0..4 {
+        for b in a + 1..4 {
+            let d = pts[a].distance(pts[b]);
+            if d > far.2 {
+                far = (a, b, d);
+            }
+        }
+    }
+    let span = far.2;
+    for a in 0..4 {
+        for b in a + 1..4 {
+            if pts[a].distance(pts[b]) <= 0.01 * span {
+                return Err(err(
+                    TransferErrorKind::BadLandmarks,
+                    format!(
+                        "eye_corners.{} and eye_corners.{} are the same point ({:.2} mm apart); each corner needs \
+                         its own vertex",
+                        names[a],
+                        names[b],
+                        pts[a].distance(pts[b])
+                    ),
+                ));
+            }
+        }
+    }
+    let axis = (pts[far.1] - pts[far.0]) / span.max(f32::MIN_POSITIVE);
+    let off_line = pts.iter().map(|p| (*p - pts[far.0]).reject_from_normalized(axis).length()).fold(0.0, f32::max);
+    if off_line <= 0.005 * span {
+        return Err(err(
+            TransferErrorKind::BadLandmarks,
+            format!(
+                "the four eye corners lie on one line (at most {off_line:.2} mm off it over {span:.1} mm), so they \
+                 cannot fix the head's tilt; check that they are the outer and inner corners of both eyes"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks, cheaply and before any work, that `mesh` can be aligned: landmarks are given, or the mesh has eye
 /// holes or eyeball parts to find the eyes by.
 pub fn check_alignable(mesh: &TargetMesh, landmarks: Option<&Landmarks>) -> Result<(), TransferError> {
-    if landmarks.is_some() {
-        return Ok(());
+    if let Some(l) = landmarks {
+        return check_corners(l, &landmark_corners(mesh, l).0);
     }
     let eyeballs = detect_eyeballs(mesh);
     if eyeballs.is_some() || corners_from_eye_holes(mesh, None).is_some() {
@@ -816,21 +882,8 @@ pub fn transfer(
     // 1. Alignment.
     let corner_vertices: Option<[u32; 4]>;
     let (file_to_head, alignment) = if let Some(l) = landmarks {
-        let scale = mesh.source_units.to_mm();
-        let mut pts = [Vec3::ZERO; 4];
-        let mut verts = [u32::MAX; 4];
-        for (k, (_, spec)) in l.named().iter().enumerate() {
-            match *spec {
-                LandmarkSpec::Vertex(v) => {
-                    pts[k] = mesh.positions_mm[v as usize];
-                    verts[k] = v;
-                }
-                LandmarkSpec::Point(p) => {
-                    pts[k] = Vec3::from_array(p) * scale;
-                    verts[k] = nearest_vertex(&mesh.positions_mm, pts[k]);
-                }
-            }
-        }
+        let (pts, verts) = landmark_corners(mesh, l);
+        check_corners(l, &pts)?;
         corner_vertices = Some(verts);
         let m = similarity(&pts, &subject_corners).ok_or_else(|| {
             err(TransferErrorKind::BadLandmarks, "the four eye corners are degenerate (coincident or collinear)")

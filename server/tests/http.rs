@@ -9,7 +9,9 @@ use gazeskin_shared::decode_model;
 use reqwest::StatusCode;
 use reqwest::header::{self, HeaderValue};
 
-use crate::support::{TestServer, client, files_under, small_capture, small_capture_bytes, wait_default, wait_job};
+use crate::support::{
+    TestServer, cancel_at_once, client, files_under, small_capture, small_capture_bytes, wait_default, wait_job,
+};
 
 /// Asserts a JSON error response: status, stable code, and a message containing `needle`; returns the body.
 async fn check_error(resp: reqwest::Response, status: StatusCode, code: &str, needle: &str) -> serde_json::Value {
@@ -420,12 +422,7 @@ async fn cancelled_jobs_and_shutdown_leave_no_subject() {
         .send()
         .await
         .unwrap();
-    let job: serde_json::Value = resp.json().await.unwrap();
-    let id = job["job"]["id"].as_str().unwrap().to_string();
-    let resp = c.delete(server.url(&format!("/api/jobs/{id}"))).send().await.unwrap();
-    assert_eq!(resp.status(), StatusCode::ACCEPTED);
-    let done = wait_job(&server, &id, Duration::from_secs(120)).await;
-    assert_eq!(done["state"], "cancelled", "{done}");
+    cancel_at_once(&server, resp).await;
     check_error(
         c.get(server.url("/api/subjects/gone")).send().await.unwrap(),
         StatusCode::NOT_FOUND,
@@ -488,10 +485,10 @@ async fn a_body_that_trickles_in_hits_the_body_deadline() {
     server.stop().await;
 }
 
-/// The real MediaPipe face with its eye corners (MANIFEST.md), or `None` outside CI when it is missing.
-fn mediapipe() -> Option<Vec<u8>> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/meshes/mediapipe/canonical_face_model.obj");
-    match std::fs::read(path) {
+/// The real mesh at `rel` under shared/data/meshes, or `None` outside CI when it is missing.
+fn real_mesh(rel: &str) -> Option<Vec<u8>> {
+    let path = format!("{}/../../shared/data/meshes/{rel}", env!("CARGO_MANIFEST_DIR"));
+    match std::fs::read(&path) {
         Ok(b) => Some(b),
         Err(e) if std::env::var("CI").as_deref() != Ok("true") => {
             eprintln!("skipping: {path}: {e}");
@@ -503,7 +500,7 @@ fn mediapipe() -> Option<Vec<u8>> {
 
 #[tokio::test]
 async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refused() {
-    let Some(obj) = mediapipe() else { return };
+    let Some(obj) = real_mesh("mediapipe/canonical_face_model.obj") else { return };
     let server = TestServer::start("target", |c| {
         c.limits.max_mesh_vertices = 1000;
         c.limits.max_mesh_faces = 2000;
@@ -597,5 +594,55 @@ async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refus
     let resp = c.post(&url).header(header::CONTENT_TYPE, "application/json").body("{}").send().await.unwrap();
     check_error(resp, StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", "application/json").await;
     assert_eq!(files_under(&server.data.0), before, "rejected uploads store nothing");
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn cancelled_and_failed_transfers_leave_no_artifacts() {
+    let Some(ict) = real_mesh("ict-facekit/generic_neutral_mesh.obj") else { return };
+    let Some(face) = real_mesh("mediapipe/canonical_face_model.obj") else { return };
+    let server = TestServer::start("target-cancel", |_| {}).await;
+    wait_default(&server).await;
+    let c = client();
+    let url = server.url("/api/subjects/default/targets");
+    // Job records are kept (they say what happened); artifacts and target records must not be.
+    let stored = || files_under(&server.data.0).into_iter().filter(|f| !f.starts_with("jobs")).collect::<Vec<_>>();
+    let before = stored();
+    // The ICT head takes seconds (registration of 6000 vertices): cancelled at once, it stops mid-way.
+    let landmarks =
+        r#"{"eye_corners": {"left_outer": 3721, "left_inner": 3742, "right_inner": 1528, "right_outer": 1507}}"#;
+    let form = reqwest::multipart::Form::new()
+        .part("mesh", reqwest::multipart::Part::bytes(ict).file_name("ict.obj"))
+        .part("landmarks", reqwest::multipart::Part::text(landmarks))
+        .text("id", "ict");
+    cancel_at_once(&server, c.post(&url).multipart(form).send().await.unwrap()).await;
+    let resp = c.get(server.url("/api/subjects/default/targets/ict")).send().await.unwrap();
+    check_error(resp, StatusCode::NOT_FOUND, "not_found", "ict").await;
+    assert_eq!(stored(), before, "a cancelled transfer leaves nothing");
+    // Corners that cannot fix an alignment are refused at once: one vertex twice, four points on a line.
+    let post = |landmarks: &'static str| {
+        let form = reqwest::multipart::Form::new()
+            .part("mesh", reqwest::multipart::Part::bytes(face.clone()).file_name("face.obj"))
+            .part("landmarks", reqwest::multipart::Part::text(landmarks))
+            .text("id", "flat");
+        c.post(&url).multipart(form).send()
+    };
+    let twice = r#"{"eye_corners": {"left_outer": 263, "left_inner": 362, "right_inner": 362, "right_outer": 33}}"#;
+    let resp = post(twice).await.unwrap();
+    check_error(resp, StatusCode::UNPROCESSABLE_ENTITY, "bad_landmarks", "left_inner and eye_corners.right_inner")
+        .await;
+    let line = r#"{"eye_corners": {"left_outer": [4, 2.6, 3], "left_inner": [2, 2.6, 3], "right_inner": [-2, 2.6, 3],
+        "right_outer": [-4, 2.6, 3]}}"#;
+    check_error(post(line).await.unwrap(), StatusCode::UNPROCESSABLE_ENTITY, "bad_landmarks", "one line").await;
+    // Corners that pass those checks and fail in the job: four points round one eye (8 mm across) would scale
+    // the face up 11 times.
+    let small = r#"{"eye_corners": {"left_outer": 386, "left_inner": 374, "right_inner": 385, "right_outer": 380}}"#;
+    let resp = post(small).await.unwrap();
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    let done = wait_job(&server, job["job"]["id"].as_str().unwrap(), Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "failed", "{done}");
+    assert!(done.to_string().contains("needs a scale of"), "{done}");
+    assert_eq!(stored(), before, "a failed transfer leaves nothing");
     server.stop().await;
 }

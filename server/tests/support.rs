@@ -118,6 +118,17 @@ pub(crate) async fn wait_default(server: &TestServer) {
     }
 }
 
+/// Takes the 202 answer that started a job, cancels the job at once and waits for it to end cancelled.
+pub(crate) async fn cancel_at_once(server: &TestServer, started: reqwest::Response) {
+    assert_eq!(started.status(), reqwest::StatusCode::ACCEPTED);
+    let job: serde_json::Value = started.json().await.unwrap();
+    let id = job["job"]["id"].as_str().unwrap().to_string();
+    let resp = client().delete(server.url(&format!("/api/jobs/{id}"))).send().await.unwrap();
+    assert_eq!(resp.status(), reqwest::StatusCode::ACCEPTED);
+    let done = wait_job(server, &id, Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "cancelled", "{done}");
+}
+
 /// A small capture set (fewer random frames and blinks than the default session).
 pub(crate) fn small_capture(seed: u64) -> CaptureSet {
     let config =
