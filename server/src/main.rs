@@ -42,7 +42,7 @@ enum Command {
         /// Resolution of the baked skull and normal maps (texels per side).
         #[arg(long, default_value_t = 1024)]
         texture_resolution: u32,
-        /// Largest capture-set upload in MiB.
+        /// Largest upload in MiB: a capture set, or a character mesh with its landmarks.
         #[arg(long, default_value_t = 64)]
         max_upload_mib: usize,
         /// Most vertices of an uploaded character mesh.

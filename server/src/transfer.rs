@@ -320,6 +320,60 @@ pub fn subject_lid_margins(subject: &SubjectModel) -> Result<[Vec<Vec2>; 4], Tra
     }))
 }
 
+/// Registration landmarks for the target's lid margin vertices (`margins`; `inner_outer` = the target's
+/// corners [left inner, left outer, right inner, right outer] in u, `tu` a vertex's rest u): each goes to the
+/// point of the subject's skin boundary nearest, in u, to the subject's margin at the same fraction of the way
+/// from the inner corner to the outer one (the margin curves at neutral gaze), lifted to 3D along that
+/// boundary edge.
+fn margin_landmarks(
+    subject: &SubjectModel,
+    margins: &LidMargins,
+    inner_outer: [Vec2; 4],
+    tu: &dyn Fn(u32) -> Vec2,
+) -> Result<Vec<Landmark>, TransferError> {
+    let curves = subject_lid_margins(subject)?;
+    let skin = &subject.skin;
+    let n_s = skin.rest_u.len() / 2;
+    let su = |v: u32| Vec2::new(skin.rest_u[2 * v as usize], skin.rest_u[2 * v as usize + 1]);
+    let sx = |v: u32| Vec3::from_slice(&skin.rest_x_mm[3 * v as usize..3 * v as usize + 3]);
+    let tris: Vec<[u32; 3]> = skin.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
+    let edges: Vec<(u32, u32)> = boundary_loops(n_s, &tris)
+        .iter()
+        .flat_map(|l| (0..l.len()).map(move |i| (l[i], l[(i + 1) % l.len()])))
+        .collect();
+    let mut out = Vec::new();
+    for (lid, (_, _, list)) in margins.lists().iter().enumerate() {
+        let eye = lid / 2;
+        let (a, b) = (inner_outer[2 * eye], inner_outer[2 * eye + 1]);
+        let curve = &curves[lid];
+        let (c0, c1) = (curve[0], curve[curve.len() - 1]);
+        for &v in *list {
+            let t = ((tu(v) - a).dot(b - a) / (b - a).length_squared().max(1e-6)).clamp(0.0, 1.0);
+            // The subject's margin point at t (along its own corners' axis), then the boundary point nearest it.
+            let param = |x: Vec2| (x - c0).dot(c1 - c0) / (c1 - c0).length_squared().max(1e-6);
+            let on_curve = curve.windows(2).find_map(|w| {
+                let (p0, p1) = (param(w[0]), param(w[1]));
+                let (lo, hi) = (p0.min(p1), p0.max(p1));
+                (lo <= t && t <= hi).then(|| w[0].lerp(w[1], if hi - lo > 1e-6 { (t - p0) / (p1 - p0) } else { 0.0 }))
+            });
+            let Some(q) = on_curve else { continue };
+            let best = edges
+                .iter()
+                .map(|&(i, j)| {
+                    let (pi, pj) = (su(i), su(j));
+                    let ab = pj - pi;
+                    let f = ((q - pi).dot(ab) / ab.length_squared().max(1e-9)).clamp(0.0, 1.0);
+                    ((pi + f * ab).distance(q), sx(i).lerp(sx(j), f))
+                })
+                .min_by(|x, y| x.0.total_cmp(&y.0));
+            if let Some((_, target)) = best {
+                out.push(Landmark { vertex: v, target });
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// How much to scale the subject's displacements at a target point `u` so the target's lids close: the
 /// ratio of the target's eye opening to the subject's at the same fraction of the way between the corners
 /// (from the target's margins, `margins`, and corners `inner_outer` = [left inner, left outer, right inner,
@@ -1014,6 +1068,23 @@ pub fn transfer(
             .collect(),
         None => Vec::new(),
     };
+    // With the lid margins known, each margin vertex is bound to the subject's margin (the edge of its skin)
+    // at the same fraction of the way between the corners, so B binds lid margin to lid margin and the
+    // target's lids move as the subject's do rather than as the skin above or below them. Only B: made
+    // registration landmarks, they would squeeze the target's lids onto the subject's and move the hidden skin
+    // of its lid crease with them.
+    let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().and_then(|(_, m)| m.as_ref()));
+    let mut pinned = vec![false; n];
+    let mut margin_binding: Vec<(usize, Vec3)> = Vec::new();
+    if let (Some(m), Some(cv)) = (margins, corner_vertices) {
+        let tu = |v: u32| camera.project(aligned[v as usize]).0;
+        for lm in margin_landmarks(subject, m, [tu(cv[1]), tu(cv[0]), tu(cv[2]), tu(cv[3])], &tu)? {
+            if active[lm.vertex as usize] && !cv.contains(&lm.vertex) && !pinned[lm.vertex as usize] {
+                pinned[lm.vertex as usize] = true;
+                margin_binding.push((lm.vertex as usize, lm.target));
+            }
+        }
+    }
     let (registered, stats) =
         register(&aligned, &mesh.triangles, &active, &index, &nicp_landmarks, &config.nicp, cancel).map_err(
             |e| match e.kind {
@@ -1030,20 +1101,27 @@ pub fn transfer(
     let mut row_start = Vec::with_capacity(n + 1);
     let mut cols = Vec::new();
     let mut weights = Vec::new();
-    let (mut reg_sum, mut reg_max, mut n_cov) = (0.0f64, 0.0f32, 0usize);
+    let (mut reg_sum, mut reg_max, mut n_cov, mut n_snapped) = (0.0f64, 0.0f32, 0usize, 0usize);
     row_start.push(0u32);
     for i in 0..n {
         if active[i] {
             let c = index.closest(registered[i]);
-            if !c.on_boundary && c.distance <= config.cover_distance_mm {
-                for (&v, &w) in subject_tris[c.triangle as usize].iter().zip(&c.barycentric) {
+            // The subject's boundary is where skin beyond its region lands; a margin vertex is bound there.
+            let bound = margin_binding.iter().find(|(v, _)| *v == i).map(|(_, p)| index.closest(*p));
+            if bound.is_some() || (!c.on_boundary && c.distance <= config.cover_distance_mm) {
+                let b = bound.as_ref().unwrap_or(&c);
+                for (&v, &w) in subject_tris[b.triangle as usize].iter().zip(&b.barycentric) {
                     cols.push(v);
                     weights.push(w);
                 }
                 roles[i] = VertexRole::Covered as u8;
-                reg_sum += c.distance as f64;
-                reg_max = reg_max.max(c.distance);
                 n_cov += 1;
+                // The registration error is the snapped vertices'; a bound margin vertex may lie off the skin.
+                if bound.is_none() {
+                    reg_sum += c.distance as f64;
+                    reg_max = reg_max.max(c.distance);
+                    n_snapped += 1;
+                }
             }
         }
         row_start.push(cols.len() as u32);
@@ -1169,7 +1247,6 @@ pub fn transfer(
     // With the lid margins known, the lids' motion is scaled to the target's own eye opening: the subject's
     // displacements close the subject's opening, so on a narrower eye they would carry the lids past each
     // other and on a wider one leave it open.
-    let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().and_then(|(_, m)| m.as_ref()));
     if let (Some(m), Some(cv)) = (margins, corner_vertices) {
         let curves = subject_lid_margins(subject)?;
         let tu = |v: u32| camera.project(aligned[v as usize]).0;
@@ -1202,6 +1279,7 @@ pub fn transfer(
         triangles: &mesh.triangles,
         moving: &moving,
         excluded: &is_eyeball,
+        fixed: &pinned,
     };
     let untangled = untangle(&mut u_t, &fold_skin, &probes, UNTANGLE_PASSES);
     if untangled.folds_left > 0 {
@@ -1286,10 +1364,11 @@ pub fn transfer(
         n_registered: n_active as u32,
         n_covered: n_cov as u32,
         n_extrapolated: ex.vertices.len() as u32,
-        registration_mean_mm: (reg_sum / n_cov as f64) as f32,
+        registration_mean_mm: (reg_sum / n_snapped.max(1) as f64) as f32,
         registration_max_mm: reg_max,
         eye_corner_error_mm,
         eye_corner_vertices: corner_vertices.map(|c| c.to_vec()).unwrap_or_default(),
+        lid_margin_vertices: (0..n as u32).filter(|&v| pinned[v as usize]).collect(),
         alignment: alignment.to_string(),
         globes: globes.to_string(),
         seconds: started.elapsed().as_secs_f32(),
@@ -1393,6 +1472,11 @@ const UNTANGLE_RINGS: usize = 2;
 /// relative motion of their vertices).
 const CONTRACT_PASSES: usize = 60;
 
+/// Most passes of the contraction once fixed rows are drawn in too. ICT's head needs more than 60 (4
+/// triangles were left after 60 with its corner landmarks, 42 with the corners it finds itself): its margin
+/// rows, held first, have spread their motion to the skin about them, which then draws in slowly.
+const RELEASED_PASSES: usize = 240;
+
 /// The target's mesh as [`untangle`] sees it.
 struct FoldSkin<'a> {
     /// Rest positions (mm, head frame).
@@ -1404,6 +1488,9 @@ struct FoldSkin<'a> {
     moving: &'a [bool],
     /// Vertices whose triangles are not looked at (the globes').
     excluded: &'a [bool],
+    /// Moving vertices whose rows stay as they are (the lid margins, bound to the subject's margins): their
+    /// neighbours give way around them.
+    fixed: &'a [bool],
 }
 
 /// Removes folds from a target's motion. B carries the subject's displacement field onto the target through
@@ -1421,10 +1508,11 @@ struct FoldSkin<'a> {
 /// is the centroid of its neighbours) and the field away from folds untouched. That removes small folds; a wide
 /// one (lids that cross by millimetres) or a tiny triangle at a canthus can outlast it. Then, for at most
 /// [`CONTRACT_PASSES`] passes, the rows of each triangle still folded draw halfway to the triangle's mean,
-/// which ends every fold at the cost of its vertices' relative motion. [`Untangled::folds_left`] counts what
-/// is left.
+/// which ends every fold at the cost of its vertices' relative motion. Rows marked fixed (the lid margins,
+/// bound to the subject's) are left alone by the smoothing and the first contraction; only folds that outlast
+/// both draw them in, for at most [`RELEASED_PASSES`] more. [`Untangled::folds_left`] counts what is left.
 fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], smoothing_passes: usize) -> Untangled {
-    let FoldSkin { positions, rest_u, triangles, moving, excluded } = *skin;
+    let FoldSkin { positions, rest_u, triangles, moving, excluded, fixed } = *skin;
     let n = moving.len();
     let k = u_t.n_cols();
     let area = |p: [Vec2; 3]| (p[1] - p[0]).perp_dot(p[2] - p[0]);
@@ -1508,7 +1596,7 @@ fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], smoothing_pa
             frontier = end;
         }
         let mut updates = Vec::with_capacity(set.len());
-        for &v in set.iter().filter(|&&v| !neighbours[v].is_empty()) {
+        for &v in set.iter().filter(|&&v| !neighbours[v].is_empty() && !fixed[v]) {
             let inv = 1.0 / neighbours[v].len() as f32;
             let mut rows = vec![0.0f32; 2 * k];
             for (rc, x) in rows.iter_mut().enumerate() {
@@ -1542,55 +1630,80 @@ fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], smoothing_pa
         report.passes += 1;
     }
     // What smoothing leaves: each pass draws the rows of every still-folded triangle's moving vertices halfway
-    // to the triangle's mean row (still vertices count as zero motion; a vertex of several such triangles goes
-    // halfway to the mean of their means). A triangle whose vertices share one row translates and cannot turn
-    // over, so each fold goes, at the price of the relative motion of its vertices; a fold this moves onto a
-    // neighbouring triangle is drawn in on the next pass.
+    // to a target (still vertices count as zero motion; a vertex of several such triangles goes halfway to the
+    // mean of its targets). The target is the triangle's mean row: a triangle whose vertices share one row
+    // translates and cannot turn over, so each fold goes, at the price of the relative motion of its vertices; a
+    // fold this moves onto a neighbouring triangle is drawn in on the next pass. Fixed rows hold for the first
+    // [`CONTRACT_PASSES`], and a vertex across from a fixed edge aims at the motion that carries the triangle
+    // as the edge's own rotation and scaling would (linear in the rows, so it holds in every state); what still
+    // folds then has its fixed rows drawn in as well, for at most [`RELEASED_PASSES`].
     let mut pull: Vec<(Vec<f32>, u32)> = vec![(Vec::new(), 0); n];
     let mut touched: Vec<usize> = Vec::new();
-    let mut contract_passes = 0;
-    while folded.iter().any(|f| *f) && contract_passes < CONTRACT_PASSES {
-        let pass = report.passes;
-        touched.clear();
-        for (ti, _) in folded.iter().enumerate().filter(|(_, f)| **f) {
-            let t = tris[ti];
-            let mut mean = vec![0.0f32; 2 * k];
-            for &v in t.iter().filter(|&&v| moving[v as usize]) {
+    for hold in [true, false] {
+        let held = |v: u32| hold && fixed[v as usize];
+        let mut contract_passes = 0;
+        while folded.iter().any(|f| *f) && contract_passes < if hold { CONTRACT_PASSES } else { RELEASED_PASSES } {
+            let pass = report.passes;
+            touched.clear();
+            for (ti, _) in folded.iter().enumerate().filter(|(_, f)| **f) {
+                let t = tris[ti];
+                let row =
+                    |v: u32, rc: usize| if moving[v as usize] { u_t.get(2 * v as usize + rc / k, rc % k) } else { 0.0 };
+                let mut mean = vec![0.0f32; 2 * k];
                 for (rc, m) in mean.iter_mut().enumerate() {
-                    *m += u_t.get(2 * v as usize + rc / k, rc % k) / 3.0;
+                    *m = t.iter().map(|&v| row(v, rc)).sum::<f32>() / 3.0;
+                }
+                for (a, &v) in t.iter().enumerate().filter(|(_, v)| moving[**v as usize] && !held(**v)) {
+                    let (e1, e2) = (t[(a + 1) % 3], t[(a + 2) % 3]);
+                    let target: Vec<f32> = if held(e1) && held(e2) {
+                        // v's rest offset from the edge e1 -> e2 in the edge's frame: (alpha, beta).
+                        let (r1, r2) = (rest_at(e1), rest_at(e2));
+                        let (e, w) = (r2 - r1, rest_at(v) - r1);
+                        let l2 = e.length_squared().max(1e-12);
+                        let (alpha, beta) = (w.dot(e) / l2, w.dot(e.perp()) / l2);
+                        (0..2 * k)
+                            .map(|rc| {
+                                let (r, c) = (rc / k, rc % k);
+                                let d = |x: u32, r: usize| row(x, r * k + c);
+                                // perp of (dx, dy) is (-dy, dx).
+                                let perp = if r == 0 { -(d(e2, 1) - d(e1, 1)) } else { d(e2, 0) - d(e1, 0) };
+                                (1.0 - alpha) * d(e1, r) + alpha * d(e2, r) + beta * perp
+                            })
+                            .collect()
+                    } else {
+                        mean.clone()
+                    };
+                    let slot = &mut pull[v as usize];
+                    if slot.1 == 0 {
+                        slot.0 = vec![0.0; 2 * k];
+                        touched.push(v as usize);
+                    }
+                    for (acc, m) in slot.0.iter_mut().zip(&target) {
+                        *acc += m;
+                    }
+                    slot.1 += 1;
                 }
             }
-            for &v in t.iter().filter(|&&v| moving[v as usize]) {
-                let slot = &mut pull[v as usize];
-                if slot.1 == 0 {
-                    slot.0 = vec![0.0; 2 * k];
-                    touched.push(v as usize);
+            for &v in &touched {
+                let (sum, count) = std::mem::take(&mut pull[v]);
+                for (rc, x) in sum.iter().enumerate() {
+                    let (r, c) = (2 * v + rc / k, rc % k);
+                    u_t.set(r, c, 0.5 * u_t.get(r, c) + 0.5 * x / count as f32);
                 }
-                for (a, m) in slot.0.iter_mut().zip(&mean) {
-                    *a += m;
-                }
-                slot.1 += 1;
+                place(u_t, v, &mut at[v * n_p..(v + 1) * n_p]);
+                smoothed[v] = true;
             }
+            for &v in &touched {
+                for &ti in &incident[v] {
+                    if tri_stamp[ti as usize] != pass {
+                        tri_stamp[ti as usize] = pass;
+                        folded[ti as usize] = folds_at(&at, ti as usize);
+                    }
+                }
+            }
+            report.passes += 1;
+            contract_passes += 1;
         }
-        for &v in &touched {
-            let (sum, count) = std::mem::take(&mut pull[v]);
-            for (rc, x) in sum.iter().enumerate() {
-                let (r, c) = (2 * v + rc / k, rc % k);
-                u_t.set(r, c, 0.5 * u_t.get(r, c) + 0.5 * x / count as f32);
-            }
-            place(u_t, v, &mut at[v * n_p..(v + 1) * n_p]);
-            smoothed[v] = true;
-        }
-        for &v in &touched {
-            for &ti in &incident[v] {
-                if tri_stamp[ti as usize] != pass {
-                    tri_stamp[ti as usize] = pass;
-                    folded[ti as usize] = folds_at(&at, ti as usize);
-                }
-            }
-        }
-        report.passes += 1;
-        contract_passes += 1;
     }
     report.vertices_smoothed = smoothed.iter().filter(|s| **s).count();
     report.folds_left = folded.iter().filter(|f| **f).count();
@@ -1675,6 +1788,7 @@ mod tests {
         tris: Vec<[u32; 3]>,
         moving: Vec<bool>,
         excluded: Vec<bool>,
+        fixed: Vec<bool>,
     }
 
     impl Grid {
@@ -1695,7 +1809,14 @@ mod tests {
                     tris.push([i, i + n + 1, i + n]);
                 }
             }
-            Grid { positions, rest_u, tris, moving: vec![true; n * n], excluded: vec![false; n * n] }
+            Grid {
+                positions,
+                rest_u,
+                tris,
+                moving: vec![true; n * n],
+                excluded: vec![false; n * n],
+                fixed: vec![false; n * n],
+            }
         }
 
         fn skin(&self) -> FoldSkin<'_> {
@@ -1705,6 +1826,7 @@ mod tests {
                 triangles: &self.tris,
                 moving: &self.moving,
                 excluded: &self.excluded,
+                fixed: &self.fixed,
             }
         }
     }
@@ -1768,6 +1890,30 @@ mod tests {
         let mut u = crossing();
         let r = untangle(&mut u, &skin, &probes, UNTANGLE_PASSES);
         assert!(r.folds_left == 0, "{r:?}");
+    }
+
+    #[test]
+    fn untangle_gives_way_around_fixed_rows() {
+        let n = 13;
+        let mut grid = Grid::new(n);
+        // A lid margin's edge, fixed, turning a quarter turn about its first vertex and back; the skin about
+        // it stays still, so the triangles at its far end turn over.
+        let (a, b) = (6 * n + 6, 6 * n + 7);
+        grid.fixed[a] = true;
+        grid.fixed[b] = true;
+        let skin = grid.skin();
+        let probes = vec![vec![1.0], vec![-1.0]];
+        let mut u = Matrix::zeros(2 * n * n, 1);
+        u.set(2 * b, 0, -1.0);
+        u.set(2 * b + 1, 0, 1.0);
+        let before = u.clone();
+        let r = untangle(&mut u, &skin, &probes, UNTANGLE_PASSES);
+        assert!(r.folds_before > 0 && r.folds_left == 0, "{r:?}");
+        // The fixed rows are as they were; their neighbours moved.
+        for v in [a, b] {
+            assert_eq!((u.get(2 * v, 0), u.get(2 * v + 1, 0)), (before.get(2 * v, 0), before.get(2 * v + 1, 0)));
+        }
+        assert!(r.vertices_smoothed > 0, "{r:?}");
     }
 
     /// A face plate (z = 93 mm, `spacing` mm grid) with an almond fissure 20 mm wide and 8 mm tall cut in front

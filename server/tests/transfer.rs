@@ -330,3 +330,87 @@ fn target_lid_margins_follow_the_subjects() {
         assert!(mean < 1.0, "{mesh}: mean {mean} mm, max {max} mm");
     });
 }
+
+/// Points above and below each other on the lids, upper then lower: MediaPipe's eye contours (three columns
+/// per eye) and ICT's Multi-PIE lid points (two per eye).
+const LID_PAIRS: [(&str, &[(u32, u32)]); 2] = [
+    ("mediapipe", &[(386, 374), (385, 380), (387, 373), (159, 145), (158, 153), (160, 144)]),
+    ("ict-facekit", &[(3751, 3732), (3756, 3725), (1537, 1518), (1542, 1511)]),
+];
+
+/// How the target's eyes close in a blink (closing factor 0 at neutral gaze), against the subject's: for each
+/// pair of [`LID_PAIRS`] on the target, the fraction t of the way from the eye's inner corner to its outer
+/// one, the target's opening (upper minus lower, in u) at rest and at closure, and the subject's opening at
+/// closure between its own skin vertices nearest its lid margins at t.
+fn lid_closure(mesh: &str, out: &TransferOutput) -> Vec<(f32, f32, f32, f32)> {
+    use gazeskin_shared::ReducedEvaluator;
+    let s = subject();
+    let t = &out.target;
+    let pairs = LID_PAIRS.iter().find(|(m, _)| mesh.starts_with(m)).map(|(_, p)| *p).unwrap_or(&[]);
+    let corners = &t.report.eye_corner_vertices; // left outer, left inner, right inner, right outer
+    let tu = |v: u32| glam::Vec2::new(t.rest_u[2 * v as usize], t.rest_u[2 * v as usize + 1]);
+    let g_rest = gazeskin_server::transfer::neutral_gaze(s);
+    let mut g_closed = g_rest;
+    s.aperture.apply(&mut g_closed, [0.0, 0.0]);
+    let (t_closed, s_rest, s_closed) = (
+        ReducedEvaluator::new(&t.reduced).positions(&g_closed),
+        ReducedEvaluator::new(&s.reduced).positions(&g_rest),
+        ReducedEvaluator::new(&s.reduced).positions(&g_closed),
+    );
+    let curves = gazeskin_server::transfer::subject_lid_margins(s).unwrap();
+    let mut rows = Vec::new();
+    for &(up, lo) in pairs {
+        let left = tu(up).x > 0.0;
+        let (inner, outer) = if left { (tu(corners[1]), tu(corners[0])) } else { (tu(corners[2]), tu(corners[3])) };
+        let mid = 0.5 * (tu(up) + tu(lo));
+        let frac = ((mid - inner).dot(outer - inner) / (outer - inner).length_squared()).clamp(0.0, 1.0);
+        // The subject's margins (inner to outer) at the same fraction, and its skin vertices nearest them.
+        let at = |curve: &[glam::Vec2]| {
+            let (c0, c1) = (curve[0], curve[curve.len() - 1]);
+            let param = |x: glam::Vec2| (x - c0).dot(c1 - c0) / (c1 - c0).length_squared();
+            *curve.iter().min_by(|a, b| (param(**a) - frac).abs().total_cmp(&(param(**b) - frac).abs())).unwrap()
+        };
+        let nearest = |q: glam::Vec2| {
+            (0..s_rest.len() / 2)
+                .min_by(|&a, &b| {
+                    let d = |v: usize| glam::Vec2::new(s_rest[2 * v], s_rest[2 * v + 1]).distance(q);
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap()
+        };
+        let k = if left { 0 } else { 2 };
+        let (su, sl) = (nearest(at(&curves[k])), nearest(at(&curves[k + 1])));
+        let (up, lo) = (up as usize, lo as usize);
+        rows.push((
+            frac,
+            t.rest_u[2 * up + 1] - t.rest_u[2 * lo + 1],
+            t_closed[2 * up + 1] - t_closed[2 * lo + 1],
+            s_closed[2 * su + 1] - s_closed[2 * sl + 1],
+        ));
+    }
+    rows
+}
+
+#[test]
+fn target_lids_close_as_the_subjects_do() {
+    for_each_landmarked(|mesh, out| {
+        let rows = lid_closure(&mesh, &out);
+        for (frac, open, closed, subject_closed) in &rows {
+            eprintln!(
+                "{mesh}: at {frac:.2} of the way out, open {open:.2} mm, closed {closed:.2} mm (subject {subject_closed:.2} mm)"
+            );
+        }
+        assert!(!rows.is_empty(), "{mesh}: no lid points");
+        for (frac, open, closed, subject_closed) in rows {
+            // The subject's own skin leaves a slit of about 2 mm between the vertices nearest its margins
+            // (1.70-2.20 mm here). Measured: ICT 0.73-2.29 mm with the margins it finds itself, 1.99-2.59 with
+            // two points a lid; MediaPipe 1.99-3.51 with its contours, 1.68-3.32 with the corners alone (no
+            // margins to bind). Before lid margins were registration landmarks ICT left 4.11-5.19 mm.
+            assert!(
+                closed < subject_closed + 1.6 && closed < 0.55 * open,
+                "{mesh}: at {frac:.2} of the way out the lids stay {closed:.2} mm apart (open {open:.2} mm, the \
+                 subject's {subject_closed:.2} mm)"
+            );
+        }
+    });
+}

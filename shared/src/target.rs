@@ -123,6 +123,11 @@ pub struct TransferReport {
     /// Send them back as `eye_corners` landmarks, corrected where needed.
     #[serde(default)]
     pub eye_corner_vertices: Vec<u32>,
+    /// The lid-margin vertices registered onto the subject's lid margins (0-based, ascending): those of the
+    /// `lid_margins` landmarks, else those read off the fissures in front of the mesh's eyeballs; empty when
+    /// the margins are unknown.
+    #[serde(default)]
+    pub lid_margin_vertices: Vec<u32>,
     /// How the target was aligned ("landmarks", "eye holes", "eyeballs").
     pub alignment: String,
     /// Where the globes came from ("mesh eyeballs" or "subject").

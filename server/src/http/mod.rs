@@ -50,7 +50,7 @@ pub const DEFAULT_HEAD: &str = "head";
 /// Limits and deadlines of the server.
 #[derive(Clone, Debug)]
 pub struct Limits {
-    /// Largest capture-set upload (bytes); a capture of the default subject is about 5 MB.
+    /// Largest upload (bytes): a capture set (the default subject's is about 5 MB) or a character mesh upload.
     pub max_capture_bytes: usize,
     /// Largest body of every other route.
     pub max_small_body_bytes: usize,
