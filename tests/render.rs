@@ -69,7 +69,8 @@ fn eyes(scene: &SceneAssets) -> [EyeGeometry; 2] {
     })
 }
 
-/// Controls of the sweep: straight, far left, up, down and oblique, half closed, brows lowered, surprise.
+/// Controls of the sweep: straight, far left, up, down and oblique, half closed, brows lowered, surprise,
+/// closed.
 fn sweep() -> Vec<Controls> {
     let at = |h: f32, v: f32| Controls::look_at_angles(h.to_radians(), v.to_radians(), 600.0);
     let mut out: Vec<Controls> = [(0.0, 0.0), (-30.0, 0.0), (0.0, 25.0), (0.0, -30.0), (20.0, 15.0)]
@@ -81,14 +82,28 @@ fn sweep() -> Vec<Controls> {
     brows.action_units[ActionUnit::BrowLowerer.idx()] = 1.0;
     out.push(brows);
     out.push(Controls { expression: Some((gazeskin_shared::Expression::Surprise, 1.0)), ..Default::default() });
+    out.push(Controls { closing: [0.0, 0.0], ..Default::default() });
     out
+}
+
+/// A headless renderer with the default head uploaded (None where no adapter exists outside CI).
+fn head_on_gpu() -> Option<(Headless, &'static Character)> {
+    let mut h = headless()?;
+    let c = character();
+    h.upload(c.scene.clone());
+    Some((h, c))
+}
+
+/// The default head at `controls`, in the eye-region view, as RGBA8.
+fn render(h: &mut Headless, c: &Character, controls: &Controls, w: u32, hgt: u32) -> Vec<u8> {
+    let g = controls.gaze(&eyes(&c.scene), &c.subject.aperture, NECK_PIVOT_MM);
+    let view = View::eye_region(w as f32 / hgt as f32);
+    h.render(&FrameInput { gaze: &g, deformation: true, view }, w, hgt).unwrap()
 }
 
 #[test]
 fn gpu_pose_of_the_default_head_matches_the_cpu_reference() {
-    let Some(mut h) = headless() else { return };
-    let c = character();
-    h.upload(c.scene.clone());
+    let Some((mut h, c)) = head_on_gpu() else { return };
     let (mesh, maps) = (&c.scene.mesh, &c.scene.maps);
     let mut worst = 0.0f32;
     for controls in sweep() {
@@ -110,17 +125,12 @@ fn gpu_pose_of_the_default_head_matches_the_cpu_reference() {
 
 #[test]
 fn default_head_matches_its_golden_images() {
-    let Some(mut h) = headless() else { return };
-    let c = character();
-    h.upload(c.scene.clone());
+    let Some((mut h, c)) = head_on_gpu() else { return };
     let (w, hgt) = (320u32, 180u32);
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
-    // Looking far left, and the surprise preset (AU1 + AU2 + AU5).
-    for (name, k) in [("head_left", 1usize), ("head_surprise", 7)] {
-        let controls = &sweep()[k];
-        let g = controls.gaze(&eyes(&c.scene), &c.subject.aperture, NECK_PIVOT_MM);
-        let view = View::eye_region(w as f32 / hgt as f32);
-        let rgba = h.render(&FrameInput { gaze: &g, deformation: true, view }, w, hgt).unwrap();
+    // Looking far left, the surprise preset (AU1 + AU2 + AU5), and closed.
+    for (name, k) in [("head_left", 1usize), ("head_surprise", 7), ("head_closed", 8)] {
+        let rgba = render(&mut h, c, &sweep()[k], w, hgt);
         let path = dir.join(format!("{name}.png"));
         if std::env::var("GAZESKIN_BLESS").as_deref() == Ok("1") {
             std::fs::write(&path, encode_png(w, hgt, &rgba).unwrap()).unwrap();
@@ -144,4 +154,21 @@ fn default_head_matches_its_golden_images() {
             panic!("{name}: mean difference {mean:.4}, {off} pixels off; see {}", actual.display());
         }
     }
+}
+
+#[test]
+fn the_default_head_closes_its_eyes() {
+    let Some((mut h, c)) = head_on_gpu() else { return };
+    let (w, hgt) = (640u32, 360u32);
+    // Iris pixels: the iris is blue, skin and sclera are not (blue well above red).
+    let mut iris = |controls: &Controls| {
+        render(&mut h, c, controls, w, hgt).chunks_exact(4).filter(|p| p[2] as i32 > p[0] as i32 + 40).count()
+    };
+    let sweep = sweep();
+    let (open, half, closed) = (iris(&sweep[0]), iris(&sweep[5]), iris(&sweep[8]));
+    eprintln!("iris pixels: open {open}, closing 0.4 {half}, closed {closed}");
+    assert!(open > 150, "the open eyes show {open} iris pixels");
+    // Closed lids cover the iris. When the lids slid behind the head instead, the closed eyes showed as much
+    // iris as open ones.
+    assert!(half < open && closed * 20 < open, "iris pixels: open {open}, closing 0.4 {half}, closed {closed}");
 }

@@ -18,6 +18,8 @@ pub struct HeadlessError(String);
 pub struct Headless {
     renderer: Renderer,
     adapter_name: String,
+    /// Whether the adapter renders to [`CAPTURE_FORMAT`] (Vulkan does; GL needs float colour buffers).
+    can_capture: bool,
 }
 
 fn wait(device: &wgpu::Device) -> Result<(), HeadlessError> {
@@ -49,7 +51,11 @@ impl Headless {
             ..Default::default()
         }))
         .map_err(|e| HeadlessError(format!("the adapter {adapter_name} refused a device: {e}")))?;
-        Ok(Headless { renderer: Renderer::new(device, queue, COLOR_FORMAT), adapter_name })
+        let can_capture = adapter
+            .get_texture_format_features(CAPTURE_FORMAT)
+            .allowed_usages
+            .contains(wgpu::TextureUsages::RENDER_ATTACHMENT);
+        Ok(Headless { renderer: Renderer::new(device, queue, COLOR_FORMAT), adapter_name, can_capture })
     }
 
     /// The adapter's name (for example "llvmpipe (LLVM 15.0.6, 256 bits)").
@@ -180,6 +186,13 @@ impl Headless {
 
     /// The posed positions and normals of every vertex at `input`, as the vertex shader computes them.
     pub fn capture(&mut self, input: &FrameInput<'_>) -> Result<(Vec<Vec3>, Vec<Vec3>), HeadlessError> {
+        if !self.can_capture {
+            return Err(HeadlessError(format!(
+                "the adapter {} cannot render to {CAPTURE_FORMAT:?}, which the capture pass writes; use Vulkan \
+                 (Mesa's lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)",
+                self.adapter_name
+            )));
+        }
         self.renderer.update(input);
         let n = self.renderer.mesh().map_or(0, |m| m.n_vertices());
         let size = capture_size(n as u32);

@@ -107,7 +107,11 @@ pub struct Renderer {
     queue: wgpu::Queue,
     layout: wgpu::BindGroupLayout,
     surface_pipeline: wgpu::RenderPipeline,
-    capture_pipeline: wgpu::RenderPipeline,
+    /// Made on the first capture: a device that cannot render [`CAPTURE_FORMAT`] (WebGL2, GL without float
+    /// colour buffers) still draws frames.
+    capture_pipeline: std::cell::OnceCell<wgpu::RenderPipeline>,
+    shader: wgpu::ShaderModule,
+    pipeline_layout: wgpu::PipelineLayout,
     uniforms: wgpu::Buffer,
     sampler: wgpu::Sampler,
     scene: Option<Uploaded>,
@@ -195,27 +199,6 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
-        let capture_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("capture"),
-            layout: Some(&pipeline_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_capture"),
-                compilation_options: Default::default(),
-                buffers: &[Some(vertex_layout())],
-            },
-            primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::PointList, ..Default::default() },
-            depth_stencil: None,
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_capture"),
-                compilation_options: Default::default(),
-                targets: &[Some(CAPTURE_FORMAT.into()), Some(CAPTURE_FORMAT.into())],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame"),
             size: std::mem::size_of::<GpuFrame>() as u64,
@@ -236,7 +219,9 @@ impl Renderer {
             queue,
             layout,
             surface_pipeline,
-            capture_pipeline,
+            capture_pipeline: std::cell::OnceCell::new(),
+            shader,
+            pipeline_layout,
             uniforms,
             sampler,
             scene: None,
@@ -388,6 +373,32 @@ impl Renderer {
         pass.draw_indexed(0..scene.n_indices, 0, 0..1);
     }
 
+    fn capture_pipeline(&self) -> &wgpu::RenderPipeline {
+        self.capture_pipeline.get_or_init(|| {
+            self.device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("capture"),
+                layout: Some(&self.pipeline_layout),
+                vertex: wgpu::VertexState {
+                    module: &self.shader,
+                    entry_point: Some("vs_capture"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(vertex_layout())],
+                },
+                primitive: wgpu::PrimitiveState { topology: wgpu::PrimitiveTopology::PointList, ..Default::default() },
+                depth_stencil: None,
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &self.shader,
+                    entry_point: Some("fs_capture"),
+                    compilation_options: Default::default(),
+                    targets: &[Some(CAPTURE_FORMAT.into()), Some(CAPTURE_FORMAT.into())],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        })
+    }
+
     /// Records the capture pass: vertex i's posed position and normal into texel i of `positions` and
     /// `normals` (both [`CAPTURE_FORMAT`], sized by [`capture_size`]).
     pub fn draw_capture(
@@ -416,7 +427,7 @@ impl Renderer {
             multiview_mask: None,
         });
         let Some(scene) = &self.scene else { return };
-        pass.set_pipeline(&self.capture_pipeline);
+        pass.set_pipeline(self.capture_pipeline());
         pass.set_bind_group(0, &scene.bind_group, &[]);
         pass.set_vertex_buffer(0, scene.vertex_buffer.slice(..));
         pass.draw(0..scene.n_vertices, 0..1);

@@ -320,12 +320,12 @@ pub fn subject_lid_margins(subject: &SubjectModel) -> Result<[Vec<Vec2>; 4], Tra
     }))
 }
 
-/// Registration landmarks for the target's lid margin vertices (`margins`; `inner_outer` = the target's
+/// Where the target's lid margin vertices bind on the subject (`margins`; `inner_outer` = the target's
 /// corners [left inner, left outer, right inner, right outer] in u, `tu` a vertex's rest u): each goes to the
 /// point of the subject's skin boundary nearest, in u, to the subject's margin at the same fraction of the way
 /// from the inner corner to the outer one (the margin curves at neutral gaze), lifted to 3D along that
 /// boundary edge.
-fn margin_landmarks(
+fn margin_bindings(
     subject: &SubjectModel,
     margins: &LidMargins,
     inner_outer: [Vec2; 4],
@@ -927,6 +927,13 @@ pub fn transfer(
     let eyeballs = detect_eyeballs(mesh);
     // The fissures seen in front of the mesh's own eyeballs: corners when no landmarks are sent, lid margins
     // when none are.
+    // Lid shells (tear film, occlusion) over the mesh's eyeballs: served apart from the skin's triangles.
+    let mut is_shell = vec![false; n];
+    for e in eyeballs.iter().flatten() {
+        for v in lid_shells(mesh, e).into_iter().flatten() {
+            is_shell[v as usize] = true;
+        }
+    }
     let fissures = if landmarks.is_some_and(|l| l.lid_margins.is_some()) {
         None
     } else {
@@ -1075,13 +1082,13 @@ pub fn transfer(
     // of its lid crease with them.
     let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().and_then(|(_, m)| m.as_ref()));
     let mut pinned = vec![false; n];
-    let mut margin_binding: Vec<(usize, Vec3)> = Vec::new();
+    let mut margin_binding: Vec<Option<Vec3>> = vec![None; n];
     if let (Some(m), Some(cv)) = (margins, corner_vertices) {
         let tu = |v: u32| camera.project(aligned[v as usize]).0;
-        for lm in margin_landmarks(subject, m, [tu(cv[1]), tu(cv[0]), tu(cv[2]), tu(cv[3])], &tu)? {
+        for lm in margin_bindings(subject, m, [tu(cv[1]), tu(cv[0]), tu(cv[2]), tu(cv[3])], &tu)? {
             if active[lm.vertex as usize] && !cv.contains(&lm.vertex) && !pinned[lm.vertex as usize] {
                 pinned[lm.vertex as usize] = true;
-                margin_binding.push((lm.vertex as usize, lm.target));
+                margin_binding[lm.vertex as usize] = Some(lm.target);
             }
         }
     }
@@ -1107,7 +1114,7 @@ pub fn transfer(
         if active[i] {
             let c = index.closest(registered[i]);
             // The subject's boundary is where skin beyond its region lands; a margin vertex is bound there.
-            let bound = margin_binding.iter().find(|(v, _)| *v == i).map(|(_, p)| index.closest(*p));
+            let bound = margin_binding[i].map(|p| index.closest(p));
             if bound.is_some() || (!c.on_boundary && c.distance <= config.cover_distance_mm) {
                 let b = bound.as_ref().unwrap_or(&c);
                 for (&v, &w) in subject_tris[b.triangle as usize].iter().zip(&b.barycentric) {
@@ -1293,9 +1300,13 @@ pub fn transfer(
     // 8. The target's own maps, from its skin in the eye region.
     step("bake", 0.0)?;
     // Only the skin the modeling camera sees: surfaces hidden behind others (the underside of a lid fold, the
-    // sides of the nose, sockets) project onto the same u with other depths and would fold the depth map.
+    // sides of the nose, sockets) project onto the same u with other depths and would fold the depth map, and
+    // surfaces that turn their back to it (the inside of the back of the head, seen through the eye openings)
+    // would put the map over the fissures 170 mm behind the face, where closing lids would follow it. The
+    // eyeballs hide the socket behind them (ICT's, 30 mm back), so that the map spans each fissure from its
+    // margins.
     let skin: Vec<bool> = (0..n).map(|i| skin_components.contains(&component_of[i]) && !is_eyeball[i]).collect();
-    let visible = visible_vertices(&camera, &aligned, &mesh.triangles, &skin, dmin, dmax);
+    let visible = visible_vertices(&camera, &aligned, &mesh.triangles, &skin, &is_eyeball, dmin, dmax);
     let keep: Vec<bool> = (0..n).map(|i| skin[i] && visible[i]).collect();
     let mut remap = vec![u32::MAX; n];
     let mut positions = Vec::new();
@@ -1308,7 +1319,7 @@ pub fn transfer(
     let tri: Vec<u32> = mesh
         .triangles
         .iter()
-        .filter(|t| t.iter().all(|&v| keep[v as usize]))
+        .filter(|t| t.iter().all(|&v| keep[v as usize]) && faces_camera(&camera, &aligned, t))
         .flat_map(|t| t.map(|v| remap[v as usize]))
         .collect();
     let skull = TriMesh { positions_mm: positions, triangles: tri };
@@ -1386,7 +1397,20 @@ pub fn transfer(
             positions_mm: aligned.iter().flat_map(|p| p.to_array()).collect(),
             normals: normals.iter().flat_map(|p| p.to_array()).collect(),
             uvs: mesh.uvs.as_ref().map(|uv| uv.iter().flat_map(|p| p.to_array()).collect()).unwrap_or_default(),
-            triangles: mesh.triangles.iter().flatten().copied().collect(),
+            triangles: mesh
+                .triangles
+                .iter()
+                .filter(|t| !t.iter().all(|&v| is_shell[v as usize]))
+                .flatten()
+                .copied()
+                .collect(),
+            shell_triangles: mesh
+                .triangles
+                .iter()
+                .filter(|t| t.iter().all(|&v| is_shell[v as usize]))
+                .flatten()
+                .copied()
+                .collect(),
             file_to_head: (file_to_head * Mat4::from_scale(Vec3::splat(mesh.source_units.to_mm()))).to_cols_array(),
         },
         roles,
@@ -1710,13 +1734,16 @@ fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], smoothing_pa
     report
 }
 
-/// Vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into which every
-/// `skin` triangle is rasterized; a vertex more than 1 mm behind the front-most surface at its u is hidden.
+/// The `skin` vertices the modeling camera sees: a depth buffer over the u-plane domain (0.5 mm cells) into
+/// which every `skin` triangle facing the camera ([`faces_camera`]) and every `occluder` triangle (the
+/// eyeballs: the socket behind them is not skin one sees) is rasterized; a skin vertex of a facing triangle
+/// more than 1 mm behind the front-most surface at its u is hidden.
 fn visible_vertices(
     camera: &gazeskin_shared::ModelingCamera,
     positions: &[Vec3],
     triangles: &[[u32; 3]],
     skin: &[bool],
+    occluder: &[bool],
     dmin: [f32; 2],
     dmax: [f32; 2],
 ) -> Vec<bool> {
@@ -1729,8 +1756,14 @@ fn visible_vertices(
         (x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < h).then(|| y as usize * w + x as usize)
     };
     let mut front = vec![f32::NEG_INFINITY; w * h];
+    let mut on_facing = vec![false; positions.len()];
     for t in triangles {
-        if !t.iter().all(|&v| skin[v as usize]) {
+        let is_skin = t.iter().all(|&v| skin[v as usize]) && faces_camera(camera, positions, t);
+        if is_skin {
+            for &v in t {
+                on_facing[v as usize] = true;
+            }
+        } else if !t.iter().all(|&v| occluder[v as usize]) {
             continue;
         }
         // Rasterize the triangle in the u-plane (cell centres inside it), depth interpolated linearly;
@@ -1755,13 +1788,21 @@ fn visible_vertices(
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            if !skin[i] {
+            if !skin[i] || !on_facing[i] {
                 return false;
             }
             let (u, d) = camera.project(*p);
             cell(u).is_none_or(|k| d >= front[k] - 1.0)
         })
         .collect()
+}
+
+/// Whether a triangle turns its front (counter-clockwise in the modeling-camera plane, as skin wound
+/// outward does) to the camera. Through an eye opening the camera sees the inside of the back of the head,
+/// which turns its back.
+fn faces_camera(camera: &gazeskin_shared::ModelingCamera, positions: &[Vec3], t: &[u32; 3]) -> bool {
+    let p = t.map(|v| camera.project(positions[v as usize]).0);
+    (p[1] - p[0]).perp_dot(p[2] - p[0]) > 0.0
 }
 
 fn nearest_vertex(positions: &[Vec3], p: Vec3) -> u32 {

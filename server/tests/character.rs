@@ -186,6 +186,15 @@ fn transfer_onto_the_default_subject_is_nearly_exact_in_the_eye_region() {
     }
 }
 
+#[test]
+fn the_default_heads_lids_stay_on_the_face_when_they_close() {
+    // The map over each fissure spans it from the margins. When the inside of the back of the head, seen
+    // through the eye openings, was baked into it, closing lids went 170 mm back.
+    let travel = crate::transfer::largest_lifted_travel(transferred());
+    eprintln!("default head: largest lifted travel {travel:.2} mm");
+    assert!(travel < 12.0, "a vertex travels {travel} mm from rest");
+}
+
 #[tokio::test]
 async fn the_server_binds_the_default_head_on_first_start_and_keeps_it() {
     let server = TestServer::start("head", |c| {

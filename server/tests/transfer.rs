@@ -88,6 +88,18 @@ fn ict_head_with_landmarks() {
     // 22221-23020, and M_IrisRight, 23791-24590): they rotate with the globes. Its lacrimal fluid (24591-24998)
     // lies along the lids and stays with them.
     let t = &out.target;
+    // Its lacrimal fluid, eye blend and eye occlusion layers (24591-25350) are lid shells: served apart from the
+    // skin's triangles, which no longer hold any of their triangles; nothing else is a shell.
+    let shells = &t.mesh.shell_triangles;
+    assert!(
+        !shells.is_empty() && shells.iter().all(|&v| (24591..=25350).contains(&v)),
+        "{} shell indices",
+        shells.len()
+    );
+    assert!(t.mesh.triangles.chunks_exact(3).all(|tr| tr.iter().any(|&v| !(24591..=25350).contains(&v))));
+    let bytes = mesh_bytes("ict-facekit/generic_neutral_mesh.obj").unwrap();
+    let n_input = import_mesh(&bytes, None, &ImportLimits::default()).unwrap().triangles.len();
+    assert_eq!((t.mesh.triangles.len() + shells.len()) / 3, n_input);
     assert!((22221..=23020).all(|v| t.roles[v] == VertexRole::LeftGlobe as u8));
     assert!((23791..=24590).all(|v| t.roles[v] == VertexRole::RightGlobe as u8));
     assert!((24591..=24998).all(|v| t.roles[v] == VertexRole::Extrapolated as u8));
@@ -412,5 +424,47 @@ fn target_lids_close_as_the_subjects_do() {
                  subject's {subject_closed:.2} mm)"
             );
         }
+    });
+}
+
+/// The largest distance (mm) any moving vertex of the target travels from its rest position, lifted with the
+/// target's own depth map and offsets (before the globe push), at full closure, at closure looking down and
+/// with the lids raised (AU 5).
+pub(crate) fn largest_lifted_travel(out: &TransferOutput) -> f32 {
+    use gazeskin_shared::lift::DepthMap;
+    use gazeskin_shared::{ActionUnit, Eye, Gaze, ReducedEvaluator};
+    let t = &out.target;
+    let img = image::load_from_memory(&out.textures[0].png).unwrap().into_luma16();
+    let map = DepthMap::try_new(out.textures[0].info.clone(), img.into_raw()).unwrap();
+    let ev = ReducedEvaluator::new(&t.reduced);
+    let mut worst = 0.0f32;
+    for (v, c, au) in [(0.0f32, 0.0f32, None), (-20.0, 0.0, None), (0.0, 1.0, Some(ActionUnit::UpperLidRaiser))] {
+        let mut g = Gaze::ZERO;
+        for eye in Eye::BOTH {
+            g.set_fick_radians(eye, 0.0, v.to_radians(), 0.0);
+        }
+        if let Some(au) = au {
+            g.set_au(au, 1.0);
+        }
+        subject().aperture.apply(&mut g, [c, c]);
+        let u = ev.positions(&g);
+        for i in (0..t.n_vertices()).filter(|&i| t.roles[i] == 1 || t.roles[i] == 2) {
+            let ui = glam::Vec2::new(u[2 * i], u[2 * i + 1]);
+            let x = t.camera.unproject(ui, map.sample(ui) + t.depth_offset_mm[i]);
+            let rest = glam::Vec3::from_slice(&t.mesh.positions_mm[3 * i..3 * i + 3]);
+            worst = worst.max(x.distance(rest));
+        }
+    }
+    worst
+}
+
+#[test]
+fn closing_lids_stay_on_the_face() {
+    for_each_landmarked(|mesh, out| {
+        let travel = largest_lifted_travel(&out);
+        eprintln!("{mesh}: largest lifted travel {travel:.2} mm");
+        // The lids move up to about 7 mm in the camera plane and follow the depth map over the fissure. When
+        // ICT's eye sockets, behind its eyeballs, were baked into the map there, they travelled 33 mm.
+        assert!(travel < 12.0, "{mesh}: a vertex travels {travel} mm from rest");
     });
 }

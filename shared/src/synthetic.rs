@@ -239,6 +239,7 @@ pub fn target(n_side: usize, n_components: usize) -> (crate::target::TargetModel
             normals,
             uvs,
             triangles,
+            shell_triangles: Vec::new(),
             file_to_head: glam::Mat4::IDENTITY.to_cols_array(),
         },
         roles,

@@ -62,8 +62,14 @@ pub struct TargetRestMesh {
     /// Texture coordinates, `2 n`, or empty when the mesh has none.
     #[serde(with = "f32_bytes")]
     pub uvs: Vec<f32>,
-    /// Triangles, three indices each.
+    /// Triangles, three indices each: the surface drawn as skin (and the globes).
     pub triangles: Vec<u32>,
+    /// Triangles of lid shells, three indices each: the thin layers an artist lays along the lids over the eye
+    /// (tear film, occlusion and blend meshes; ICT-FaceKit's LacrimalFluid, EyeBlend and EyeOcclusion). Their
+    /// vertices move with the lids like the rest, but drawn as opaque skin they would cover the eye, so they
+    /// are kept apart for a renderer with a transparent material for them; gazeskin's renderer leaves them out.
+    #[serde(default)]
+    pub shell_triangles: Vec<u32>,
     /// The similarity from the uploaded file's coordinates to the head frame (column-major 4x4).
     pub file_to_head: [f32; 16],
 }
@@ -232,8 +238,10 @@ impl TargetModel {
                 return Err(bad(NonFinite, format!("{what}: non-finite value")));
             }
         }
-        if !m.triangles.len().is_multiple_of(3) || m.triangles.iter().any(|&i| i as usize >= n) {
-            return Err(bad(OutOfRange, "mesh.triangles: index out of range".into()));
+        for (what, t) in [("mesh.triangles", &m.triangles), ("mesh.shell_triangles", &m.shell_triangles)] {
+            if !t.len().is_multiple_of(3) || t.iter().any(|&i| i as usize >= n) {
+                return Err(bad(OutOfRange, format!("{what}: index out of range")));
+            }
         }
         let k = self.reduced.w.n_rows();
         if k == 0
