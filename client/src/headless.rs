@@ -36,6 +36,17 @@ impl Headless {
         if std::env::var_os("WGPU_BACKEND").is_none() {
             desc.backends = wgpu::Backends::VULKAN | wgpu::Backends::GL;
         }
+        Headless::on(desc)
+    }
+
+    /// A device on the first adapter of `backends` (for example GL alone, as a machine without Vulkan has).
+    pub fn with_backends(backends: wgpu::Backends) -> Result<Headless, HeadlessError> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        desc.backends = backends;
+        Headless::on(desc)
+    }
+
+    fn on(desc: wgpu::InstanceDescriptor) -> Result<Headless, HeadlessError> {
         let instance = wgpu::Instance::new(desc);
         let adapter =
             pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())).map_err(|e| {

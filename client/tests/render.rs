@@ -201,3 +201,28 @@ fn drivers_render_to_png_sequences() {
     assert!((p - glam::Vec2::new(100.0 / 128.0, 30.0 / 96.0)).length() < 0.12, "fixation {p}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn frames_render_on_gl_and_the_capture_says_why_it_cannot() {
+    // A machine without Vulkan falls back to GL (llvmpipe through EGL here), which cannot render the capture
+    // pass's 32-bit float targets: frames still render, and the capture is refused with a message instead of
+    // the panic wgpu's validation raised when the capture pipeline was made up front.
+    let mut h = match Headless::with_backends(wgpu::Backends::GL) {
+        Ok(h) => h,
+        Err(e) if std::env::var("CI").as_deref() != Ok("true") => return eprintln!("skipping: {e}"),
+        Err(e) => panic!("CI installs Mesa's GL (libegl1, libgl1-mesa-dri), so a GL adapter must exist: {e}"),
+    };
+    let scene = synthetic_scene();
+    let rest = Gaze::ZERO;
+    h.upload(scene);
+    let input = FrameInput { gaze: &rest, deformation: true, view: View::eye_region(16.0 / 9.0) };
+    let rgba = h.render(&input, 160, 90).unwrap();
+    assert_eq!(rgba.len(), 160 * 90 * 4);
+    // Something other than the background is drawn.
+    let first = &rgba[..4];
+    assert!(rgba.chunks_exact(4).any(|p| p != first), "the GL frame is one colour");
+    match h.capture(&input) {
+        Ok(_) => eprintln!("{} renders float targets: capture works", h.adapter_name()),
+        Err(e) => assert!(e.to_string().contains("cannot render to"), "{e}"),
+    }
+}
