@@ -925,8 +925,6 @@ pub fn transfer(
     let n = mesh.positions_mm.len();
     let subject_corners = subject_eye_corners(subject)?;
     let eyeballs = detect_eyeballs(mesh);
-    // The fissures seen in front of the mesh's own eyeballs: corners when no landmarks are sent, lid margins
-    // when none are.
     // Lid shells (tear film, occlusion) over the mesh's eyeballs: served apart from the skin's triangles.
     let mut is_shell = vec![false; n];
     for e in eyeballs.iter().flatten() {
@@ -934,6 +932,8 @@ pub fn transfer(
             is_shell[v as usize] = true;
         }
     }
+    // The fissures seen in front of the mesh's own eyeballs: corners when no landmarks are sent, lid margins
+    // when none are.
     let fissures = if landmarks.is_some_and(|l| l.lid_margins.is_some()) {
         None
     } else {
