@@ -1081,17 +1081,17 @@ pub fn transfer(
     // registration landmarks, they would squeeze the target's lids onto the subject's and move the hidden skin
     // of its lid crease with them.
     let margins = landmarks.and_then(|l| l.lid_margins.as_ref()).or(fissures.as_ref().and_then(|(_, m)| m.as_ref()));
-    let mut pinned = vec![false; n];
     let mut margin_binding: Vec<Option<Vec3>> = vec![None; n];
     if let (Some(m), Some(cv)) = (margins, corner_vertices) {
         let tu = |v: u32| camera.project(aligned[v as usize]).0;
         for lm in margin_bindings(subject, m, [tu(cv[1]), tu(cv[0]), tu(cv[2]), tu(cv[3])], &tu)? {
-            if active[lm.vertex as usize] && !cv.contains(&lm.vertex) && !pinned[lm.vertex as usize] {
-                pinned[lm.vertex as usize] = true;
-                margin_binding[lm.vertex as usize] = Some(lm.target);
+            let slot = &mut margin_binding[lm.vertex as usize];
+            if active[lm.vertex as usize] && !cv.contains(&lm.vertex) && slot.is_none() {
+                *slot = Some(lm.target);
             }
         }
     }
+    let pinned: Vec<bool> = margin_binding.iter().map(Option::is_some).collect();
     let (registered, stats) =
         register(&aligned, &mesh.triangles, &active, &index, &nicp_landmarks, &config.nicp, cancel).map_err(
             |e| match e.kind {
