@@ -337,8 +337,8 @@ fn target_lid_margins_follow_the_subjects() {
         assert!(n >= 4, "{mesh}: the target has vertices on the subject's lid margins");
         // Reported, as the issue asks. Guard: on average a margin vertex stays within 1 mm of the moving
         // margin, the distance it was selected within at rest (measured, corners alone: MediaPipe 0.675 mean /
-        // 2.32 max over 28 vertices; ICT 0.723 / 3.61 over 777, lashes and occlusion meshes included; with
-        // margins 0.788 / 2.64 and 0.733 / 3.64).
+        // 2.32 max over 28 vertices; ICT 0.706 / 3.61 over 777, lashes and occlusion meshes included; with
+        // margins 0.723 / 2.23 and 0.721 / 3.64).
         assert!(mean < 1.0, "{mesh}: mean {mean} mm, max {max} mm");
     });
 }
