@@ -1387,6 +1387,9 @@ pub fn transfer(
         n_untangled: untangled.vertices_smoothed as u32,
         n_folding: untangled.folds_left as u32,
     };
+    // Lid shells come apart from the skin's triangles.
+    let (shell_triangles, skin_triangles): (Vec<[u32; 3]>, Vec<[u32; 3]>) =
+        mesh.triangles.iter().partition(|t| t.iter().all(|&v| is_shell[v as usize]));
     let target = TargetModel {
         name: name.to_string(),
         subject_id: subject_id.to_string(),
@@ -1397,20 +1400,8 @@ pub fn transfer(
             positions_mm: aligned.iter().flat_map(|p| p.to_array()).collect(),
             normals: normals.iter().flat_map(|p| p.to_array()).collect(),
             uvs: mesh.uvs.as_ref().map(|uv| uv.iter().flat_map(|p| p.to_array()).collect()).unwrap_or_default(),
-            triangles: mesh
-                .triangles
-                .iter()
-                .filter(|t| !t.iter().all(|&v| is_shell[v as usize]))
-                .flatten()
-                .copied()
-                .collect(),
-            shell_triangles: mesh
-                .triangles
-                .iter()
-                .filter(|t| t.iter().all(|&v| is_shell[v as usize]))
-                .flatten()
-                .copied()
-                .collect(),
+            triangles: skin_triangles.into_iter().flatten().collect(),
+            shell_triangles: shell_triangles.into_iter().flatten().collect(),
             file_to_head: (file_to_head * Mat4::from_scale(Vec3::splat(mesh.source_units.to_mm()))).to_cols_array(),
         },
         roles,

@@ -165,6 +165,12 @@ fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
     lid_margin_points_at(s, &gazeskin_server::transfer::neutral_gaze(s), 40)
 }
 
+/// The target's baked skull depth map (its first texture), as the client samples it.
+fn skull_depth_map(out: &TransferOutput) -> gazeskin_shared::lift::DepthMap {
+    let img = image::load_from_memory(&out.textures[0].png).unwrap().into_luma16();
+    gazeskin_shared::lift::DepthMap::try_new(out.textures[0].info.clone(), img.into_raw()).unwrap()
+}
+
 /// Lifts the target's u~ at `g` with its own skull depth map and depth offsets (what the client does) over a
 /// sweep of gaze, blinks and action units: the largest distance (mm) of a covered vertex outside the eyelids
 /// (more than 10 mm from the subject's lid margins in u) from the target's rest surface, and the numbers of triangles
@@ -172,11 +178,9 @@ fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
 /// (summed over the sweep).
 fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
     use gazeskin_server::nicp::{Surface, SurfaceIndex};
-    use gazeskin_shared::lift::DepthMap;
     use gazeskin_shared::{ActionUnit, Eye, Gaze, ReducedEvaluator};
     let t = &out.target;
-    let img = image::load_from_memory(&out.textures[0].png).unwrap().into_luma16();
-    let map = DepthMap::try_new(out.textures[0].info.clone(), img.into_raw()).unwrap();
+    let map = skull_depth_map(out);
     let pos: Vec<glam::Vec3> = t.mesh.positions_mm.chunks_exact(3).map(|p| glam::Vec3::new(p[0], p[1], p[2])).collect();
     let tris: Vec<[u32; 3]> = t.mesh.triangles.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     let skin: Vec<[u32; 3]> = tris.iter().copied().filter(|tr| tr.iter().all(|&v| t.roles[v as usize] <= 2)).collect();
@@ -431,11 +435,9 @@ fn target_lids_close_as_the_subjects_do() {
 /// target's own depth map and offsets (before the globe push), at full closure, at closure looking down and
 /// with the lids raised (AU 5).
 pub(crate) fn largest_lifted_travel(out: &TransferOutput) -> f32 {
-    use gazeskin_shared::lift::DepthMap;
     use gazeskin_shared::{ActionUnit, Eye, Gaze, ReducedEvaluator};
     let t = &out.target;
-    let img = image::load_from_memory(&out.textures[0].png).unwrap().into_luma16();
-    let map = DepthMap::try_new(out.textures[0].info.clone(), img.into_raw()).unwrap();
+    let map = skull_depth_map(out);
     let ev = ReducedEvaluator::new(&t.reduced);
     let mut worst = 0.0f32;
     for (v, c, au) in [(0.0f32, 0.0f32, None), (-20.0, 0.0, None), (0.0, 1.0, Some(ActionUnit::UpperLidRaiser))] {
