@@ -1,11 +1,9 @@
 //! The saliency model against real people: AUC-Judd, shuffled AUC and NSS of its maps for the two Lund 2013
 //! stimuli, with fixations found by I-VT in the 500 Hz recordings (Larsson et al. 2013, Andersson et al.
-//! 2017; `../shared/data/gaze/lund2013`, see MANIFEST.md there).
+//! 2017; `tests/data/gaze/lund2013`, see MANIFEST.md there).
 //!
 //! Each image was viewed by one person for about 10 s, so each score rests on a few dozen fixations; the
 //! assertions only claim "better than chance", by a margin sized to that count.
-
-use std::path::{Path, PathBuf};
 
 use gazeskin_shared::saliency::{
     self, FixationPlanner, GazeSample, IvtConfig, MapView, PixelFormat, PlannerConfig, SaliencyConfig, SaliencyEngine,
@@ -16,23 +14,9 @@ use glam::Vec2;
 /// The stimulus screen: 1024 x 768 px (MANIFEST.md), the stimuli are 1024 x 768 and fill it.
 const SCREEN_PX: Vec2 = Vec2::new(1024.0, 768.0);
 
-fn data_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/gaze/lund2013")
-}
-
-/// Reads a file of the shared real data; a missing file fails under CI and skips with a notice elsewhere.
-fn read_data(name: &str) -> Option<Vec<u8>> {
-    let path = data_dir().join(name);
-    match std::fs::read(&path) {
-        Ok(bytes) => Some(bytes),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-            panic!("{} is required under CI: {e}", path.display())
-        }
-        Err(e) => {
-            eprintln!("notice: skipping, {} is not readable ({e})", path.display());
-            None
-        }
-    }
+/// A file of the Lund 2013 recordings in the repository's test data.
+fn read_data(name: &str) -> Vec<u8> {
+    gazeskin_test_data::read(&format!("gaze/lund2013/{name}"))
 }
 
 /// One recording: the samples (x = y = 0 marks tracking loss) and the manual labels (1 = fixation).
@@ -70,9 +54,9 @@ struct Stimulus {
     first_model_fixations: Vec<Vec2>,
 }
 
-fn load(image: &'static str, recording: &str) -> Option<Stimulus> {
-    let png = read_data(image)?;
-    let csv = read_data(recording)?;
+fn load(image: &'static str, recording: &str) -> Stimulus {
+    let png = read_data(image);
+    let csv = read_data(recording);
     let rgb = image::load_from_memory(&png).expect("decodable PNG").to_rgb8();
     let (w, h) = (rgb.width() as usize, rgb.height() as usize);
     assert_eq!((w as f32, h as f32), (SCREEN_PX.x, SCREEN_PX.y), "{image} should fill the 1024 x 768 screen");
@@ -107,7 +91,7 @@ fn load(image: &'static str, recording: &str) -> Option<Stimulus> {
             f.position_norm
         })
         .collect();
-    Some(Stimulus { name: image, fixations, map, first_model_fixations })
+    Stimulus { name: image, fixations, map, first_model_fixations }
 }
 
 /// A centred Gaussian of sigma a quarter of each side: the centre-bias baseline every benchmark reports.
@@ -122,11 +106,8 @@ fn centre_map(w: usize, h: usize) -> Vec<f32> {
 
 #[test]
 fn saliency_predicts_human_fixations_better_than_chance() {
-    let stimuli = [
-        load("Rome1024x768.png", "UH21_img_Rome_labelled_RA.csv"),
-        load("konijntjes1024x768.png", "TL20_img_konijntjes_labelled_RA.csv"),
-    ];
-    let [Some(a), Some(b)] = stimuli else { return };
+    let a = load("Rome1024x768.png", "UH21_img_Rome_labelled_RA.csv");
+    let b = load("konijntjes1024x768.png", "TL20_img_konijntjes_labelled_RA.csv");
     let (w, h) = (SCREEN_PX.x as usize, SCREEN_PX.y as usize);
     let centre = centre_map(w, h);
     println!("| stimulus | fixations | AUC-Judd | shuffled AUC | NSS | centre AUC-Judd | centre sAUC | centre NSS |");

@@ -13,8 +13,8 @@ const base = process.env.BASE;
 const serverPid = Number(process.env.SERVER_PID);
 const backend = process.env.BACKEND || "webgl2";
 const artifacts = process.env.ARTIFACTS || "artifacts";
-// The real recordings of ../shared/data (MANIFEST.md) and the repository's static/ samples.
-const dataDir = process.env.DATA_DIR || path.resolve("../../../shared/data");
+// The real recordings of tests/data (MANIFEST.md) and the repository's static/ samples.
+const dataDir = process.env.DATA_DIR || path.resolve("../data");
 const staticDir = path.resolve("../../static");
 if (!base || !serverPid) throw new Error("set BASE and SERVER_PID");
 fs.mkdirSync(artifacts, { recursive: true });

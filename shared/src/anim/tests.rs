@@ -1,5 +1,5 @@
 //! Statistics of long generated runs against the literature (`FACTS.md`), the real recordings in
-//! `shared/data`, and the importers' error messages.
+//! `tests/data`, and the importers' error messages.
 
 use glam::{Quat, Vec2, Vec3};
 
@@ -13,17 +13,9 @@ use super::tracker::{SampleStatus, TrackerOptions, parse_tracker};
 use super::{AnimFrame, Animator};
 use crate::gaze::Eye;
 
-/// A file of `shared/data`: `None` (with a notice) when it is missing outside CI; under CI a panic.
-fn data(rel: &str) -> Option<String> {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(rel);
-    match std::fs::read_to_string(&path) {
-        Ok(s) => Some(s),
-        Err(e) if std::env::var("CI").as_deref() == Ok("true") => panic!("{} is missing under CI: {e}", path.display()),
-        Err(e) => {
-            eprintln!("skipping: {} is missing ({e})", path.display());
-            None
-        }
-    }
+/// A text file of the repository's test data (`tests/data`).
+fn data(rel: &str) -> String {
+    gazeskin_test_data::read_to_string(rel)
 }
 
 /// Least-squares line `y = a + b x`.
@@ -478,7 +470,7 @@ fn lund_tracker_recordings_import_at_500_hz() {
         ("gaze/lund2013/UH21_img_Rome_labelled_RA.csv", 0, 0),
         ("gaze/lund2013/TL20_img_konijntjes_labelled_RA.csv", 23, 1),
     ] {
-        let Some(text) = data(file) else { return };
+        let text = data(file);
         let rec = parse_tracker(&text, &TrackerOptions::default()).unwrap();
         assert_eq!(rec.samples.len(), 4988);
         assert!((rec.sample_rate_hz() - 500.0).abs() < 5.0, "{}", rec.sample_rate_hz());
@@ -526,7 +518,7 @@ fn lund_labelled_saccades_follow_a_main_sequence_like_facts() {
     let mut amps = Vec::new();
     let mut durs = Vec::new();
     for file in ["gaze/lund2013/UH21_img_Rome_labelled_RA.csv", "gaze/lund2013/TL20_img_konijntjes_labelled_RA.csv"] {
-        let Some(text) = data(file) else { return };
+        let text = data(file);
         let rows: Vec<Vec<f64>> = text
             .lines()
             .filter(|l| !l.starts_with('#'))
@@ -561,7 +553,7 @@ fn lund_labelled_saccades_follow_a_main_sequence_like_facts() {
 
 #[test]
 fn live_link_face_capture_imports() {
-    let Some(text) = data("capture/livelink-jmtechart/MySlate_3_Jason_Millers_iPhone.csv") else { return };
+    let text = data("capture/livelink-jmtechart/MySlate_3_Jason_Millers_iPhone.csv");
     let rec = parse_live_link_csv(&text, &LiveLinkOptions::default()).unwrap();
     assert_eq!(rec.frames.len(), 328);
     assert_eq!(rec.count_column, "BlendShapeCount");
