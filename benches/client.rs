@@ -16,11 +16,12 @@ use gazeskin_client::controls::Controls;
 use gazeskin_client::gpu::GpuFrame;
 use gazeskin_client::headless::Headless;
 use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, View, frame_uniforms};
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::character::{HeadConfig, default_head};
-use gazeskin_server::fit::{FitConfig, fit};
-use gazeskin_server::storage::{BlobRef, Encoding, LocalDirStore, Repository};
-use gazeskin_server::transfer::{TransferConfig, transfer};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::character::{HeadConfig, default_head};
+use gazeskin_pipeline::fit::{FitConfig, fit};
+use gazeskin_pipeline::progress::Progress;
+use gazeskin_pipeline::transfer::{TransferConfig, TransferRequest, transfer};
+use gazeskin_server::store::{BlobRef, Encoding, LocalDirStore, Repository};
 use gazeskin_shared::pose::GridMap;
 use gazeskin_shared::target::{Extrapolation, SparseRows, TargetModel, VertexRole, encode_target};
 use gazeskin_shared::texture::TextureInfo;
@@ -200,14 +201,15 @@ fn main() {
     let t0 = Instant::now();
     let head = default_head(&actor, &HeadConfig::default()).expect("default head");
     let out = transfer(
-        &subject,
-        "default",
-        gazeskin_server::character::DEFAULT_HEAD_NAME,
-        &head.mesh,
-        Some(&head.landmarks),
-        &TransferConfig::default(),
-        &mut |_, _| true,
-        &|| false,
+        &TransferRequest {
+            subject: &subject,
+            subject_id: "default",
+            name: gazeskin_pipeline::character::DEFAULT_HEAD_NAME,
+            mesh: &head.mesh,
+            landmarks: Some(&head.landmarks),
+            config: &TransferConfig::default(),
+        },
+        &mut Progress::silent(),
     )
     .expect("the default head transfers");
     let transfer_s = t0.elapsed().as_secs_f64();
@@ -663,7 +665,7 @@ fn main() {
     );
     println!();
     println!(
-        "issue 5 targets: model overhead < {:.1} MB compressed: {:.2} MB now, {:.2} MB with all of these; \
+        "targets: model overhead < {:.1} MB compressed: {:.2} MB now, {:.2} MB with all of these; \
          wasm < {:.1} MB compressed",
         mb(TARGET_OVERHEAD_BYTES),
         mb(overhead),

@@ -3,14 +3,14 @@
 
 use std::sync::OnceLock;
 
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::capture::{decode_capture, encode_capture, encode_capture_json};
-use gazeskin_server::fit::{FitConfig, fit};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::capture::{decode_capture, encode_capture, encode_capture_json};
+use gazeskin_pipeline::fit::{FitConfig, fit};
 use gazeskin_shared::{Gaze, SubjectModel, decode_model, encode_model};
 
 /// The default subject (seed 1) fitted once for all tests of this module.
-fn default_subject() -> &'static (gazeskin_server::capture::CaptureSet, SubjectModel) {
-    static CELL: OnceLock<(gazeskin_server::capture::CaptureSet, SubjectModel)> = OnceLock::new();
+fn default_subject() -> &'static (gazeskin_pipeline::capture::CaptureSet, SubjectModel) {
+    static CELL: OnceLock<(gazeskin_pipeline::capture::CaptureSet, SubjectModel)> = OnceLock::new();
     CELL.get_or_init(|| {
         let capture = VirtualActor::new(ActorConfig::default()).expect("default settings are valid").capture();
         let model = fit(&capture, &FitConfig::default()).expect("the default subject fits");

@@ -9,10 +9,11 @@ use gazeskin_client::assets::{MapFile, decode_scene};
 use gazeskin_client::controls::Controls;
 use gazeskin_client::headless::{Headless, encode_png};
 use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, View};
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::character::{HeadConfig, default_head};
-use gazeskin_server::fit::{FitConfig, fit};
-use gazeskin_server::transfer::{TransferConfig, transfer};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::character::{HeadConfig, default_head};
+use gazeskin_pipeline::fit::{FitConfig, fit};
+use gazeskin_pipeline::progress::Progress;
+use gazeskin_pipeline::transfer::{TransferConfig, TransferRequest, transfer};
 use gazeskin_shared::model::EyeGeometry;
 use gazeskin_shared::target::encode_target;
 use gazeskin_shared::{ActionUnit, SubjectModel};
@@ -33,14 +34,15 @@ fn character() -> &'static Character {
         let mut config = TransferConfig::default();
         config.bake.resolution = 512;
         let out = transfer(
-            &subject,
-            "default",
-            "default head",
-            &head.mesh,
-            Some(&head.landmarks),
-            &config,
-            &mut |_, _| true,
-            &|| false,
+            &TransferRequest {
+                subject: &subject,
+                subject_id: "default",
+                name: "default head",
+                mesh: &head.mesh,
+                landmarks: Some(&head.landmarks),
+                config: &config,
+            },
+            &mut Progress::silent(),
         )
         .unwrap();
         let maps: Vec<MapFile> =
@@ -119,7 +121,7 @@ fn gpu_pose_of_the_default_head_matches_the_cpu_reference() {
         mesh.n_vertices(),
         sweep().len()
     );
-    // The bound: 1e-3 mm (the same f32 operations on both sides; see client/tests/render.rs).
+    // The bound: 1e-3 mm (the same f32 operations on both sides; see client/tests/render.rs).
     assert!(worst < 1e-3, "GPU and CPU poses of the default head differ by {worst} mm");
 }
 

@@ -7,11 +7,12 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::capture::{decode_capture, encode_capture, encode_capture_json};
-use gazeskin_server::fit::{FitConfig, Ridge, fit_with_progress};
-use gazeskin_server::fsutil::write_atomic;
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::capture::{decode_capture, encode_capture, encode_capture_json};
+use gazeskin_pipeline::fit::{FitConfig, Ridge, fit_with_progress};
+use gazeskin_pipeline::progress::Progress;
 use gazeskin_server::http::{ServerConfig, serve};
+use gazeskin_server::store::fsutil::write_atomic;
 use gazeskin_shared::format::size_report;
 use gazeskin_shared::model::{ErrorStat, FitReport};
 use gazeskin_shared::{SubjectModel, decode_model, encode_model};
@@ -202,14 +203,14 @@ fn fit(capture: &Path, out: &Path, reduced_out: Option<&Path>, config: &FitConfi
     let bytes = std::fs::read(capture).with_context(|| format!("cannot read {}", capture.display()))?;
     let set = decode_capture(&bytes).with_context(|| format!("{} is not a usable capture set", capture.display()))?;
     let t = Instant::now();
-    let mut last = None;
-    let model = fit_with_progress(&set, config, &mut |stage, _fraction| {
-        if last != Some(stage) {
-            eprintln!("fit: {stage:?} ({:.2} s)", t.elapsed().as_secs_f64());
-            last = Some(stage);
+    let mut last = String::new();
+    let mut report = |stage: &str, _fraction: f32| {
+        if last != stage {
+            eprintln!("fit: {stage} ({:.2} s)", t.elapsed().as_secs_f64());
+            last = stage.to_string();
         }
-        true
-    })?;
+    };
+    let model = fit_with_progress(&set, config, &mut Progress::new(&mut report, &|| false))?;
     eprintln!("fit: done ({:.2} s)", t.elapsed().as_secs_f64());
     let doc = encode_model(&model)?;
     write_atomic(out, &doc).with_context(|| format!("cannot write {}", out.display()))?;

@@ -240,7 +240,7 @@ async fn upload_builds_a_subject_with_progress_events() {
     let replay = c.get(server.url(&format!("/api/jobs/{job}/events"))).send().await.unwrap().text().await.unwrap();
     assert_eq!(replay.matches("data: ").count(), 1);
     // JSON capture sets are accepted too.
-    let json = gazeskin_server::capture::encode_capture_json(&small_capture(6)).unwrap();
+    let json = gazeskin_pipeline::capture::encode_capture_json(&small_capture(6)).unwrap();
     let resp = c
         .post(server.url("/api/subjects"))
         .header(header::CONTENT_TYPE, "application/json")
@@ -294,7 +294,7 @@ async fn bad_input_is_rejected_with_a_hint_and_nothing_is_stored() {
     // Wrong version.
     let mut set = small_capture(2);
     set.format_version = 7;
-    let wrong = gazeskin_server::capture::encode_capture(&set).unwrap();
+    let wrong = gazeskin_pipeline::capture::encode_capture(&set).unwrap();
     check_error(
         post(wrong, "application/msgpack").await.unwrap(),
         StatusCode::UNPROCESSABLE_ENTITY,
@@ -305,7 +305,7 @@ async fn bad_input_is_rejected_with_a_hint_and_nothing_is_stored() {
     // Non-finite numbers in a frame.
     let mut set = small_capture(2);
     set.frames[3].skin_u[10] = f32::NAN;
-    let nan = gazeskin_server::capture::encode_capture(&set).unwrap();
+    let nan = gazeskin_pipeline::capture::encode_capture(&set).unwrap();
     check_error(
         post(nan, "application/msgpack").await.unwrap(),
         StatusCode::UNPROCESSABLE_ENTITY,
@@ -485,22 +485,14 @@ async fn a_body_that_trickles_in_hits_the_body_deadline() {
     server.stop().await;
 }
 
-/// The real mesh at `rel` under shared/data/meshes, or `None` outside CI when it is missing.
-fn real_mesh(rel: &str) -> Option<Vec<u8>> {
-    let path = format!("{}/../../shared/data/meshes/{rel}", env!("CARGO_MANIFEST_DIR"));
-    match std::fs::read(&path) {
-        Ok(b) => Some(b),
-        Err(e) if std::env::var("CI").as_deref() != Ok("true") => {
-            eprintln!("skipping: {path}: {e}");
-            None
-        }
-        Err(e) => panic!("{path} is needed under CI: {e}"),
-    }
+/// The real mesh at `rel` under the repository's test data (`tests/data/meshes`).
+fn real_mesh(rel: &str) -> Vec<u8> {
+    gazeskin_test_data::read(&format!("meshes/{rel}"))
 }
 
 #[tokio::test]
 async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refused() {
-    let Some(obj) = real_mesh("mediapipe/canonical_face_model.obj") else { return };
+    let obj = real_mesh("mediapipe/canonical_face_model.obj");
     let server = TestServer::start("target", |c| {
         c.limits.max_mesh_vertices = 1000;
         c.limits.max_mesh_faces = 2000;
@@ -558,7 +550,7 @@ async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refus
         "99999",
     )
     .await;
-    // The bad meshes, each refused with the importer's message and a hint.
+    // Bad meshes seen in the wild, each refused with the importer's message and a hint.
     let tri = "v 0 0 0\nv 200 0 0\nv 0 150 0\n";
     let many: String = (0..1001).map(|i| format!("v {i} 0 0\n")).collect::<String>() + "f 1 2 3\n";
     let outside = [b"mtllib ../../etc/passwd\n".as_slice(), &obj].concat();
@@ -599,8 +591,8 @@ async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refus
 
 #[tokio::test]
 async fn cancelled_and_failed_transfers_leave_no_artifacts() {
-    let Some(ict) = real_mesh("ict-facekit/generic_neutral_mesh.obj") else { return };
-    let Some(face) = real_mesh("mediapipe/canonical_face_model.obj") else { return };
+    let ict = real_mesh("ict-facekit/generic_neutral_mesh.obj");
+    let face = real_mesh("mediapipe/canonical_face_model.obj");
     let server = TestServer::start("target-cancel", |_| {}).await;
     wait_default(&server).await;
     let c = client();

@@ -1,10 +1,9 @@
 //! The server crate's integration tests: one binary, one module per area. They run the real `gazeskin`
 //! binary or the real server on an ephemeral loopback port and talk HTTP to it.
 
-mod character;
 mod cli;
 mod crash;
+mod default_head;
 mod http;
 mod readme;
 mod support;
-mod transfer;

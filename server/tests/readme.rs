@@ -32,15 +32,7 @@ async fn run_block(script: String, addr: std::net::SocketAddr, dir: std::path::P
 
 #[tokio::test]
 async fn readme_transfer_commands_work_as_written() {
-    let obj = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/meshes/mediapipe/canonical_face_model.obj");
-    let obj = match std::fs::read(obj) {
-        Ok(b) => b,
-        Err(e) if std::env::var("CI").as_deref() != Ok("true") => {
-            eprintln!("skipping: {obj}: {e}");
-            return;
-        }
-        Err(e) => panic!("{obj} is needed under CI: {e}"),
-    };
+    let obj = gazeskin_test_data::read("meshes/mediapipe/canonical_face_model.obj");
     let server = TestServer::start("readme-transfer", |_| {}).await;
     wait_default(&server).await;
     let work = Scratch::new("readme-transfer-work");

@@ -4,8 +4,8 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::capture::{CaptureSet, encode_capture};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::capture::{CaptureSet, encode_capture};
 use gazeskin_server::http::{ServerConfig, open_state, serve_on};
 
 /// A fresh scratch directory under the system temp dir, removed on drop.

@@ -1,7 +1,7 @@
 //! Bake benchmark: the skull depth map of the default virtual actor at 256, 512 and 1024 texels square, on 1
 //! and 2 threads, printed as a markdown table; writes the projected skull points for `bench/bake_peers.py`.
 //!
-//! Run with `cargo bench -p gazeskin-server --bench bake`. Timings are medians of a few runs of the whole
+//! Run with `cargo bench -p gazeskin-pipeline --bench bake`. Timings are medians of a few runs of the whole
 //! `bake_skull_depth` call (validation, projection, triangulation, the natural-neighbour scan and the 16-bit
 //! quantization); nothing is asserted about them. Outputs under `bench/out/` (gitignored):
 //! `skull_points.csv` (u_x, u_y, depth of every skull vertex, with the map's domain and resolution in `#`
@@ -12,9 +12,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::bake::{BakeConfig, bake_skull_depth, bake_skull_normal, bake_textures, skull_domain};
-use gazeskin_server::fit::{FitConfig, fit};
+use gazeskin_pipeline::bake::{BakeConfig, bake_skull_depth, bake_skull_normal, bake_textures, skull_domain};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::fit::{FitConfig, fit};
 use glam::Vec3;
 
 /// Runs `f` `runs` times and returns the median wall-clock time.
@@ -85,7 +85,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sizes.join(", ")
     );
 
-    let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bench/out");
+    let out = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/out");
     std::fs::create_dir_all(&out)?;
     let out = out.canonicalize()?;
     let mut csv = String::new();

@@ -1,7 +1,7 @@
 //! Benchmark of the whole target transfer (import, alignment, NICP, binding, extrapolation, baking at 1024)
 //! on the real meshes, beside trimesh's `nricp_amberg` on the same registration problem when Python has it.
 //!
-//! Run: `cargo bench -p gazeskin-server --bench transfer` (needs ../shared/data/meshes). For the peer:
+//! Run: `cargo bench -p gazeskin-pipeline --bench transfer` (reads tests/data/meshes). For the peer:
 //! `pip install "trimesh==5.2.*" scipy rtree`; the bench writes the aligned eye region, the subject's skin
 //! and the landmarks under bench/out/ and runs `python3 bench/nricp_peer.py` on them.
 
@@ -9,10 +9,11 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::fit::{FitConfig, fit};
-use gazeskin_server::mesh::{ImportLimits, import_mesh};
-use gazeskin_server::transfer::{Landmarks, TransferConfig, subject_eye_corners, transfer};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::fit::{FitConfig, fit};
+use gazeskin_pipeline::mesh::{ImportLimits, import_mesh};
+use gazeskin_pipeline::progress::Progress;
+use gazeskin_pipeline::transfer::{Landmarks, TransferConfig, TransferRequest, subject_eye_corners, transfer};
 
 fn write_obj(path: &PathBuf, positions: &[f32], triangles: &[[u32; 3]]) {
     let mut s = String::new();
@@ -26,8 +27,8 @@ fn write_obj(path: &PathBuf, positions: &[f32], triangles: &[[u32; 3]]) {
 }
 
 fn main() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let data = root.join("../shared/data/meshes");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let data = gazeskin_test_data::path("meshes");
     let out = root.join("bench/out");
     std::fs::create_dir_all(&out).expect("bench/out");
     let subject = fit(&VirtualActor::new(ActorConfig::default()).unwrap().capture(), &FitConfig::default()).unwrap();
@@ -68,24 +69,22 @@ fn main() {
             let lm = landmarks.map(|j| Landmarks::parse(j.as_bytes(), mesh.positions_mm.len()).unwrap());
             // Each stage from its first progress call to its last.
             let mut marks: Vec<(String, Instant, Instant)> = vec![("import".into(), t, Instant::now())];
-            let r = transfer(
-                &subject,
-                "default",
-                label,
-                &mesh,
-                lm.as_ref(),
-                &TransferConfig::default(),
-                &mut |stage, _| {
-                    let now = Instant::now();
-                    match marks.last_mut() {
-                        Some(m) if m.0 == stage => m.2 = now,
-                        _ => marks.push((stage.to_string(), now, now)),
-                    }
-                    true
-                },
-                &|| false,
-            )
-            .expect("transfer succeeds");
+            let mut mark = |stage: &str, _: f32| {
+                let now = Instant::now();
+                match marks.last_mut() {
+                    Some(m) if m.0 == stage => m.2 = now,
+                    _ => marks.push((stage.to_string(), now, now)),
+                }
+            };
+            let request = TransferRequest {
+                subject: &subject,
+                subject_id: "default",
+                name: label,
+                mesh: &mesh,
+                landmarks: lm.as_ref(),
+                config: &TransferConfig::default(),
+            };
+            let r = transfer(&request, &mut Progress::new(&mut mark, &|| false)).expect("transfer succeeds");
             times.push(t.elapsed().as_secs_f64());
             stage_runs.push(marks.iter().map(|(s, a, b)| (s.clone(), (*b - *a).as_secs_f64())).collect());
             last = Some(r);

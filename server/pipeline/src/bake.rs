@@ -28,6 +28,8 @@ use gazeskin_shared::globe::GlobeShape;
 use gazeskin_shared::model::{SubjectModel, TriMesh};
 use gazeskin_shared::texture::{TextureInfo, TextureKind};
 
+use crate::geometry::{CellGrid, PlaneTriangle, face_normal_sums};
+
 /// Allowed texture widths and heights (texels) of every map.
 pub const RESOLUTION_RANGE: RangeInclusive<u32> = 16..=4096;
 
@@ -470,25 +472,14 @@ fn check_skull(skull: &TriMesh, need_triangles: bool) -> Result<usize, BakeError
 /// Area-weighted vertex normals (physical space): each face's cross product, turned toward +Z, summed over
 /// its corners; a vertex on no face of positive area gets +Z.
 fn vertex_normals(skull: &TriMesh, n: usize) -> Vec<DVec3> {
-    let p = |i: u32| {
-        let k = 3 * i as usize;
-        DVec3::new(skull.positions_mm[k] as f64, skull.positions_mm[k + 1] as f64, skull.positions_mm[k + 2] as f64)
-    };
-    let mut normals = vec![DVec3::ZERO; n];
-    for tri in skull.triangles.chunks_exact(3) {
-        let (a, b, c) = (p(tri[0]), p(tri[1]), p(tri[2]));
-        let mut face = (b - a).cross(c - a);
-        if face.z < 0.0 {
-            face = -face;
-        }
-        for &v in tri {
-            normals[v as usize] += face;
-        }
-    }
-    for nrm in &mut normals {
-        *nrm = nrm.try_normalize().unwrap_or(DVec3::Z);
-    }
-    normals
+    let positions: Vec<DVec3> =
+        skull.positions_mm.chunks_exact(3).take(n).map(|p| Vec3::from_slice(p).as_dvec3()).collect();
+    let triangles: Vec<[u32; 3]> = skull.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
+    let toward_camera = |face: DVec3| if face.z < 0.0 { -face } else { face };
+    face_normal_sums(&positions, &triangles, None, toward_camera)
+        .into_iter()
+        .map(|nrm| nrm.try_normalize().unwrap_or(DVec3::Z))
+        .collect()
 }
 
 /// Projects the skull's vertices and triangulates them in the u-plane. Vertices that land on the same u (to
@@ -563,44 +554,6 @@ pub type RawMap = (TextureInfo, Vec<u16>);
 /// model download.
 pub const MAX_NORMAL_RESOLUTION: u32 = 256;
 
-/// A triangle in a plane with a value (a depth) at each corner: the one point-in-triangle test and linear
-/// interpolation of every rasterization in the server (the target's depth map, its visibility buffer, the
-/// front view of its eyes).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct PlaneTriangle {
-    corners: [Vec2; 3],
-    depths: [f32; 3],
-    /// Twice the signed area.
-    area: f32,
-}
-
-impl PlaneTriangle {
-    /// `None` for a triangle of (nearly) no area or with a non-finite depth.
-    pub(crate) fn new(tri: [(Vec2, f32); 3]) -> Option<PlaneTriangle> {
-        let [(ua, da), (ub, db), (uc, dc)] = tri;
-        let area = (ub - ua).perp_dot(uc - ua);
-        (area.is_finite() && area.abs() >= 1e-9 && [da, db, dc].iter().all(|d| d.is_finite()))
-            .then_some(PlaneTriangle { corners: [ua, ub, uc], depths: [da, db, dc], area })
-    }
-
-    /// The corners' bounding box (min, max).
-    pub(crate) fn bounds(&self) -> (Vec2, Vec2) {
-        let [a, b, c] = self.corners;
-        (a.min(b).min(c), a.max(b).max(c))
-    }
-
-    /// The interpolated depth at `p` when `p` lies in the triangle, each barycentric weight at least
-    /// `-tolerance` (a small tolerance gives centres on a shared edge to both triangles).
-    pub(crate) fn depth_at(&self, p: Vec2, tolerance: f32) -> Option<f32> {
-        let [ua, ub, uc] = self.corners;
-        let wb = (p - ua).perp_dot(uc - ua) / self.area;
-        let wc = (ub - ua).perp_dot(p - ua) / self.area;
-        let wa = 1.0 - wb - wc;
-        (wa >= -tolerance && wb >= -tolerance && wc >= -tolerance)
-            .then(|| wa * self.depths[0] + wb * self.depths[1] + wc * self.depths[2])
-    }
-}
-
 /// A skull depth map at `resolution` texels a side made exact on a triangle mesh: every texel whose centre
 /// lies on a triangle of `surface` (in the u-plane) takes the depth of the front-most such triangle there,
 /// the others the bilinear sample of `fill` (a natural-neighbour map of the same domain, which may be
@@ -623,29 +576,20 @@ pub fn rasterize_surface_depth(camera: &ModelingCamera, surface: &TriMesh, fill:
     let mut front = vec![f32::NEG_INFINITY; w * h];
     let projected: Vec<(Vec2, f32)> =
         surface.positions_mm.chunks_exact(3).map(|p| camera.project(Vec3::new(p[0], p[1], p[2]))).collect();
-    let (dx, dy) =
-        ((info.domain_max[0] - info.domain_min[0]) / w as f32, (info.domain_max[1] - info.domain_min[1]) / h as f32);
     // Texel (i, j) has its centre at domain_min.x + (i + 0.5) dx, domain_max.y - (j + 0.5) dy.
-    let col = |x: f32| (x - info.domain_min[0]) / dx - 0.5;
-    let row = |y: f32| (info.domain_max[1] - y) / dy - 0.5;
+    let grid = CellGrid {
+        min: Vec2::from(info.domain_min),
+        max: Vec2::from(info.domain_max),
+        width: w,
+        height: h,
+        rows_down: true,
+    };
     for t in surface.triangles.chunks_exact(3) {
         let Some(corners) = t.iter().map(|&v| projected.get(v as usize).copied()).collect::<Option<Vec<_>>>() else {
             continue;
         };
         let Some(tri) = PlaneTriangle::new([corners[0], corners[1], corners[2]]) else { continue };
-        let (lo, hi) = tri.bounds();
-        // The texel centres inside the bounding box (an empty range when it misses the map).
-        let span =
-            |a: f32, b: f32, n: usize| a.ceil().max(0.0) as usize..(b.floor() + 1.0).clamp(0.0, n as f32) as usize;
-        for j in span(row(hi.y), row(lo.y), h) {
-            for i in span(col(lo.x), col(hi.x), w) {
-                let c = info.texel_center(i as u32, j as u32);
-                if let Some(d) = tri.depth_at(Vec2::new(c[0], c[1]), 1e-5) {
-                    let k = j * w + i;
-                    front[k] = front[k].max(d);
-                }
-            }
-        }
+        grid.rasterize(&tri, 1e-5, |k, d| front[k] = front[k].max(d));
     }
     for (d, f) in depth.iter_mut().zip(&front) {
         if f.is_finite() {
@@ -777,8 +721,8 @@ mod tests {
     use image::{DynamicImage, ImageFormat};
 
     use super::*;
-    use crate::actor::{ActorConfig, VirtualActor};
     use crate::capture::CaptureSet;
+    use crate::capture::actor::{ActorConfig, VirtualActor};
     use crate::fit::{FitConfig, fit};
 
     /// Spacing of the actor's skull grid in u (mm): `VirtualActor::skull_mesh` samples every 2.5 mm in x and y,

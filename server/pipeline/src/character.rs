@@ -1,5 +1,5 @@
 //! The default character: a procedural head for the virtual actor, bound to the default subject through the
-//! same transfer as any uploaded character (issue 5, "the default character").
+//! same transfer as any uploaded character (the built-in default character).
 //!
 //! [`default_head`] builds, deterministically, a [`TargetMesh`] (what `mesh::import_mesh` returns) in the
 //! actor's head frame (mm; +X the subject's left, +Y up, +Z out of the face), its four eye corners as
@@ -52,7 +52,8 @@ use gazeskin_shared::GlobeShape;
 use gazeskin_shared::model::Lid;
 use gazeskin_shared::texture::TextureInfo;
 
-use crate::actor::VirtualActor;
+use crate::capture::actor::VirtualActor;
+use crate::geometry::{face_normal_sums, gauss, smoothstep};
 use crate::mesh::{Part, TargetMesh, Units};
 use crate::transfer::{EyeCorners, LandmarkSpec, Landmarks};
 
@@ -157,15 +158,6 @@ pub const DEFAULT_HEAD_NAME: &str = "default head";
 // ---------------------------------------------------------------------------------------------------------------
 // Small math helpers
 // ---------------------------------------------------------------------------------------------------------------
-
-fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
-    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
-    t * t * (3.0 - 2.0 * t)
-}
-
-fn gauss(x: f32, sigma: f32) -> f32 {
-    (-(x * x) / (2.0 * sigma * sigma)).exp()
-}
 
 /// A C1 ramp: 0 for `s <= 0`, `s^2 / (2 b)` up to `b`, then `s - b / 2`.
 fn ramp(s: f32, b: f32) -> f32 {
@@ -594,27 +586,8 @@ fn build_skin(
     fissures: &[Fissure; 2],
     config: &HeadConfig,
 ) -> Result<(MeshBuilder, [u32; 4], usize), CharacterError> {
-    use spade::{ConstrainedDelaunayTriangulation, Point2, Triangulation};
-    let actor = shape.actor;
-    let (sf, sm, sc) = (config.fine_spacing_mm, config.medium_spacing_mm, config.coarse_spacing_mm);
-    // Every point: its 3D position, and its (longitude, latitude) for the UV (the seam duplicates differ).
-    let mut positions: Vec<Vec3> = Vec::new();
-    let mut lon_lat: Vec<Vec2> = Vec::new();
-    let push = |p: Vec3, positions: &mut Vec<Vec3>, lon_lat: &mut Vec<Vec2>| {
-        let (phi, psi) = angles((p - CENTER).normalize());
-        positions.push(p);
-        lon_lat.push(Vec2::new(phi, psi));
-    };
-    // 1. Margins: the fissure loops, exactly the actor's rest margins.
-    let mut loops: Vec<Vec<usize>> = Vec::new();
-    for f in fissures {
-        let mut ring = Vec::new();
-        for p in &f.points {
-            ring.push(positions.len());
-            push(*p, &mut positions, &mut lon_lat);
-        }
-        loops.push(ring);
-    }
+    let mut points = SkinPoints::default();
+    let loops = points.add_margins(fissures);
     // Left eye (+X): medial canthus = inner (index 0 of its loop), lateral = outer (index MARGIN_POINTS - 1).
     let corners = [
         loops[0][MARGIN_POINTS - 1] as u32,
@@ -622,117 +595,21 @@ fn build_skin(
         loops[1][0] as u32,
         loops[1][MARGIN_POINTS - 1] as u32,
     ];
-    let excluded = |p: Vec2, clearance: f32| fissures.iter().any(|f| f.excludes(p, clearance));
-    // 2. Fine grid over the exact eye region: the actor's skin surface itself.
-    for p in hex_grid((-EXACT_X_MM, EXACT_X_MM), EXACT_Y_MM, sf) {
-        if in_exact_region(p.x, p.y) && !excluded(p, 0.45 * sf) {
-            push(Vec3::new(p.x, p.y, actor.rest_skin_z(p.x, p.y)), &mut positions, &mut lon_lat);
-        }
-    }
-    let n_exact = positions.len();
-    // 3. Medium grid over the rest of the face, projected onto the head along the rays from the centre.
-    for p in hex_grid((-FACE_X_MM, FACE_X_MM), FACE_Y_MM, sm) {
-        if exact_region_distance(p.x, p.y) < 0.6 * sm || excluded(p, 0.6 * sm) {
-            continue;
-        }
-        let guess_point = Vec3::new(p.x, p.y, shape.h(p.x, p.y));
-        let d = (guess_point - CENTER).normalize();
-        let q = shape.point(d, Some((guess_point - CENTER).length()));
-        push(q, &mut positions, &mut lon_lat);
-    }
-    // 4. Rings over the rest of the head, metric-adapted: about `sc` between rings and along each ring.
-    let ring_point = |phi: f32, psi: f32| shape.point(direction(phi, psi), None);
-    let mut rows: Vec<(f32, usize, usize)> = Vec::new(); // latitude, first point, points (with the seam twin)
-    let mut psi = PSI_MIN;
-    loop {
-        let probe = [0.0f32, 1.5, 3.1, -1.5];
-        let circumference: f32 = {
-            let n = 48;
-            let pts: Vec<Vec3> = (0..n)
-                .map(|k| ring_point(-std::f32::consts::PI + std::f32::consts::TAU * k as f32 / n as f32, psi))
-                .collect();
-            (0..n).map(|k| pts[k].distance(pts[(k + 1) % n])).sum()
-        };
-        let n = ((circumference / sc).ceil() as usize).max(6);
-        let first = positions.len();
-        let seam = ring_point(-std::f32::consts::PI, psi);
-        for k in 0..=n {
-            let phi = -std::f32::consts::PI + std::f32::consts::TAU * k as f32 / n as f32;
-            // Both ends of the ring are the same point (the UV seam at the back of the head).
-            let p = if k == 0 || k == n { seam } else { ring_point(phi, psi) };
-            let front = p.z > -40.0;
-            let covered =
-                front && (face_region_distance(p.x, p.y) < 0.6 * sc || exact_region_distance(p.x, p.y) < 0.6 * sc);
-            // Keep the seam pair always (it bounds the triangulation).
-            if covered && k != 0 && k != n {
-                continue;
-            }
-            positions.push(p);
-            lon_lat.push(Vec2::new(if k == n { std::f32::consts::PI } else { phi }, psi));
-        }
-        rows.push((psi, first, positions.len() - first));
-        if psi >= PSI_MAX {
-            break;
-        }
-        // Next latitude: the largest rate of change of the surface point among a few longitudes.
-        let h = 1e-3;
-        let rate =
-            probe.iter().map(|&phi| ring_point(phi, psi + h).distance(ring_point(phi, psi)) / h).fold(1.0f32, f32::max);
-        psi = (psi + sc / rate).min(PSI_MAX);
-    }
-    // Triangulate in the sinusoidal projection.
-    let param = |i: usize| -> Vec2 {
-        let ll = lon_lat[i];
-        Vec2::new(ll.x * ll.y.cos(), ll.y)
-    };
-    let mut cdt: ConstrainedDelaunayTriangulation<Point2<f64>> = ConstrainedDelaunayTriangulation::new();
-    let mut index_of: Vec<u32> = Vec::new();
-    let mut handles = Vec::with_capacity(positions.len());
-    for i in 0..positions.len() {
-        let q = param(i);
-        let h = cdt
-            .insert(Point2::new(q.x as f64, q.y as f64))
-            .map_err(|e| CharacterError::internal(format!("triangulation insert: {e:?}")))?;
-        if h.index() >= index_of.len() {
-            index_of.resize(h.index() + 1, u32::MAX);
-        }
-        if index_of[h.index()] != u32::MAX {
-            return Err(CharacterError::internal(format!("two skin points coincide in the parametrization at {i}")));
-        }
-        index_of[h.index()] = i as u32;
-        handles.push(h);
-    }
-    for ring in &loops {
-        for k in 0..ring.len() {
-            let (a, b) = (handles[ring[k]], handles[ring[(k + 1) % ring.len()]]);
-            if cdt.can_add_constraint(a, b) {
-                cdt.add_constraint(a, b);
-            } else {
-                return Err(CharacterError::internal("a lid margin edge crosses another constraint".to_string()));
-            }
-        }
-    }
-    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(2 * positions.len());
-    for face in cdt.inner_faces() {
-        let ids = face.vertices().map(|v| index_of[v.fix().index()]);
-        if ids.contains(&u32::MAX) {
-            continue;
-        }
-        let c = (positions[ids[0] as usize] + positions[ids[1] as usize] + positions[ids[2] as usize]) / 3.0;
-        if c.z > -40.0 && fissures.iter().any(|f| f.contains(Vec2::new(c.x, c.y))) {
-            continue;
-        }
-        triangles.push(ids);
-    }
+    points.add_exact_grid(shape, fissures, config.fine_spacing_mm);
+    let n_exact = points.positions.len();
+    points.add_face_grid(shape, fissures, config.medium_spacing_mm);
+    let rows = points.add_head_rings(shape, config.coarse_spacing_mm);
+    let mut triangles = points.triangulate(&loops, fissures)?;
     // The crown: a fan from the last ring to a pole vertex.
     let (_, top_first, top_n) = *rows.last().ok_or_else(|| CharacterError::internal("no rings".to_string()))?;
-    let pole = positions.len() as u32;
-    positions.push(shape.point(Vec3::Y, None));
-    lon_lat.push(Vec2::new(0.0, std::f32::consts::FRAC_PI_2));
+    let pole = points.positions.len() as u32;
+    points.positions.push(shape.point(Vec3::Y, None));
+    points.lon_lat.push(Vec2::new(0.0, std::f32::consts::FRAC_PI_2));
     for k in 0..top_n - 1 {
         triangles.push([(top_first + k) as u32, (top_first + k + 1) as u32, pole]);
     }
     // Outward winding: the surface is radial around the centre, so every outward normal points away from it.
+    let SkinPoints { positions, lon_lat } = points;
     for t in &mut triangles {
         let [a, b, c] = t.map(|v| positions[v as usize]);
         if (b - a).cross(c - a).dot((a + b + c) / 3.0 - CENTER) < 0.0 {
@@ -741,6 +618,160 @@ fn build_skin(
     }
     let uvs = lon_lat.iter().map(|ll| skin_uv(ll.x, ll.y)).collect();
     Ok((MeshBuilder { positions, uvs, triangles }, corners, n_exact))
+}
+
+/// The skin's points as they are laid: each 3D position and its (longitude, latitude) for the UV (the seam's
+/// duplicates differ there).
+#[derive(Default)]
+struct SkinPoints {
+    positions: Vec<Vec3>,
+    lon_lat: Vec<Vec2>,
+}
+
+impl SkinPoints {
+    fn push(&mut self, p: Vec3) {
+        let (phi, psi) = angles((p - CENTER).normalize());
+        self.positions.push(p);
+        self.lon_lat.push(Vec2::new(phi, psi));
+    }
+
+    /// The fissure loops, exactly the actor's rest margins: the point indices of each loop.
+    fn add_margins(&mut self, fissures: &[Fissure; 2]) -> Vec<Vec<usize>> {
+        let mut loops: Vec<Vec<usize>> = Vec::new();
+        for f in fissures {
+            let mut ring = Vec::new();
+            for p in &f.points {
+                ring.push(self.positions.len());
+                self.push(*p);
+            }
+            loops.push(ring);
+        }
+        loops
+    }
+
+    /// A fine grid (`spacing` mm) over the exact eye region: the actor's skin surface itself.
+    fn add_exact_grid(&mut self, shape: &HeadShape<'_>, fissures: &[Fissure; 2], spacing: f32) {
+        let excluded = |p: Vec2, clearance: f32| fissures.iter().any(|f| f.excludes(p, clearance));
+        for p in hex_grid((-EXACT_X_MM, EXACT_X_MM), EXACT_Y_MM, spacing) {
+            if in_exact_region(p.x, p.y) && !excluded(p, 0.45 * spacing) {
+                self.push(Vec3::new(p.x, p.y, shape.actor.rest_skin_z(p.x, p.y)));
+            }
+        }
+    }
+
+    /// A medium grid (`spacing` mm) over the rest of the face, projected onto the head along the rays from the
+    /// centre.
+    fn add_face_grid(&mut self, shape: &HeadShape<'_>, fissures: &[Fissure; 2], spacing: f32) {
+        let excluded = |p: Vec2, clearance: f32| fissures.iter().any(|f| f.excludes(p, clearance));
+        for p in hex_grid((-FACE_X_MM, FACE_X_MM), FACE_Y_MM, spacing) {
+            if exact_region_distance(p.x, p.y) < 0.6 * spacing || excluded(p, 0.6 * spacing) {
+                continue;
+            }
+            let guess_point = Vec3::new(p.x, p.y, shape.h(p.x, p.y));
+            let d = (guess_point - CENTER).normalize();
+            self.push(shape.point(d, Some((guess_point - CENTER).length())));
+        }
+    }
+
+    /// Rings over the rest of the head, metric-adapted: about `spacing` mm between rings and along each ring.
+    /// Per ring: its latitude, its first point and its number of points (with the seam twin).
+    fn add_head_rings(&mut self, shape: &HeadShape<'_>, spacing: f32) -> Vec<(f32, usize, usize)> {
+        use std::f32::consts::{PI, TAU};
+        let ring_point = |phi: f32, psi: f32| shape.point(direction(phi, psi), None);
+        let mut rows: Vec<(f32, usize, usize)> = Vec::new();
+        let mut psi = PSI_MIN;
+        loop {
+            let probe = [0.0f32, 1.5, 3.1, -1.5];
+            let circumference: f32 = {
+                let n = 48;
+                let pts: Vec<Vec3> = (0..n).map(|k| ring_point(-PI + TAU * k as f32 / n as f32, psi)).collect();
+                (0..n).map(|k| pts[k].distance(pts[(k + 1) % n])).sum()
+            };
+            let n = ((circumference / spacing).ceil() as usize).max(6);
+            let first = self.positions.len();
+            let seam = ring_point(-PI, psi);
+            for k in 0..=n {
+                let phi = -PI + TAU * k as f32 / n as f32;
+                // Both ends of the ring are the same point (the UV seam at the back of the head).
+                let p = if k == 0 || k == n { seam } else { ring_point(phi, psi) };
+                let front = p.z > -40.0;
+                let covered = front
+                    && (face_region_distance(p.x, p.y) < 0.6 * spacing
+                        || exact_region_distance(p.x, p.y) < 0.6 * spacing);
+                // Keep the seam pair always (it bounds the triangulation).
+                if covered && k != 0 && k != n {
+                    continue;
+                }
+                self.positions.push(p);
+                self.lon_lat.push(Vec2::new(if k == n { PI } else { phi }, psi));
+            }
+            rows.push((psi, first, self.positions.len() - first));
+            if psi >= PSI_MAX {
+                break;
+            }
+            // Next latitude: the largest rate of change of the surface point among a few longitudes.
+            let h = 1e-3;
+            let rate = probe
+                .iter()
+                .map(|&phi| ring_point(phi, psi + h).distance(ring_point(phi, psi)) / h)
+                .fold(1.0f32, f32::max);
+            psi = (psi + spacing / rate).min(PSI_MAX);
+        }
+        rows
+    }
+
+    /// Constrained Delaunay triangulation in the sinusoidal projection, the margin loops as constraints; the
+    /// triangles inside the fissures are left out.
+    fn triangulate(&self, loops: &[Vec<usize>], fissures: &[Fissure; 2]) -> Result<Vec<[u32; 3]>, CharacterError> {
+        use spade::{ConstrainedDelaunayTriangulation, Point2, Triangulation};
+        let positions = &self.positions;
+        let param = |i: usize| -> Vec2 {
+            let ll = self.lon_lat[i];
+            Vec2::new(ll.x * ll.y.cos(), ll.y)
+        };
+        let mut cdt: ConstrainedDelaunayTriangulation<Point2<f64>> = ConstrainedDelaunayTriangulation::new();
+        let mut index_of: Vec<u32> = Vec::new();
+        let mut handles = Vec::with_capacity(positions.len());
+        for i in 0..positions.len() {
+            let q = param(i);
+            let h = cdt
+                .insert(Point2::new(q.x as f64, q.y as f64))
+                .map_err(|e| CharacterError::internal(format!("triangulation insert: {e:?}")))?;
+            if h.index() >= index_of.len() {
+                index_of.resize(h.index() + 1, u32::MAX);
+            }
+            if index_of[h.index()] != u32::MAX {
+                return Err(CharacterError::internal(format!(
+                    "two skin points coincide in the parametrization at {i}"
+                )));
+            }
+            index_of[h.index()] = i as u32;
+            handles.push(h);
+        }
+        for ring in loops {
+            for k in 0..ring.len() {
+                let (a, b) = (handles[ring[k]], handles[ring[(k + 1) % ring.len()]]);
+                if cdt.can_add_constraint(a, b) {
+                    cdt.add_constraint(a, b);
+                } else {
+                    return Err(CharacterError::internal("a lid margin edge crosses another constraint".to_string()));
+                }
+            }
+        }
+        let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(2 * positions.len());
+        for face in cdt.inner_faces() {
+            let ids = face.vertices().map(|v| index_of[v.fix().index()]);
+            if ids.contains(&u32::MAX) {
+                continue;
+            }
+            let c = (positions[ids[0] as usize] + positions[ids[1] as usize] + positions[ids[2] as usize]) / 3.0;
+            if c.z > -40.0 && fissures.iter().any(|f| f.contains(Vec2::new(c.x, c.y))) {
+                continue;
+            }
+            triangles.push(ids);
+        }
+        Ok(triangles)
+    }
 }
 
 /// Appends one eyeball: rings of constant angle from the optical axis (+Z), equal areas apart. Equal areas keep
@@ -797,14 +828,7 @@ fn vertex_normals(positions: &[Vec3], triangles: &[[u32; 3]], parts: &[Part]) ->
             canonical[v as usize] = *seen.entry(key).or_insert(v);
         }
     }
-    let mut sum = vec![Vec3::ZERO; positions.len()];
-    for t in triangles {
-        let [a, b, c] = t.map(|v| positions[v as usize]);
-        let n = (b - a).cross(c - a);
-        for v in t {
-            sum[canonical[*v as usize] as usize] += n;
-        }
-    }
+    let sum = face_normal_sums(positions, triangles, Some(&canonical), |n| n);
     (0..positions.len()).map(|v| sum[canonical[v] as usize].normalize_or(Vec3::Z)).collect()
 }
 
@@ -1065,7 +1089,7 @@ fn threads() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actor::ActorConfig;
+    use crate::capture::actor::ActorConfig;
 
     fn small() -> HeadConfig {
         HeadConfig { fine_spacing_mm: 2.0, medium_spacing_mm: 3.0, coarse_spacing_mm: 5.0, albedo_width: 256, seed: 1 }

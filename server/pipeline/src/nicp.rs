@@ -54,6 +54,8 @@ use faer::{Conj, Par, Side};
 use glam::{DVec3, Vec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
+use crate::progress::Progress;
+
 /// A closest point closer than this (mm) to a boundary edge or vertex counts as on the boundary.
 const BOUNDARY_TOLERANCE_MM: f64 = 1e-4;
 
@@ -271,14 +273,7 @@ fn unique_edges(triangles: &[[u32; 3]]) -> Vec<(u32, u32)> {
 
 /// Area-weighted vertex normals (normalized; zero for vertices without a non-degenerate triangle).
 fn vertex_normals_of(positions: &[DVec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
-    let mut sums = vec![DVec3::ZERO; positions.len()];
-    for t in triangles {
-        let [a, b, c] = t.map(|v| positions[v as usize]);
-        let n = (b - a).cross(c - a);
-        for &v in t {
-            sums[v as usize] += n;
-        }
-    }
+    let sums = crate::geometry::face_normal_sums(positions, triangles, None, |n| n);
     sums.into_iter().map(|n| n.normalize_or_zero().as_vec3()).collect()
 }
 
@@ -804,8 +799,8 @@ impl Registration<'_> {
 /// (Amberg et al. 2007); returns the new positions of every vertex (inactive ones unchanged) and statistics.
 ///
 /// `active` has one flag per moving vertex; only edges between active vertices tie transforms together.
-/// `landmarks` must name active vertices. `cancel` is checked at every iteration; when it returns true the
-/// call ends with kind `Cancelled`.
+/// `landmarks` must name active vertices. `progress` is checked for cancellation at every iteration; once it
+/// is cancelled the call ends with kind `Cancelled`.
 ///
 /// Errors: `EmptyRegion` when no vertex is active; `BadInput` for a mask of the wrong length, non-finite
 /// positions or targets, indices out of range, a landmark on an inactive vertex or a setting out of range;
@@ -817,7 +812,7 @@ pub fn register(
     template: &SurfaceIndex,
     landmarks: &[Landmark],
     config: &NicpConfig,
-    cancel: &dyn Fn() -> bool,
+    progress: &Progress,
 ) -> Result<(Vec<Vec3>, NicpStats), NicpError> {
     let start = Instant::now();
     let local = validate(moving_positions, moving_triangles, active, landmarks, config)?;
@@ -835,29 +830,7 @@ pub fn register(
         .collect();
     edges.sort_unstable();
 
-    let mut h = if edges.is_empty() {
-        f64::from(mean_edge_length(moving_positions, moving_triangles))
-    } else {
-        edges
-            .iter()
-            .map(|&(a, b)| {
-                let (ga, gb) = (active_idx[a as usize] as usize, active_idx[b as usize] as usize);
-                moving_positions[ga].as_dvec3().distance(moving_positions[gb].as_dvec3())
-            })
-            .sum::<f64>()
-            / edges.len() as f64
-    };
-    if !(h.is_finite() && h > 0.0) {
-        h = 1.0;
-    }
-    let centroid = active_idx.iter().map(|&g| moving_positions[g as usize].as_dvec3()).sum::<DVec3>() / n as f64;
-    let v: Vec<[f64; 4]> = active_idx
-        .iter()
-        .map(|&g| {
-            let x = (moving_positions[g as usize].as_dvec3() - centroid) / h;
-            [x.x, x.y, x.z, 1.0]
-        })
-        .collect();
+    let (centroid, h, v) = normalized_frame(moving_positions, moving_triangles, &active_idx, &edges);
     let mut reg = Registration {
         template,
         config,
@@ -887,7 +860,7 @@ pub fn register(
     // Landmarks first place the region on their own (no data term) at the first stiffness, so the first
     // closest points are taken from a roughly aligned mesh.
     if !landmarks.is_empty() && config.landmark_weight > 0.0 {
-        if cancel() {
+        if progress.is_cancelled() {
             return Err(cancelled(&stats));
         }
         let none = Matches { target: vec![DVec3::ZERO; n], weight: vec![0.0; n], distance: vec![0.0; n] };
@@ -899,7 +872,7 @@ pub fn register(
         let alpha = f64::from(alpha);
         let beta = f64::from(config.landmark_weight) * (alpha / alpha0).sqrt();
         for _ in 0..config.iterations_per_stiffness {
-            if cancel() {
+            if progress.is_cancelled() {
                 return Err(cancelled(&stats));
             }
             let t0 = Instant::now();
@@ -912,7 +885,50 @@ pub fn register(
         }
     }
 
-    // Final fit.
+    final_fit(&reg, landmarks, &mut stats);
+    stats.seconds_total = start.elapsed().as_secs_f64();
+    Ok((reg.positions, stats))
+}
+
+/// The frame the registration solves in: the active vertices' centroid, the mean edge length h between them
+/// (the moving mesh's mean edge length when they share no edge; 1 if that is degenerate), and the active
+/// positions as homogeneous rows `[(x - centroid) / h, 1]`.
+fn normalized_frame(
+    moving_positions: &[Vec3],
+    moving_triangles: &[[u32; 3]],
+    active_idx: &[u32],
+    edges: &[(u32, u32)],
+) -> (DVec3, f64, Vec<[f64; 4]>) {
+    let n = active_idx.len();
+    let mut h = if edges.is_empty() {
+        f64::from(mean_edge_length(moving_positions, moving_triangles))
+    } else {
+        edges
+            .iter()
+            .map(|&(a, b)| {
+                let (ga, gb) = (active_idx[a as usize] as usize, active_idx[b as usize] as usize);
+                moving_positions[ga].as_dvec3().distance(moving_positions[gb].as_dvec3())
+            })
+            .sum::<f64>()
+            / edges.len() as f64
+    };
+    if !(h.is_finite() && h > 0.0) {
+        h = 1.0;
+    }
+    let centroid = active_idx.iter().map(|&g| moving_positions[g as usize].as_dvec3()).sum::<DVec3>() / n as f64;
+    let v: Vec<[f64; 4]> = active_idx
+        .iter()
+        .map(|&g| {
+            let x = (moving_positions[g as usize].as_dvec3() - centroid) / h;
+            [x.x, x.y, x.z, 1.0]
+        })
+        .collect();
+    (centroid, h, v)
+}
+
+/// The final closest points: the matched distances and landmark error of the registered positions.
+fn final_fit(reg: &Registration<'_>, landmarks: &[Landmark], stats: &mut NicpStats) {
+    let n = reg.active_idx.len();
     let t0 = Instant::now();
     let m = reg.matches();
     stats.seconds_closest += t0.elapsed().as_secs_f64();
@@ -929,8 +945,6 @@ pub fn register(
             .sum();
         stats.landmark_rms_mm = (sum2 / landmarks.len() as f64).sqrt() as f32;
     }
-    stats.seconds_total = start.elapsed().as_secs_f64();
-    Ok((reg.positions, stats))
 }
 
 /// The normal equations `(A^T A) X = A^T B` with their symbolic factorization, and the current `X`.
@@ -1237,10 +1251,6 @@ mod tests {
         (b - a).cross(c - a).normalize_or_zero()
     }
 
-    fn no_cancel() -> bool {
-        false
-    }
-
     /// The one way these tests call `register`.
     fn run(
         moving: &Surface,
@@ -1251,7 +1261,15 @@ mod tests {
     ) -> Result<(Vec<Vec3>, NicpStats), NicpError> {
         let index = SurfaceIndex::new(template).expect("template index");
         let all = vec![true; moving.positions.len()];
-        register(&moving.positions, &moving.triangles, active.unwrap_or(&all), &index, landmarks, config, &no_cancel)
+        register(
+            &moving.positions,
+            &moving.triangles,
+            active.unwrap_or(&all),
+            &index,
+            landmarks,
+            config,
+            &Progress::silent(),
+        )
     }
 
     /// Asserts an error of the given kind whose lower-case message contains `fragment`.
@@ -1500,8 +1518,10 @@ mod tests {
             calls.set(calls.get() + 1);
             calls.get() >= 3
         };
+        let mut report = |_: &str, _: f32| {};
+        let progress = Progress::new(&mut report, &cancel);
         let r =
-            register(&moving.positions, &moving.triangles, &[true; 9], &index, &[], &NicpConfig::default(), &cancel);
+            register(&moving.positions, &moving.triangles, &[true; 9], &index, &[], &NicpConfig::default(), &progress);
         check_error(r, NicpErrorKind::Cancelled, "cancelled after 2 iterations");
     }
 }

@@ -1,22 +1,17 @@
 //! The default character (`character.rs`): the head is deterministic and a valid mesh, its eyeballs are found
-//! at the actor's globes, it transfers onto the default subject almost without error, and the server binds it
-//! on first start, serves it with its albedo and does not rebuild it on the next start.
+//! at the actor's globes, and it transfers onto the default subject almost without error (the server's own
+//! tests check that it binds the head on first start).
 
 use std::sync::OnceLock;
-use std::time::Duration;
 
-use reqwest::StatusCode;
-use reqwest::header;
-
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::character::{CharacterHead, HeadConfig, default_head};
-use gazeskin_server::fit::{FitConfig, fit};
-use gazeskin_server::mesh::{ImportLimits, MeshFormat, TargetMesh, detect_eyeballs, import_mesh};
-use gazeskin_server::transfer::{TransferConfig, TransferOutput, transfer};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::character::{CharacterHead, HeadConfig, default_head};
+use gazeskin_pipeline::fit::{FitConfig, fit};
+use gazeskin_pipeline::mesh::{ImportLimits, MeshFormat, TargetMesh, detect_eyeballs, import_mesh};
+use gazeskin_pipeline::progress::Progress;
+use gazeskin_pipeline::transfer::{TransferConfig, TransferOutput, TransferRequest, transfer};
 use gazeskin_shared::SubjectModel;
 use gazeskin_shared::target::VertexRole;
-
-use crate::support::{TestServer, client, wait_default, wait_job};
 
 fn actor() -> &'static VirtualActor {
     static CELL: OnceLock<VirtualActor> = OnceLock::new();
@@ -52,14 +47,15 @@ fn transferred() -> &'static TransferOutput {
         config.bake.resolution = 256;
         let h = head();
         let out = transfer(
-            subject(),
-            "default",
-            "default head",
-            &h.mesh,
-            Some(&h.landmarks),
-            &config,
-            &mut |_, _| true,
-            &|| false,
+            &TransferRequest {
+                subject: subject(),
+                subject_id: "default",
+                name: "default head",
+                mesh: &h.mesh,
+                landmarks: Some(&h.landmarks),
+                config: &config,
+            },
+            &mut Progress::silent(),
         )
         .unwrap();
         eprintln!("default head transfer: {:?}", out.target.report);
@@ -94,7 +90,7 @@ fn the_head_is_a_valid_dense_mesh_that_imports_as_it_is() {
     let h = head();
     let m = &h.mesh;
     let n = m.n_vertices();
-    // The issue asks for 20 to 40 thousand vertices, denser than the model's 981 in the eye region.
+    // A head for a demo wants 20 to 40 thousand vertices, denser than the model's 981 in the eye region.
     assert!((20_000..=40_000).contains(&n), "{n} vertices");
     assert!(h.n_eye_region_vertices > 5 * 981, "{} eye-region vertices", h.n_eye_region_vertices);
     let uvs = m.uvs.as_ref().unwrap();
@@ -161,13 +157,13 @@ fn transfer_onto_the_default_subject_is_nearly_exact_in_the_eye_region() {
     let r = &out.target.report;
     assert_eq!(r.alignment, "landmarks");
     assert_eq!(r.globes, "mesh eyeballs");
-    // The issue's bound for eye corners is 1 mm; the head's corners are the actor's canthi themselves, so the
+    // The bound for eye corners is 1 mm; the head's corners are the actor's canthi themselves, so the
     // only error left is the subject's fitted corner snapping to its own skin vertex: a hundredth of that.
     assert_eq!(r.eye_corner_error_mm.len(), 4);
     assert!(r.eye_corner_error_mm.iter().all(|e| *e < 0.05), "{r:?}");
     // The eye region is the actor's smooth skin and the subject's skin its 2.9 mm triangulation: the chord
     // error of that triangulation (at most about 0.1 mm over the lids, the most curved skin) bounds what the
-    // registration leaves; "well under 0.1 mm" is the issue's aim.
+    // registration leaves; "well under 0.1 mm" is the aim.
     assert!(r.registration_mean_mm < 0.03, "{r:?}");
     assert!(r.registration_max_mm < 0.5, "{r:?}");
     // Most fine eye-region vertices land on the subject's skin (the rest sit on its border or beyond).
@@ -193,76 +189,4 @@ fn the_default_heads_lids_stay_on_the_face_when_they_close() {
     let travel = crate::transfer::largest_lifted_travel(transferred());
     eprintln!("default head: largest lifted travel {travel:.2} mm");
     assert!(travel < 12.0, "a vertex travels {travel} mm from rest");
-}
-
-#[tokio::test]
-async fn the_server_binds_the_default_head_on_first_start_and_keeps_it() {
-    let server = TestServer::start("head", |c| {
-        c.default_head = true;
-        c.head = small_config();
-    })
-    .await;
-    wait_default(&server).await;
-    let c = client();
-    // The head's transfer job starts once the subject exists.
-    let job = loop {
-        let jobs: serde_json::Value = c.get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
-        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == "head") {
-            break j["id"].as_str().unwrap().to_string();
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    };
-    let done = wait_job(&server, &job, Duration::from_secs(300)).await;
-    assert_eq!(done["state"], "succeeded", "{done}");
-    assert_eq!(done["kind"], "transfer_target");
-
-    let meta: serde_json::Value =
-        c.get(server.url("/api/subjects/default/targets/head")).send().await.unwrap().json().await.unwrap();
-    assert_eq!(meta["name"], "default head");
-    assert_eq!(meta["subject_id"], "default");
-    let textures = meta["textures"].as_array().unwrap();
-    let albedo = textures.iter().find(|t| t["kind"]["kind"] == "albedo").expect("albedo texture info");
-    assert_eq!(
-        (albedo["domain_min"].clone(), albedo["domain_max"].clone()),
-        (serde_json::json!([0.0, 0.0]), serde_json::json!([1.0, 1.0]))
-    );
-    let files: Vec<&str> = meta["artifacts"].as_array().unwrap().iter().map(|a| a["name"].as_str().unwrap()).collect();
-    assert!(files.contains(&"albedo.png") && files.contains(&"skull_depth.png"), "{files:?}");
-
-    let model = c.get(server.url("/api/subjects/default/targets/head/model")).send().await.unwrap();
-    assert_eq!(model.status(), StatusCode::OK);
-    assert_eq!(model.headers()[header::CONTENT_TYPE], "application/vnd.gazeskin.target+msgpack");
-    let target = gazeskin_shared::target::decode_target(&model.bytes().await.unwrap()).unwrap();
-    assert_eq!(target.mesh.uvs.len(), 2 * target.n_vertices());
-
-    let png = c.get(server.url("/api/subjects/default/targets/head/files/albedo.png")).send().await.unwrap();
-    assert_eq!(png.status(), StatusCode::OK);
-    assert_eq!(png.headers()[header::CONTENT_TYPE], "image/png");
-    assert_eq!(png.headers()[header::CACHE_CONTROL], "no-cache");
-    let etag = png.headers()[header::ETAG].clone();
-    let img = image::load_from_memory(&png.bytes().await.unwrap()).unwrap();
-    assert_eq!(img.width() as u64, albedo["width"].as_u64().unwrap());
-    assert_eq!(img.color(), image::ColorType::Rgb8);
-    let again = c
-        .get(server.url("/api/subjects/default/targets/head/files/albedo.png"))
-        .header(header::IF_NONE_MATCH, etag)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(again.status(), StatusCode::NOT_MODIFIED);
-    let jobs_before: serde_json::Value = c.get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
-
-    // A second start over the same data finds subject and head and starts no job.
-    let (data, _) = server.stop().await;
-    let mut config = crate::support::test_config(&data.0);
-    config.default_head = true;
-    config.head = small_config();
-    let server = TestServer::start_in(data, config).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let jobs_after: serde_json::Value = c.get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
-    assert_eq!(jobs_after["jobs"].as_array().unwrap().len(), jobs_before["jobs"].as_array().unwrap().len());
-    let still: serde_json::Value =
-        c.get(server.url("/api/subjects/default/targets/head")).send().await.unwrap().json().await.unwrap();
-    assert_eq!(still["created_unix_ms"], meta["created_unix_ms"]);
-    server.stop().await;
 }

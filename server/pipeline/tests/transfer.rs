@@ -1,13 +1,13 @@
-//! Target transfer on the real meshes of `../shared/data/meshes`: registration quality, sliding on the target's
+//! Target transfer on the real meshes of `tests/data/meshes`: registration quality, sliding on the target's
 //! own surface, no flipped triangles, lid margins following the subject's.
 
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use gazeskin_server::actor::{ActorConfig, VirtualActor};
-use gazeskin_server::fit::{FitConfig, fit};
-use gazeskin_server::mesh::{ImportLimits, import_mesh};
-use gazeskin_server::transfer::{Landmarks, TransferConfig, TransferOutput, transfer};
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::fit::{FitConfig, fit};
+use gazeskin_pipeline::mesh::{ImportLimits, import_mesh};
+use gazeskin_pipeline::progress::Progress;
+use gazeskin_pipeline::transfer::{Landmarks, TransferConfig, TransferOutput, TransferRequest, transfer};
 use gazeskin_shared::SubjectModel;
 use gazeskin_shared::target::VertexRole;
 
@@ -18,17 +18,9 @@ fn subject() -> &'static SubjectModel {
     })
 }
 
-/// The real mesh at `rel` under shared/data/meshes; `None` (with a notice) when absent outside CI.
-fn mesh_bytes(rel: &str) -> Option<Vec<u8>> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes").join(rel);
-    match std::fs::read(&path) {
-        Ok(b) => Some(b),
-        Err(e) if std::env::var("CI").as_deref() != Ok("true") => {
-            eprintln!("skipping: {} not readable ({e})", path.display());
-            None
-        }
-        Err(e) => panic!("{} is needed under CI: {e}", path.display()),
-    }
+/// The real mesh at `rel` under the repository's test data (`tests/data/meshes`).
+fn mesh_bytes(rel: &str) -> Vec<u8> {
+    gazeskin_test_data::read(&format!("meshes/{rel}"))
 }
 
 fn config() -> TransferConfig {
@@ -40,13 +32,24 @@ fn config() -> TransferConfig {
     c
 }
 
-fn run(rel: &str, landmarks: Option<&str>) -> Option<TransferOutput> {
-    let bytes = mesh_bytes(rel)?;
+fn run(rel: &str, landmarks: Option<&str>) -> TransferOutput {
+    let bytes = mesh_bytes(rel);
     let mesh = import_mesh(&bytes, None, &ImportLimits::default()).unwrap();
     let lm = landmarks.map(|j| Landmarks::parse(j.as_bytes(), mesh.positions_mm.len()).unwrap());
-    let out = transfer(subject(), "default", rel, &mesh, lm.as_ref(), &config(), &mut |_, _| true, &|| false).unwrap();
+    let out = transfer(
+        &TransferRequest {
+            subject: subject(),
+            subject_id: "default",
+            name: rel,
+            mesh: &mesh,
+            landmarks: lm.as_ref(),
+            config: &config(),
+        },
+        &mut Progress::silent(),
+    )
+    .unwrap();
     eprintln!("{rel}: {:?}", out.target.report);
-    Some(out)
+    out
 }
 
 const MEDIAPIPE_CORNERS: &str =
@@ -60,7 +63,7 @@ const MEDIAPIPE_MARGINS: &str = r#"{"eye_corners": {"left_outer": 263, "left_inn
 
 #[test]
 fn mediapipe_face_with_landmarks() {
-    let Some(out) = run("mediapipe/canonical_face_model.obj", Some(MEDIAPIPE_CORNERS)) else { return };
+    let out = run("mediapipe/canonical_face_model.obj", Some(MEDIAPIPE_CORNERS));
     let r = &out.target.report;
     assert_eq!(r.alignment, "landmarks");
     assert!(r.eye_corner_error_mm.iter().all(|e| *e < 1.0), "{r:?}");
@@ -81,7 +84,7 @@ const ICT_MARGINS: &str = r#"{"eye_corners": {"left_outer": 3721, "left_inner": 
 
 #[test]
 fn ict_head_with_landmarks() {
-    let Some(out) = run("ict-facekit/generic_neutral_mesh.obj", Some(ICT_LANDMARKS)) else { return };
+    let out = run("ict-facekit/generic_neutral_mesh.obj", Some(ICT_LANDMARKS));
     let r = &out.target.report;
     assert_eq!(r.globes, "mesh eyeballs");
     // ICT models iris and cornea as a second sphere inside each sclera (its materials M_IrisLeft, vertices
@@ -97,13 +100,13 @@ fn ict_head_with_landmarks() {
         shells.len()
     );
     assert!(t.mesh.triangles.chunks_exact(3).all(|tr| tr.iter().any(|&v| !(24591..=25350).contains(&v))));
-    let bytes = mesh_bytes("ict-facekit/generic_neutral_mesh.obj").unwrap();
+    let bytes = mesh_bytes("ict-facekit/generic_neutral_mesh.obj");
     let n_input = import_mesh(&bytes, None, &ImportLimits::default()).unwrap().triangles.len();
     assert_eq!((t.mesh.triangles.len() + shells.len()) / 3, n_input);
     assert!((22221..=23020).all(|v| t.roles[v] == VertexRole::LeftGlobe as u8));
     assert!((23791..=24590).all(|v| t.roles[v] == VertexRole::RightGlobe as u8));
     assert!((24591..=24998).all(|v| t.roles[v] == VertexRole::Extrapolated as u8));
-    // The issue's bound: eye corners within 1 mm of the subject's after registration.
+    // The bound: eye corners within 1 mm of the subject's after registration.
     assert!(r.eye_corner_error_mm.len() == 4 && r.eye_corner_error_mm.iter().all(|e| *e < 1.0), "{r:?}");
     assert!(r.registration_mean_mm < 0.5, "{r:?}");
     // The fold repair leaves no triangle turning over in its probe states.
@@ -115,7 +118,7 @@ fn ict_head_with_landmarks() {
 #[test]
 fn ict_head_automatically() {
     // Without landmarks the eyes are found from the mesh's own eyeball parts (their rims give the corners).
-    let Some(out) = run("ict-facekit/generic_neutral_mesh.obj", None) else { return };
+    let out = run("ict-facekit/generic_neutral_mesh.obj", None);
     let r = &out.target.report;
     assert_eq!(r.globes, "mesh eyeballs");
     assert_eq!(r.alignment, "eyeball rims", "{r:?}");
@@ -139,7 +142,7 @@ fn ict_head_automatically() {
         let (found, truth) = (r.eye_corner_vertices[k], ICT_CORNERS[k]);
         let d = pos(found).distance(pos(truth)) + r.eye_corner_error_mm[k];
         eprintln!("{name} corner: found vertex {found}, true {truth}: within {d:.2} mm of the subject's");
-        // The issue's bound.
+        // The bound users are promised (README).
         assert!(d < 1.0, "{name}: {d} mm");
     }
 }
@@ -162,7 +165,7 @@ fn lid_margin_points_at(s: &SubjectModel, g: &gazeskin_shared::Gaze, per_lid: us
 
 /// The subject's lid margins at neutral gaze.
 fn lid_margin_points(s: &SubjectModel) -> Vec<glam::Vec2> {
-    lid_margin_points_at(s, &gazeskin_server::transfer::neutral_gaze(s), 40)
+    lid_margin_points_at(s, &gazeskin_pipeline::transfer::neutral_gaze(s), 40)
 }
 
 /// The target's baked skull depth map (its first texture), as the client samples it.
@@ -177,7 +180,7 @@ fn skull_depth_map(out: &TransferOutput) -> gazeskin_shared::lift::DepthMap {
 /// of the covered region outside the eyelids and inside them whose orientation in the modeling-camera plane flips
 /// (summed over the sweep).
 fn sliding_and_flips(out: &TransferOutput) -> (f32, usize, usize) {
-    use gazeskin_server::nicp::{Surface, SurfaceIndex};
+    use gazeskin_pipeline::nicp::{Surface, SurfaceIndex};
     use gazeskin_shared::{ActionUnit, Eye, Gaze, ReducedEvaluator};
     let t = &out.target;
     let map = skull_depth_map(out);
@@ -265,10 +268,10 @@ const LANDMARKED: [(&str, &str); 4] = [
 ];
 
 /// Transfers each of [`LANDMARKED`] and hands `f` a label (the mesh, and whether margins were sent) and the
-/// output; stops (with `run`'s notice) at a mesh that is absent outside CI.
+/// output.
 fn for_each_landmarked(mut f: impl FnMut(String, TransferOutput)) {
     for (mesh, landmarks) in LANDMARKED {
-        let Some(out) = run(mesh, Some(landmarks)) else { return };
+        let out = run(mesh, Some(landmarks));
         f(format!("{mesh}{}", if landmarks.contains("lid_margins") { " (with margins)" } else { "" }), out);
     }
 }
@@ -292,7 +295,7 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         // globe). With the smoothing alone ICT kept 28 and 10, tiny triangles at its outer canthi and its
         // lacrimal fluid at full closure, which the contraction ends.
         assert_eq!(lid_flips, 0, "{mesh}: {lid_flips} lid triangles flip over the sweep");
-        // The issue's bound. The depth map is exact on the target's triangles (rasterized); what remains is
+        // The bound: 0.1 mm. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
         // 0.062 mm MediaPipe, 0.064 mm ICT; before rasterizing, 0.31 and 0.12 mm; see `config`).
         assert!(worst < 0.1, "{mesh}: {worst} mm off the surface");
@@ -308,7 +311,7 @@ fn lid_margin_following(out: &TransferOutput) -> (usize, f32, f32) {
     let t = &out.target;
     let margin_at = |g: &Gaze| lid_margin_points_at(s, g, 200);
     let dist = |p: glam::Vec2, curve: &[glam::Vec2]| curve.iter().map(|q| q.distance(p)).fold(f32::INFINITY, f32::min);
-    let rest = margin_at(&gazeskin_server::transfer::neutral_gaze(s));
+    let rest = margin_at(&gazeskin_pipeline::transfer::neutral_gaze(s));
     let on_margin: Vec<usize> = (0..t.n_vertices())
         .filter(|&i| t.roles[i] == 1 || t.roles[i] == 2)
         .filter(|&i| dist(glam::Vec2::new(t.rest_u[2 * i], t.rest_u[2 * i + 1]), &rest) < 1.0)
@@ -339,7 +342,7 @@ fn target_lid_margins_follow_the_subjects() {
         let (n, mean, max) = lid_margin_following(&out);
         eprintln!("{mesh}: {n} margin vertices, margin-following error mean {mean:.3} mm, max {max:.3} mm");
         assert!(n >= 4, "{mesh}: the target has vertices on the subject's lid margins");
-        // Reported, as the issue asks. Guard: on average a margin vertex stays within 1 mm of the moving
+        // Reported for BENCHMARKS.md. Guard: on average a margin vertex stays within 1 mm of the moving
         // margin, the distance it was selected within at rest (measured, corners alone: MediaPipe 0.675 mean /
         // 2.32 max over 28 vertices; ICT 0.706 / 3.61 over 777, lashes and occlusion meshes included; with
         // margins 0.723 / 2.23 and 0.721 / 3.64).
@@ -365,7 +368,7 @@ fn lid_closure(mesh: &str, out: &TransferOutput) -> Vec<(f32, f32, f32, f32)> {
     let pairs = LID_PAIRS.iter().find(|(m, _)| mesh.starts_with(m)).map(|(_, p)| *p).unwrap_or(&[]);
     let corners = &t.report.eye_corner_vertices; // left outer, left inner, right inner, right outer
     let tu = |v: u32| glam::Vec2::new(t.rest_u[2 * v as usize], t.rest_u[2 * v as usize + 1]);
-    let g_rest = gazeskin_server::transfer::neutral_gaze(s);
+    let g_rest = gazeskin_pipeline::transfer::neutral_gaze(s);
     let mut g_closed = g_rest;
     s.aperture.apply(&mut g_closed, [0.0, 0.0]);
     let (t_closed, s_rest, s_closed) = (
@@ -373,7 +376,7 @@ fn lid_closure(mesh: &str, out: &TransferOutput) -> Vec<(f32, f32, f32, f32)> {
         ReducedEvaluator::new(&s.reduced).positions(&g_rest),
         ReducedEvaluator::new(&s.reduced).positions(&g_closed),
     );
-    let curves = gazeskin_server::transfer::subject_lid_margins(s).unwrap();
+    let curves = gazeskin_pipeline::transfer::subject_lid_margins(s).unwrap();
     let mut rows = Vec::new();
     for &(up, lo) in pairs {
         let left = tu(up).x > 0.0;

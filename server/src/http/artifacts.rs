@@ -5,7 +5,7 @@ use axum::body::Body;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
-use crate::storage::{BlobRef, Encoding};
+use crate::store::{BlobRef, Encoding};
 
 use super::cache::Cache;
 

@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, RwLock};
 
 use bytes::Bytes;
 
-use crate::storage::{BlobRef, Encoding, Repository, SubjectRecord};
+use crate::store::{ArtifactRef, BlobRef, Encoding, Repository, SubjectRecord, TargetRecord};
 
 use super::blocking;
 use super::error::AppError;
@@ -18,10 +18,34 @@ use super::error::AppError;
 pub struct Cache {
     repo: Arc<Repository>,
     subjects: RwLock<HashMap<String, Arc<SubjectRecord>>>,
-    targets: RwLock<HashMap<String, Arc<SubjectRecord>>>,
+    targets: RwLock<HashMap<String, Arc<TargetRecord>>>,
     /// Blobs by hash, from every cached subject (for the content-addressed artifact route).
     by_hash: RwLock<HashMap<(String, String), BlobRef>>,
     blobs: Mutex<BlobCache>,
+}
+
+/// A record whose artifacts the cache indexes by hash.
+trait CachedRecord {
+    fn id(&self) -> &str;
+    fn artifacts(&self) -> &[ArtifactRef];
+}
+
+impl CachedRecord for SubjectRecord {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn artifacts(&self) -> &[ArtifactRef] {
+        &self.artifacts
+    }
+}
+
+impl CachedRecord for TargetRecord {
+    fn id(&self) -> &str {
+        &self.id
+    }
+    fn artifacts(&self) -> &[ArtifactRef] {
+        &self.artifacts
+    }
 }
 
 #[derive(Debug)]
@@ -52,17 +76,13 @@ impl Cache {
         }
     }
 
-    fn remember_in(
-        &self,
-        map: &RwLock<HashMap<String, Arc<SubjectRecord>>>,
-        record: SubjectRecord,
-    ) -> Arc<SubjectRecord> {
+    fn remember_in<R: CachedRecord>(&self, map: &RwLock<HashMap<String, Arc<R>>>, record: R) -> Arc<R> {
         let mut by_hash = write(&self.by_hash);
-        for a in &record.artifacts {
+        for a in record.artifacts() {
             by_hash.insert((a.blob.hash.clone(), a.name.clone()), a.blob.clone());
         }
         let record = Arc::new(record);
-        write(map).insert(record.id.clone(), record.clone());
+        write(map).insert(record.id().to_string(), record.clone());
         record
     }
 
@@ -71,7 +91,7 @@ impl Cache {
     }
 
     /// A committed target (id already validated), from memory or from storage.
-    pub async fn target(&self, id: &str) -> Result<Option<Arc<SubjectRecord>>, AppError> {
+    pub async fn target(&self, id: &str) -> Result<Option<Arc<TargetRecord>>, AppError> {
         if let Some(r) = read(&self.targets).get(id) {
             return Ok(Some(r.clone()));
         }
@@ -81,7 +101,7 @@ impl Cache {
     }
 
     /// Every committed target.
-    pub async fn targets(&self) -> Result<Vec<Arc<SubjectRecord>>, AppError> {
+    pub async fn targets(&self) -> Result<Vec<Arc<TargetRecord>>, AppError> {
         let repo = self.repo.clone();
         let all = blocking(move || Ok(repo.targets()?)).await?;
         Ok(all.into_iter().map(|r| self.remember_in(&self.targets, r)).collect())

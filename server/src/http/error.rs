@@ -139,9 +139,9 @@ impl IntoResponse for AppError {
     }
 }
 
-impl From<crate::storage::StorageError> for AppError {
-    fn from(e: crate::storage::StorageError) -> Self {
-        use crate::storage::StorageErrorKind;
+impl From<crate::store::StorageError> for AppError {
+    fn from(e: crate::store::StorageError) -> Self {
+        use crate::store::StorageErrorKind;
         match e.kind {
             StorageErrorKind::InvalidId => AppError::BadRequest {
                 code: "bad_id",
@@ -155,5 +155,27 @@ impl From<crate::storage::StorageError> for AppError {
             },
             _ => AppError::Internal(e.message),
         }
+    }
+}
+
+impl From<crate::jobs::JobError> for AppError {
+    fn from(e: crate::jobs::JobError) -> Self {
+        use crate::jobs::JobError;
+        match e {
+            JobError::Busy { retry_after_s } => AppError::Busy { retry_after_s },
+            JobError::ShuttingDown => AppError::ShuttingDown,
+            JobError::Storage(e) => e.into(),
+        }
+    }
+}
+
+impl From<gazeskin_pipeline::mesh::MeshError> for AppError {
+    fn from(e: gazeskin_pipeline::mesh::MeshError) -> Self {
+        let hint = if e.hint.is_empty() {
+            "fix the file or export it again as OBJ or binary glTF".to_string()
+        } else {
+            e.hint
+        };
+        AppError::Unprocessable { code: "bad_mesh", message: e.message, hint }
     }
 }

@@ -6,9 +6,9 @@
 pub mod artifacts;
 pub mod cache;
 pub mod error;
-pub mod jobs;
 pub mod openapi;
 pub mod targets;
+pub mod views;
 
 use std::convert::Infallible;
 use std::net::SocketAddr;
@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 
 use axum::Router;
 use axum::body::Bytes;
-use axum::extract::{MatchedPath, Path, RawQuery, Request, State};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{MatchedPath, Path, Query, Request, State};
 use axum::http::{HeaderMap, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -31,14 +32,14 @@ use tower_http::services::ServeDir;
 use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
-use crate::actor::ActorConfig;
-use crate::build::{BuildConfig, REDUCED_MODEL, SubjectMeta};
-use crate::capture::decode_capture;
-use crate::storage::{Repository, SubjectRecord, new_id, validate_id};
+use crate::jobs::subject::{BuildConfig, REDUCED_MODEL};
+use crate::store::{Repository, SubjectRecord, new_id, validate_id};
+use gazeskin_pipeline::capture::actor::ActorConfig;
+use gazeskin_pipeline::capture::decode_capture;
 
+use crate::jobs::{CaptureSource, JobManager};
 use artifacts::{Caching, serve_blob};
 use error::{AppError, json_error};
-use jobs::{CaptureSource, JobManager};
 use openapi::{ROUTES, RouteId};
 
 /// Id of the built-in default subject.
@@ -75,8 +76,8 @@ impl Default for Limits {
         Limits {
             max_capture_bytes: 64 << 20,
             max_small_body_bytes: 16 << 10,
-            max_mesh_vertices: crate::mesh::ImportLimits::default().max_vertices,
-            max_mesh_faces: crate::mesh::ImportLimits::default().max_faces,
+            max_mesh_vertices: gazeskin_pipeline::mesh::ImportLimits::default().max_vertices,
+            max_mesh_faces: gazeskin_pipeline::mesh::ImportLimits::default().max_faces,
             max_concurrent_jobs: 2,
             request_timeout: Duration::from_secs(30),
             body_deadline: Duration::from_secs(20),
@@ -104,7 +105,7 @@ pub struct ServerConfig {
     /// With `default_subject`: also bind the default head (target [`DEFAULT_HEAD`]) to it when missing.
     pub default_head: bool,
     /// Resolution and texture size of the default head.
-    pub head: crate::character::HeadConfig,
+    pub head: gazeskin_pipeline::character::HeadConfig,
 }
 
 impl ServerConfig {
@@ -118,7 +119,7 @@ impl ServerConfig {
             build: BuildConfig::default(),
             default_subject: true,
             default_head: true,
-            head: crate::character::HeadConfig::default(),
+            head: gazeskin_pipeline::character::HeadConfig::default(),
         }
     }
 }
@@ -133,7 +134,7 @@ impl Default for ServerConfig {
 #[derive(Clone, Debug)]
 pub struct AppState {
     repo: Arc<Repository>,
-    bake: crate::bake::BakeConfig,
+    bake: gazeskin_pipeline::bake::BakeConfig,
     cache: Arc<cache::Cache>,
     jobs: Arc<JobManager>,
     limits: Limits,
@@ -330,69 +331,9 @@ async fn load_subject(state: &AppState, id: &str) -> Result<Arc<SubjectRecord>, 
     })
 }
 
-/// One artifact as the API describes it; `url` is where the describing resource points for it.
-fn artifact_json(a: &crate::storage::ArtifactRef, url: String) -> serde_json::Value {
-    json!({
-        "name": a.name,
-        "url": url,
-        "immutable_url": format!("/api/artifacts/{}/{}", a.blob.hash, a.name),
-        "hash": a.blob.hash,
-        "bytes": a.blob.bytes,
-        "media_type": a.blob.media_type,
-        "encodings": a.blob.encodings.iter().filter_map(|e| e.header_value()).collect::<Vec<_>>(),
-    })
-}
-
-/// The public description of a subject: metadata, report, textures and artifact URLs with hashes.
-fn describe(record: &SubjectRecord) -> serde_json::Value {
-    let meta: Option<SubjectMeta> = serde_json::from_value(record.meta.clone()).ok();
-    let base = format!("/api/subjects/{}", record.id);
-    let artifacts: Vec<_> = record
-        .artifacts
-        .iter()
-        .map(|a| artifact_json(a, format!("/api/artifacts/{}/{}", a.blob.hash, a.name)))
-        .collect();
-    let textures: Vec<_> = meta
-        .iter()
-        .flat_map(|m| &m.textures)
-        .map(|t| {
-            let name = t.kind.file_name();
-            let blob = record.artifacts.iter().find(|a| a.name == name).map(|a| &a.blob);
-            json!({
-                "name": name,
-                "url": format!("{base}/textures/{name}"),
-                "immutable_url": blob.map(|b| format!("/api/artifacts/{}/{}", b.hash, name)),
-                "hash": blob.map(|b| b.hash.clone()),
-                "info": t,
-            })
-        })
-        .collect();
-    json!({
-        "id": record.id,
-        "name": record.name,
-        "created_unix_ms": record.created_unix_ms,
-        "n_vertices": meta.as_ref().map(|m| m.n_vertices),
-        "n_components": meta.as_ref().map(|m| m.n_components),
-        "explained_variance": meta.as_ref().map(|m| m.report.pca.cumulative_explained_variance.clone()),
-        "report": meta.as_ref().map(|m| &m.report),
-        "textures": textures,
-        "artifacts": artifacts,
-        "links": { "self": base, "model": format!("{base}/model") },
-    })
-}
-
 async fn list_subjects(State(state): State<AppState>) -> Result<Json<serde_json::Value>, AppError> {
     let subjects = state.cache.subjects().await?;
-    let list: Vec<_> = subjects
-        .iter()
-        .map(|s| {
-            let d = describe(s);
-            json!({
-                "id": s.id, "name": s.name, "created_unix_ms": s.created_unix_ms,
-                "n_vertices": d["n_vertices"], "n_components": d["n_components"], "url": d["links"]["self"],
-            })
-        })
-        .collect();
+    let list: Vec<_> = subjects.iter().map(|s| views::SubjectSummary::new(s)).collect();
     Ok(Json(json!({ "subjects": list })))
 }
 
@@ -401,7 +342,7 @@ async fn get_subject(
     Path(id): Path<String>,
 ) -> Result<Json<serde_json::Value>, AppError> {
     let record = load_subject(&state, &id).await?;
-    Ok(Json(describe(&record)))
+    Ok(Json(json!(views::SubjectView::new(&record))))
 }
 
 async fn serve_named(state: &AppState, id: &str, name: &str, headers: &HeaderMap) -> Result<Response, AppError> {
@@ -462,27 +403,22 @@ async fn get_artifact(
 }
 
 /// Query of `POST /api/subjects`: `id` and `name`, both optional.
-fn parse_create_query(query: Option<&str>) -> Result<(Option<String>, Option<String>), AppError> {
-    let (mut id, mut name) = (None, None);
-    for pair in query.unwrap_or("").split('&').filter(|p| !p.is_empty()) {
-        let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
-        let v = percent_decode(v).ok_or_else(|| AppError::BadRequest {
-            code: "bad_query",
-            message: format!("query value of {k:?} is not valid percent-encoded UTF-8"),
-            hint: "encode the value with curl --data-urlencode or leave it out".to_string(),
-        })?;
-        match k {
-            "id" => id = Some(v),
-            "name" => name = Some(v),
-            other => {
-                return Err(AppError::BadRequest {
-                    code: "bad_query",
-                    message: format!("unknown query parameter {other:?}"),
-                    hint: "POST /api/subjects takes ?id=...&name=... (both optional)".to_string(),
-                });
-            }
-        }
-    }
+#[derive(Debug, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CreateQuery {
+    id: Option<String>,
+    name: Option<String>,
+}
+
+/// The query's `id` and `name`, the name checked: 1 to 200 printable characters.
+fn checked_create_query(
+    query: Result<Query<CreateQuery>, QueryRejection>,
+) -> Result<(Option<String>, Option<String>), AppError> {
+    let Query(CreateQuery { id, name }) = query.map_err(|e| AppError::BadRequest {
+        code: "bad_query",
+        message: format!("the query cannot be read: {}", e.body_text()),
+        hint: "POST /api/subjects takes ?id=...&name=... (both optional, percent-encoded)".to_string(),
+    })?;
     if let Some(n) = &name
         && (n.is_empty() || n.chars().count() > 200 || n.chars().any(char::is_control))
     {
@@ -495,33 +431,9 @@ fn parse_create_query(query: Option<&str>) -> Result<(Option<String>, Option<Str
     Ok((id, name))
 }
 
-fn percent_decode(s: &str) -> Option<String> {
-    let bytes = s.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        match bytes[i] {
-            b'%' => {
-                let hex = std::str::from_utf8(bytes.get(i + 1..i + 3)?).ok()?;
-                out.push(u8::from_str_radix(hex, 16).ok()?);
-                i += 3;
-            }
-            b'+' => {
-                out.push(b' ');
-                i += 1;
-            }
-            b => {
-                out.push(b);
-                i += 1;
-            }
-        }
-    }
-    String::from_utf8(out).ok()
-}
-
 async fn create_subject(
     State(state): State<AppState>,
-    RawQuery(query): RawQuery,
+    query: Result<Query<CreateQuery>, QueryRejection>,
     headers: HeaderMap,
     body: axum::body::Body,
 ) -> Result<Response, AppError> {
@@ -537,7 +449,7 @@ async fn create_subject(
     if !accepted.contains(&media.as_str()) {
         return Err(AppError::UnsupportedMediaType { got: content_type });
     }
-    let (id, name) = parse_create_query(query.as_deref())?;
+    let (id, name) = checked_create_query(query)?;
     let id = match id {
         Some(id) => {
             checked_id(&id, "subject")?;
@@ -566,8 +478,9 @@ async fn create_subject(
         decode_capture(&body).map_err(|e| AppError::Unprocessable {
             code: "bad_capture",
             message: e.message,
-            hint: "write capture sets with `gazeskin capture` or follow the format in server/src/capture.rs"
-                .to_string(),
+            hint:
+                "write capture sets with `gazeskin capture` or follow the format in server/pipeline/src/capture/mod.rs"
+                    .to_string(),
         })
     })
     .await?;
@@ -582,7 +495,7 @@ async fn create_subject(
 }
 
 /// 202 for a started job: the job record, links to follow it and to what it will produce, Location = the job.
-fn job_accepted(job: &crate::storage::JobRecord, product: &str, product_url: &str) -> Response {
+fn job_accepted(job: &crate::store::JobRecord, product: &str, product_url: &str) -> Response {
     let body = json!({
         "job": job,
         "links": {
@@ -621,15 +534,15 @@ async fn read_body(body: axum::body::Body) -> Result<Bytes, AppError> {
 
 async fn list_jobs(State(state): State<AppState>) -> Result<Json<serde_json::Value>, AppError> {
     let jobs = state.jobs.clone();
-    let list = blocking(move || jobs.list()).await?;
+    let list = blocking(move || Ok(jobs.list()?)).await?;
     Ok(Json(json!({ "jobs": list })))
 }
 
-async fn find_job(state: &AppState, id: &str) -> Result<crate::storage::JobRecord, AppError> {
+async fn find_job(state: &AppState, id: &str) -> Result<crate::store::JobRecord, AppError> {
     checked_id(id, "job")?;
     let jobs = state.jobs.clone();
     let key = id.to_string();
-    blocking(move || jobs.get(&key)).await?.ok_or_else(|| AppError::NotFound { message: format!("no job {id:?}") })
+    blocking(move || Ok(jobs.get(&key)?)).await?.ok_or_else(|| AppError::NotFound { message: format!("no job {id:?}") })
 }
 
 async fn get_job(State(state): State<AppState>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, AppError> {
@@ -647,7 +560,7 @@ async fn cancel_job(State(state): State<AppState>, Path(id): Path<String>) -> Re
 
 async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
     let job = find_job(&state, &id).await?;
-    let event = |r: &crate::storage::JobRecord| -> Result<Event, Infallible> {
+    let event = |r: &crate::store::JobRecord| -> Result<Event, Infallible> {
         let name = if r.state.is_terminal() { "end" } else { "progress" };
         Ok(Event::default().event(name).json_data(r).unwrap_or_else(|_| Event::default().event(name)))
     };
@@ -671,7 +584,7 @@ async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Re
 /// Opens the data directory, recovers interrupted jobs, and starts the default subject's build if needed.
 pub fn open_state(config: &ServerConfig) -> anyhow::Result<AppState> {
     use anyhow::Context;
-    let store = crate::storage::LocalDirStore::open(&config.data_dir)
+    let store = crate::store::LocalDirStore::open(&config.data_dir)
         .with_context(|| format!("cannot open data directory {}", config.data_dir.display()))?;
     let (repo, recovery) = Repository::open(Arc::new(store)).context("cannot read the data directory")?;
     let repo = match Repository::fault_from_env() {
@@ -710,7 +623,7 @@ pub fn open_state(config: &ServerConfig) -> anyhow::Result<AppState> {
 
 /// Binds the default head to the default subject once the subject exists (after `after_job`, its build, when
 /// this start runs one): a transfer job like an upload's, started when a job slot is free.
-fn spawn_default_head(state: AppState, after_job: Option<String>, head: crate::character::HeadConfig) {
+fn spawn_default_head(state: AppState, after_job: Option<String>, head: gazeskin_pipeline::character::HeadConfig) {
     tokio::spawn(async move {
         if let Some(id) = after_job
             && let Some(mut rx) = state.jobs.subscribe(&id)
@@ -730,8 +643,8 @@ fn spawn_default_head(state: AppState, after_job: Option<String>, head: crate::c
                     return;
                 }
             };
-            let source = targets::TargetSource::DefaultHead(ActorConfig::default(), head.clone());
-            let name = crate::character::DEFAULT_HEAD_NAME.to_string();
+            let source = crate::jobs::target::TargetSource::DefaultHead(ActorConfig::default(), head.clone());
+            let name = gazeskin_pipeline::character::DEFAULT_HEAD_NAME.to_string();
             match targets::start_transfer(&state, &subject, DEFAULT_HEAD.to_string(), name, source) {
                 Ok(job) => {
                     tracing::info!(job = %job.id, "binding the default head to the default subject");

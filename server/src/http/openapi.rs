@@ -248,7 +248,7 @@ pub fn document() -> Value {
             ]);
             op["requestBody"] = json!({
                 "required": true,
-                "description": "a capture set as `gazeskin capture` writes it (format: server/src/capture.rs)",
+                "description": "a capture set as `gazeskin capture` writes it (format: server/pipeline/src/capture/mod.rs)",
                 "content": { "application/msgpack": {}, "application/json": {} }
             });
         }

@@ -1,6 +1,9 @@
 //! Build jobs: a bounded number run at once on blocking threads; their state lives in a watch channel (for
 //! polling and server-sent events) and is persisted at every stage change and at the end.
 
+pub mod subject;
+pub mod target;
+
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -8,12 +11,32 @@ use std::time::Duration;
 
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
-use crate::actor::{ActorConfig, VirtualActor};
-use crate::build::{BuildConfig, BuildErrorKind, build_subject};
-use crate::capture::CaptureSet;
-use crate::storage::{JobRecord, JobState, Repository, new_id, now_unix_ms};
+use crate::jobs::subject::{BuildConfig, BuildErrorKind, build_subject};
+use crate::store::{JobRecord, JobState, Repository, new_id, now_unix_ms};
+use gazeskin_pipeline::capture::CaptureSet;
+use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
 
-use super::error::AppError;
+use gazeskin_pipeline::progress::Progress;
+
+use crate::store::StorageError;
+
+/// Why a job could not be started or looked up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum JobError {
+    /// Every job slot is taken; try again after `retry_after_s`.
+    #[error("every job slot is taken; try again in {retry_after_s} s")]
+    Busy {
+        /// Seconds a client should wait.
+        retry_after_s: u64,
+    },
+    /// The server is shutting down and starts no job.
+    #[error("the server is shutting down")]
+    ShuttingDown,
+    /// Reading or writing the job's record failed.
+    #[error(transparent)]
+    Storage(#[from] StorageError),
+}
 
 /// One job the server knows in memory.
 #[derive(Debug)]
@@ -92,6 +115,15 @@ impl JobContext<'_> {
     pub fn is_cancelled(&self) -> bool {
         self.handle.cancel.load(Ordering::SeqCst)
     }
+
+    /// Runs `f` with a [`Progress`] that reports to this job and is cancelled with it.
+    pub fn with_progress<T>(&self, f: impl FnOnce(&mut Progress) -> T) -> T {
+        let mut report = |stage: &str, fraction: f32| {
+            self.progress(stage, fraction);
+        };
+        let cancel = || self.is_cancelled();
+        f(&mut Progress::new(&mut report, &cancel))
+    }
 }
 
 /// Runs and tracks build jobs.
@@ -127,7 +159,7 @@ impl JobManager {
     }
 
     /// The job's current record: from memory when this process runs or ran it, else from storage.
-    pub fn get(&self, id: &str) -> Result<Option<JobRecord>, AppError> {
+    pub fn get(&self, id: &str) -> Result<Option<JobRecord>, JobError> {
         if let Some(h) = lock(&self.jobs).get(id) {
             return Ok(Some(h.tx.borrow().clone()));
         }
@@ -140,7 +172,7 @@ impl JobManager {
     }
 
     /// All jobs, newest first.
-    pub fn list(&self) -> Result<Vec<JobRecord>, AppError> {
+    pub fn list(&self) -> Result<Vec<JobRecord>, JobError> {
         let mut all: HashMap<String, JobRecord> = self.repo.jobs()?.into_iter().map(|j| (j.id.clone(), j)).collect();
         for (id, h) in lock(&self.jobs).iter() {
             all.insert(id.clone(), h.tx.borrow().clone());
@@ -175,7 +207,7 @@ impl JobManager {
         subject_id: String,
         name: String,
         capture: CaptureSource,
-    ) -> Result<JobRecord, AppError> {
+    ) -> Result<JobRecord, JobError> {
         let repo = self.repo.clone();
         let build = self.build.clone();
         let id = subject_id.clone();
@@ -189,12 +221,12 @@ impl JobManager {
                         .map_err(|e| JobFailure::client(format!("virtual actor settings: {e}")))?
                         .capture(),
                 };
-                build_subject(&repo, &id, &name, &capture, &build, &mut |stage, f| ctx.progress(stage.name(), f))
+                ctx.with_progress(|progress| build_subject(&repo, &id, &name, &capture, &build, progress))
                     .map(|_| ())
-                    .map_err(|e| match e.kind {
-                        BuildErrorKind::BadCapture => JobFailure::client(e.message),
+                    .map_err(|e| match e.kind() {
+                        BuildErrorKind::BadCapture => JobFailure::client(e.to_string()),
                         BuildErrorKind::Cancelled => JobFailure::cancelled(),
-                        _ => JobFailure::internal(e.message),
+                        _ => JobFailure::internal(e.to_string()),
                     })
             }),
         )
@@ -202,11 +234,11 @@ impl JobManager {
 
     /// Starts a job running `work` on a blocking thread; `resource` is the subject (or target) it produces,
     /// for [`JobManager::is_building`]. Fails with 503 when every slot is taken.
-    pub fn start(self: &Arc<Self>, kind: &str, resource: String, work: JobWork) -> Result<JobRecord, AppError> {
+    pub fn start(self: &Arc<Self>, kind: &str, resource: String, work: JobWork) -> Result<JobRecord, JobError> {
         if self.shutting_down.load(Ordering::SeqCst) {
-            return Err(AppError::ShuttingDown);
+            return Err(JobError::ShuttingDown);
         }
-        let permit = self.permits.clone().try_acquire_owned().map_err(|_| AppError::Busy { retry_after_s: 5 })?;
+        let permit = self.permits.clone().try_acquire_owned().map_err(|_| JobError::Busy { retry_after_s: 5 })?;
         let now = now_unix_ms();
         let record = JobRecord {
             id: new_id("j-"),

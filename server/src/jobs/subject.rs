@@ -8,12 +8,14 @@ use serde::{Deserialize, Serialize};
 
 use gazeskin_shared::model::FitReport;
 use gazeskin_shared::texture::TextureInfo;
-use gazeskin_shared::{SubjectModel, encode_model};
+use gazeskin_shared::{FormatError, SubjectModel, encode_model};
 
-use crate::bake::{BakeConfig, bake_textures};
-use crate::capture::CaptureSet;
-use crate::fit::{FitConfig, FitErrorKind, fit_with_progress};
-use crate::storage::{ArtifactRef, Repository, StorageError, SubjectRecord, now_unix_ms};
+use gazeskin_pipeline::bake::{BakeConfig, BakeError, bake_textures};
+use gazeskin_pipeline::capture::CaptureSet;
+use gazeskin_pipeline::fit::{FitConfig, FitError, FitErrorKind, fit_with_progress};
+use gazeskin_pipeline::progress::{Cancelled, Progress};
+
+use crate::store::{ArtifactRef, Repository, StorageError, SubjectRecord, now_unix_ms};
 
 /// Media type of a model document.
 pub const MODEL_MEDIA_TYPE: &str = "application/vnd.gazeskin.model+msgpack";
@@ -86,57 +88,71 @@ pub enum BuildErrorKind {
     Internal,
 }
 
-/// A failed build.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{message}")]
-pub struct BuildError {
-    /// What kind of failure.
-    pub kind: BuildErrorKind,
-    /// Lower-case message; for `Internal` it is for the log, not for clients.
-    pub message: String,
+/// A failed build; each case keeps the error it came from as its `source()`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BuildError {
+    /// The fit refused the capture set (its message is for the client).
+    #[error("{0}")]
+    Fit(#[source] FitError),
+    /// Stopped by a cancel request or by shutdown.
+    #[error("build cancelled")]
+    Cancelled,
+    /// Baking the subject's maps failed.
+    #[error("bake: {0}")]
+    Bake(#[from] BakeError),
+    /// Encoding the model document failed.
+    #[error("encode: {0}")]
+    Encode(#[source] FormatError),
+    /// Writing blobs or the record failed.
+    #[error("storage: {0}")]
+    Storage(#[from] StorageError),
+    /// The metadata did not serialize.
+    #[error("metadata: {0}")]
+    Metadata(#[from] serde_json::Error),
 }
 
-impl From<StorageError> for BuildError {
-    fn from(e: StorageError) -> Self {
-        BuildError { kind: BuildErrorKind::Internal, message: format!("storage: {e}") }
+impl BuildError {
+    /// Whose fault it is, as job records tell it.
+    pub fn kind(&self) -> BuildErrorKind {
+        match self {
+            BuildError::Fit(_) => BuildErrorKind::BadCapture,
+            BuildError::Cancelled => BuildErrorKind::Cancelled,
+            _ => BuildErrorKind::Internal,
+        }
     }
 }
 
-/// Fits, bakes and stores a subject with id `id`; `progress(stage, fraction of the whole build)` is called
-/// often, and returning false cancels the build (nothing is committed then).
+impl From<FitError> for BuildError {
+    fn from(e: FitError) -> Self {
+        if e.kind == FitErrorKind::Cancelled { BuildError::Cancelled } else { BuildError::Fit(e) }
+    }
+}
+
+impl From<Cancelled> for BuildError {
+    fn from(_: Cancelled) -> Self {
+        BuildError::Cancelled
+    }
+}
+
+/// Fits, bakes and stores a subject with id `id`; reports the stages of [`BuildStage`] by name to `progress`
+/// (fractions of the whole build) and stops when it is cancelled (nothing is committed then).
 pub fn build_subject(
     repo: &Repository,
     id: &str,
     name: &str,
     capture: &CaptureSet,
     config: &BuildConfig,
-    progress: &mut dyn FnMut(BuildStage, f32) -> bool,
+    progress: &mut Progress,
 ) -> Result<SubjectRecord, BuildError> {
-    let cancelled = || BuildError { kind: BuildErrorKind::Cancelled, message: "build cancelled".to_string() };
-    if !progress(BuildStage::Validate, 0.0) {
-        return Err(cancelled());
-    }
+    progress.step(BuildStage::Validate.name(), 0.0)?;
     // Fitting is about 60 % of the time, baking 35 %, storing the rest.
-    let model =
-        fit_with_progress(capture, &config.fit, &mut |_, f| progress(BuildStage::Fit, 0.6 * f)).map_err(|e| match e
-            .kind
-        {
-            FitErrorKind::Cancelled => cancelled(),
-            _ => BuildError { kind: BuildErrorKind::BadCapture, message: e.message },
-        })?;
-    let mut model = model;
+    let mut model = fit_with_progress(capture, &config.fit, &mut progress.span(0.0, 0.6))?;
     model.name = name.to_string();
-    if !progress(BuildStage::Bake, 0.6) {
-        return Err(cancelled());
-    }
-    let textures = bake_textures(&model, &config.bake)
-        .map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("bake: {e}") })?;
-    if !progress(BuildStage::Store, 0.95) {
-        return Err(cancelled());
-    }
-    let encode = |m: &SubjectModel| {
-        encode_model(m).map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("encode: {e}") })
-    };
+    progress.step(BuildStage::Bake.name(), 0.6)?;
+    let textures = bake_textures(&model, &config.bake)?;
+    progress.step(BuildStage::Store.name(), 0.95)?;
+    let encode = |m: &SubjectModel| encode_model(m).map_err(BuildError::Encode);
     let mut stage = repo.stage();
     let mut artifacts = vec![
         ArtifactRef {
@@ -161,13 +177,10 @@ pub fn build_subject(
         name: name.to_string(),
         created_unix_ms: now_unix_ms(),
         artifacts,
-        meta: serde_json::to_value(&meta)
-            .map_err(|e| BuildError { kind: BuildErrorKind::Internal, message: format!("metadata: {e}") })?,
+        meta: serde_json::to_value(&meta)?,
     };
-    if !progress(BuildStage::Store, 0.99) {
-        return Err(cancelled());
-    }
+    progress.step(BuildStage::Store.name(), 0.99)?;
     stage.commit_subject(&record)?;
-    progress(BuildStage::Store, 1.0);
+    progress.report(BuildStage::Store.name(), 1.0);
     Ok(record)
 }

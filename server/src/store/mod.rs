@@ -25,7 +25,9 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::fsutil::write_atomic;
+pub mod fsutil;
+
+use fsutil::write_atomic;
 
 /// Longest key, in bytes (all key characters are ASCII).
 const MAX_KEY_LEN: usize = 200;
@@ -508,6 +510,35 @@ pub struct SubjectRecord {
     pub meta: serde_json::Value,
 }
 
+/// A committed target: a character mesh bound to a subject, with the artifacts of its transfer. Stored as
+/// JSON of the same shape as a [`SubjectRecord`], with a typed `meta`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetRecord {
+    /// The target id (see [`validate_id`]).
+    pub id: String,
+    /// A human-readable name.
+    pub name: String,
+    /// When the target was created, milliseconds since the Unix epoch.
+    pub created_unix_ms: u64,
+    /// The target's artifacts (document, maps, albedo).
+    pub artifacts: Vec<ArtifactRef>,
+    /// What the transfer made.
+    pub meta: TargetMeta,
+}
+
+/// What a target record says beside its artifacts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetMeta {
+    /// The subject it is bound to.
+    pub subject_id: String,
+    /// Vertices of its mesh.
+    pub n_vertices: u32,
+    /// The transfer's report.
+    pub report: gazeskin_shared::target::TransferReport,
+    /// Its textures, in the order of the artifacts that hold them.
+    pub textures: Vec<gazeskin_shared::texture::TextureInfo>,
+}
+
 /// Where a job is in its life.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -627,7 +658,7 @@ impl BlobStage<'_> {
     }
 
     /// Commits a target record (see [`Repository::commit_target`]); its blobs are then named by it.
-    pub fn commit_target(self, record: &SubjectRecord) -> Result<(), StorageError> {
+    pub fn commit_target(self, record: &TargetRecord) -> Result<(), StorageError> {
         self.repo.commit_target(record)
     }
 }
@@ -866,37 +897,43 @@ impl Repository {
     /// size, then writes `subjects/<id>.json` atomically, replacing an earlier record of the same id.
     /// Nothing is written when a check fails.
     pub fn commit_subject(&self, record: &SubjectRecord) -> Result<(), StorageError> {
-        self.commit_record(SUBJECTS_PREFIX, record)
+        self.commit_record(SUBJECTS_PREFIX, &record.id, &record.artifacts, record)
     }
 
     /// Commits a target record (a character bound to a subject), with the same guarantees as
     /// [`Repository::commit_subject`].
-    pub fn commit_target(&self, record: &SubjectRecord) -> Result<(), StorageError> {
-        self.commit_record(TARGETS_PREFIX, record)
+    pub fn commit_target(&self, record: &TargetRecord) -> Result<(), StorageError> {
+        self.commit_record(TARGETS_PREFIX, &record.id, &record.artifacts, record)
     }
 
     /// Every committed target, sorted by creation time, then id.
-    pub fn targets(&self) -> Result<Vec<SubjectRecord>, StorageError> {
-        let (mut targets, _) = self.load_all::<SubjectRecord>(TARGETS_PREFIX, |s| &s.id)?;
+    pub fn targets(&self) -> Result<Vec<TargetRecord>, StorageError> {
+        let (mut targets, _) = self.load_all::<TargetRecord>(TARGETS_PREFIX, |s| &s.id)?;
         targets.sort_by(|a, b| a.created_unix_ms.cmp(&b.created_unix_ms).then_with(|| a.id.cmp(&b.id)));
         Ok(targets)
     }
 
     /// The committed target `id`, if any.
-    pub fn target(&self, id: &str) -> Result<Option<SubjectRecord>, StorageError> {
-        self.load_one(TARGETS_PREFIX, id, |s: &SubjectRecord| &s.id)
+    pub fn target(&self, id: &str) -> Result<Option<TargetRecord>, StorageError> {
+        self.load_one(TARGETS_PREFIX, id, |s: &TargetRecord| &s.id)
     }
 
-    fn commit_record(&self, prefix: &str, record: &SubjectRecord) -> Result<(), StorageError> {
-        validate_id(&record.id)?;
-        for artifact in &record.artifacts {
+    fn commit_record<R: Serialize>(
+        &self,
+        prefix: &str,
+        id: &str,
+        artifacts: &[ArtifactRef],
+        record: &R,
+    ) -> Result<(), StorageError> {
+        validate_id(id)?;
+        for artifact in artifacts {
             let blob = &artifact.blob;
             let missing = |encoding: Encoding| {
                 StorageError::new(
                     StorageErrorKind::MissingBlob,
                     format!(
                         "subject '{}' artifact '{}' names blob {}{} that is not stored; store it with put_blob first",
-                        record.id,
+                        id,
                         shown(&artifact.name),
                         blob.hash,
                         encoding.suffix()
@@ -911,7 +948,7 @@ impl Repository {
                         format!(
                             "subject '{}' artifact '{}' says blob {} has {} bytes but the store holds {len}; \
                              use the BlobRef that put_blob returned",
-                            record.id,
+                            id,
                             shown(&artifact.name),
                             blob.hash,
                             blob.bytes
@@ -927,10 +964,10 @@ impl Repository {
             }
         }
         let bytes = serde_json::to_vec_pretty(record).map_err(|e| {
-            StorageError::new(StorageErrorKind::Corrupt, format!("error serialising subject '{}': {e}", record.id))
+            StorageError::new(StorageErrorKind::Corrupt, format!("error serialising record '{id}': {e}"))
         })?;
         self.check_fault(FaultPoint::AfterBlobsBeforeMetadata)?;
-        self.store.put(&Self::record_key(prefix, &record.id)?, &bytes)
+        self.store.put(&Self::record_key(prefix, id)?, &bytes)
     }
 
     /// Every committed subject, sorted by creation time, then id. Records that cannot be read are skipped
@@ -1317,7 +1354,11 @@ mod tests {
         assert_eq!(loser.put(&bytes, "application/octet-stream").unwrap(), blob);
         drop(loser);
         assert_eq!(repo.blob_len(&blob.hash, Encoding::Identity).unwrap(), Some(2000), "still held by the winner");
-        winner.commit_target(&record_of("t-won", blob.clone())).unwrap();
+        let r = record_of("t-won", blob.clone());
+        let meta = TargetMeta { subject_id: "s".into(), n_vertices: 3, report: Default::default(), textures: vec![] };
+        let target = TargetRecord { id: r.id, name: r.name, created_unix_ms: 1, artifacts: r.artifacts, meta };
+        winner.commit_target(&target).unwrap();
+        assert_eq!(repo.target("t-won").unwrap().as_ref(), Some(&target), "reads back typed");
         assert_eq!(repo.blob_len(&blob.hash, Encoding::Identity).unwrap(), Some(2000), "named by the target");
         assert!(repo.staged_map().is_empty());
         // And the next start's sweep agrees that nothing is orphaned.

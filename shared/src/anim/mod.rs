@@ -1,4 +1,4 @@
-//! Animation drivers: everything that produces a gaze vector g per frame (issue 6, pure-model part).
+//! Animation drivers: everything that produces a gaze vector g per frame (the pure-model part; the app's drivers build on it).
 //!
 //! Every driver implements [`Animator`]: ask it for the frame at a time and turn the [`AnimFrame`] into a
 //! [`Gaze`] with the subject's aperture model. A renderer does, per frame,

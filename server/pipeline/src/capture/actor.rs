@@ -31,8 +31,9 @@ use gazeskin_shared::globe::GlobeShape;
 use gazeskin_shared::model::{EyeGeometry, Lid, SkinMesh, TriMesh};
 use gazeskin_shared::{ModelingCamera, fick};
 
+use crate::capture::tracking::SplineFitter;
 use crate::capture::{CAPTURE_FORMAT_VERSION, CAPTURE_MAGIC, CaptureFrame, CaptureSet, FrameKind};
-use crate::tracking::SplineFitter;
+use crate::geometry::{gauss, smoothstep};
 
 const DEG: f32 = std::f32::consts::PI / 180.0;
 
@@ -188,13 +189,95 @@ pub struct VirtualActor {
     rest_margins: MarginTable,
 }
 
-fn gauss(x: f32, sigma: f32) -> f32 {
-    (-(x * x) / (2.0 * sigma * sigma)).exp()
+/// The skin grid's extent in x and y (mm, head frame): brows, eyes and upper cheeks.
+const SKIN_X_RANGE_MM: (f32, f32) = (-62.0, 62.0);
+const SKIN_Y_RANGE_MM: (f32, f32) = (-28.0, 34.0);
+
+/// The canthi get a ring of spokes: up, out and down. A blink shears the lid skin medial of a canthus down (the
+/// margin falls, the skin straight above the canthus stays, see `skin_displacement`), and a triangle that spans
+/// from the margin past the vertical there would turn over at full closure (one did: 129 degrees at the corner,
+/// 189 when closed). The vertical spokes bound every corner angle on the skin side to 90 degrees, so the 60
+/// degrees a closing lid turns through leave it under 180.
+fn canthus_spokes(canthi: &[(Vec2, f32)], ring_radius: f32) -> Vec<Vec2> {
+    let mut points = Vec::new();
+    for (c, out) in canthi {
+        for deg in [-90.0f32, -45.0, 0.0, 45.0, 90.0] {
+            let (sin, cos) = (deg * DEG).sin_cos();
+            points.push(*c + ring_radius * Vec2::new(out * cos, sin));
+        }
+    }
+    points
 }
 
-fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
-    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
-    t * t * (3.0 - 2.0 * t)
+/// Grid points `spacing` apart over the ranges, alternate rows offset by half a spacing (near-equilateral
+/// triangles).
+fn hex_rows((x0, x1): (f32, f32), (y0, y1): (f32, f32), spacing: f32) -> impl Iterator<Item = Vec2> {
+    let nx = ((x1 - x0) / spacing).round() as usize;
+    let ny = ((y1 - y0) / spacing).round() as usize;
+    (0..=ny).flat_map(move |j| {
+        let offset = if j % 2 == 1 { 0.5 * spacing } else { 0.0 };
+        (0..=nx)
+            .map(move |i| Vec2::new(x0 + i as f32 * spacing + offset, y0 + j as f32 * spacing))
+            .filter(move |p| p.x <= x1)
+    })
+}
+
+/// Appends each eye's margin loop (upper lid medial to lateral, then the lower lid back; the canthi shared):
+/// the point indices of each loop.
+fn append_margin_loops(points: &mut Vec<Vec2>, margins: &[Vec<Vec2>]) -> Vec<Vec<usize>> {
+    let mut loops = Vec::new();
+    for eye_idx in 0..2 {
+        let (upper, lower) = (&margins[2 * eye_idx], &margins[2 * eye_idx + 1]);
+        let mut ring = Vec::new();
+        for p in upper.iter().chain(lower.iter().rev().skip(1).take(lower.len() - 2)) {
+            ring.push(points.len());
+            points.push(*p);
+        }
+        loops.push(ring);
+    }
+    loops
+}
+
+/// Constrained Delaunay triangles of `points` with the `loops` as constraints, those whose centroid is
+/// `inside` left out, each counter-clockwise seen from +Z, as a flat index list.
+fn triangulate_outside(points: &[Vec2], loops: &[Vec<usize>], inside: impl Fn(Vec2) -> bool) -> Vec<u32> {
+    use spade::{ConstrainedDelaunayTriangulation, Point2, Triangulation};
+    let mut cdt: ConstrainedDelaunayTriangulation<Point2<f64>> = ConstrainedDelaunayTriangulation::new();
+    let mut handles = Vec::with_capacity(points.len());
+    for p in points {
+        let h = cdt.insert(Point2::new(p.x as f64, p.y as f64)).expect("finite grid point");
+        handles.push(h);
+    }
+    for ring in loops {
+        for k in 0..ring.len() {
+            let (a, b) = (handles[ring[k]], handles[ring[(k + 1) % ring.len()]]);
+            if a != b {
+                cdt.add_constraint(a, b);
+            }
+        }
+    }
+    // Map spade's vertex handles back to our point order.
+    let mut index_of = vec![u32::MAX; cdt.num_vertices()];
+    for (i, h) in handles.iter().enumerate() {
+        index_of[h.index()] = i as u32;
+    }
+    let mut triangles = Vec::new();
+    for face in cdt.inner_faces() {
+        let ids = face.vertices().map(|v| index_of[v.fix().index()]);
+        if ids.contains(&u32::MAX) {
+            continue;
+        }
+        let [a, b, c] = ids.map(|i| points[i as usize]);
+        if inside((a + b + c) / 3.0) {
+            continue;
+        }
+        if (b - a).perp_dot(c - a) > 0.0 {
+            triangles.extend(ids);
+        } else {
+            triangles.extend([ids[0], ids[2], ids[1]]);
+        }
+    }
+    triangles
 }
 
 /// Saturating response of a muscle to an action-unit strength in [0, 1]: 0 at 0, 1 at 1, steeper at first.
@@ -538,137 +621,66 @@ impl VirtualActor {
     /// Builds the skin mesh: a grid over brows, eyes and upper cheeks with the fissures cut out along the rest
     /// lid margins, triangulated by constrained Delaunay (spade).
     fn build_skin_mesh(&mut self) {
-        use spade::{ConstrainedDelaunayTriangulation, Point2, Triangulation};
         let spacing = self.config.skin_spacing_mm.max(0.5);
-        let (x_range, y_range) = ((-62.0f32, 62.0f32), (-28.0f32, 34.0f32));
+        let (x_range, y_range) = (SKIN_X_RANGE_MM, SKIN_Y_RANGE_MM);
         let rest = ActorState::REST;
         let n_margin = (self.config.n_control_points + 2).max(8);
-        // Rest margins, the boundary of each fissure: upper from medial to lateral, then lower back.
-        let mut margins: Vec<Vec<Vec2>> = Vec::new();
-        for lid in Lid::ALL {
-            margins.push(
-                (0..n_margin)
-                    .map(|i| {
-                        let p = self.margin_point(lid, &rest, i as f32 / (n_margin - 1) as f32);
-                        Vec2::new(p.x, p.y)
-                    })
-                    .collect(),
-            );
-        }
-        let inside_fissure = |p: Vec2, margin_clearance: f32| -> bool {
-            for eye_idx in 0..2 {
-                let s = self.fissure_param(eye_idx, p.x);
-                if !(0.0..=1.0).contains(&s) {
-                    continue;
-                }
-                let (u, l) =
-                    if eye_idx == 0 { (Lid::LeftUpper, Lid::LeftLower) } else { (Lid::RightUpper, Lid::RightLower) };
-                let (yu, yl) = (self.rest_margin_y(u, s), self.rest_margin_y(l, s));
-                if p.y < yu + margin_clearance && p.y > yl - margin_clearance {
-                    return true;
-                }
-            }
-            false
-        };
-        // The canthi get a ring of spokes: up, out and down. A blink shears the lid skin medial of a canthus
-        // down (the margin falls, the skin straight above the canthus stays, see `skin_displacement`), and
-        // a triangle that spans from the margin past the vertical there would turn over at full closure
-        // (one did: 129 degrees at the corner, 189 when closed). The vertical spokes bound every corner angle
-        // on the skin side to 90 degrees, so the 60 degrees a closing lid turns through leave it under 180.
+        let margins = self.rest_margin_polylines(n_margin);
         let ring_radius = 0.42 * spacing;
-        let mut canthi: Vec<(Vec2, f32)> = Vec::new();
-        for (eye_idx, eye) in self.eyes.iter().enumerate() {
-            let upper = &margins[2 * eye_idx];
-            // Outward along x: medial toward the nose, lateral toward the temple.
-            canthi.push((upper[0], -eye.side));
-            canthi.push((upper[n_margin - 1], eye.side));
-        }
+        let canthi = self.canthi(&margins);
+        let mut points = canthus_spokes(&canthi, ring_radius);
         let near_canthus = |p: Vec2| canthi.iter().any(|(c, _)| c.distance(p) < 1.7 * ring_radius);
-        let mut points: Vec<Vec2> = Vec::new();
-        for (c, out) in &canthi {
-            for deg in [-90.0f32, -45.0, 0.0, 45.0, 90.0] {
-                let (sin, cos) = (deg * DEG).sin_cos();
-                points.push(*c + ring_radius * Vec2::new(out * cos, sin));
-            }
-        }
-        let nx = ((x_range.1 - x_range.0) / spacing).round() as usize;
-        let ny = ((y_range.1 - y_range.0) / spacing).round() as usize;
-        for j in 0..=ny {
-            for i in 0..=nx {
-                // Alternate rows are offset by half a spacing: near-equilateral triangles.
-                let offset = if j % 2 == 1 { 0.5 * spacing } else { 0.0 };
-                let x = x_range.0 + i as f32 * spacing + offset;
-                if x > x_range.1 {
-                    continue;
-                }
-                let p = Vec2::new(x, y_range.0 + j as f32 * spacing);
-                if !inside_fissure(p, 0.45 * spacing) && !near_canthus(p) {
-                    points.push(p);
-                }
-            }
-        }
-        let first_margin = points.len();
-        // Margin vertices; the canthi are shared by the upper and lower lid of an eye.
-        let mut constraint_loops: Vec<Vec<usize>> = Vec::new();
-        for eye_idx in 0..2 {
-            let upper = &margins[2 * eye_idx];
-            let lower = &margins[2 * eye_idx + 1];
-            let mut ring = Vec::new();
-            for p in upper {
-                ring.push(points.len());
-                points.push(*p);
-            }
-            for p in lower.iter().rev().skip(1).take(n_margin - 2) {
-                ring.push(points.len());
-                points.push(*p);
-            }
-            constraint_loops.push(ring);
-        }
-        let _ = first_margin;
-        let mut cdt: ConstrainedDelaunayTriangulation<Point2<f64>> = ConstrainedDelaunayTriangulation::new();
-        let mut handles = Vec::with_capacity(points.len());
-        for p in &points {
-            let h = cdt.insert(Point2::new(p.x as f64, p.y as f64)).expect("finite grid point");
-            handles.push(h);
-        }
-        for ring in &constraint_loops {
-            for k in 0..ring.len() {
-                let (a, b) = (handles[ring[k]], handles[ring[(k + 1) % ring.len()]]);
-                if a != b {
-                    cdt.add_constraint(a, b);
-                }
-            }
-        }
-        // Map spade's vertex handles back to our point order.
-        let mut index_of = vec![u32::MAX; cdt.num_vertices()];
-        for (i, h) in handles.iter().enumerate() {
-            index_of[h.index()] = i as u32;
-        }
-        let mut triangles = Vec::new();
-        for face in cdt.inner_faces() {
-            let vs = face.vertices();
-            let ids = vs.map(|v| index_of[v.fix().index()]);
-            if ids.contains(&u32::MAX) {
-                continue;
-            }
-            let c = (points[ids[0] as usize] + points[ids[1] as usize] + points[ids[2] as usize]) / 3.0;
-            if inside_fissure(c, 0.0) {
-                continue;
-            }
-            // Counter-clockwise seen from +Z.
-            let (a, b, cc) = (points[ids[0] as usize], points[ids[1] as usize], points[ids[2] as usize]);
-            if (b - a).perp_dot(cc - a) > 0.0 {
-                triangles.extend(ids);
-            } else {
-                triangles.extend([ids[0], ids[2], ids[1]]);
-            }
-        }
+        points.extend(
+            hex_rows(x_range, y_range, spacing)
+                .filter(|&p| !self.inside_rest_fissure(p, 0.45 * spacing) && !near_canthus(p)),
+        );
+        let loops = append_margin_loops(&mut points, &margins);
+        let triangles = triangulate_outside(&points, &loops, |c| self.inside_rest_fissure(c, 0.0));
         self.skin_rest = points.iter().map(|p| Vec3::new(p.x, p.y, self.skin_z(&rest, p.x, p.y))).collect();
         self.skin_uv = points
             .iter()
             .flat_map(|p| [(p.x - x_range.0) / (x_range.1 - x_range.0), (p.y - y_range.0) / (y_range.1 - y_range.0)])
             .collect();
         self.skin_triangles = triangles;
+    }
+
+    /// The rest margins as `n_margin` points each, in [`Lid`] order, from the medial corner to the lateral.
+    fn rest_margin_polylines(&self, n_margin: usize) -> Vec<Vec<Vec2>> {
+        let rest = ActorState::REST;
+        Lid::ALL
+            .iter()
+            .map(|&lid| {
+                (0..n_margin)
+                    .map(|i| self.margin_point(lid, &rest, i as f32 / (n_margin - 1) as f32).truncate())
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Whether `p` lies in a fissure at rest, within `margin_clearance` mm of its margins.
+    fn inside_rest_fissure(&self, p: Vec2, margin_clearance: f32) -> bool {
+        (0..2).any(|eye_idx| {
+            let s = self.fissure_param(eye_idx, p.x);
+            if !(0.0..=1.0).contains(&s) {
+                return false;
+            }
+            let (u, l) =
+                if eye_idx == 0 { (Lid::LeftUpper, Lid::LeftLower) } else { (Lid::RightUpper, Lid::RightLower) };
+            let (yu, yl) = (self.rest_margin_y(u, s), self.rest_margin_y(l, s));
+            p.y < yu + margin_clearance && p.y > yl - margin_clearance
+        })
+    }
+
+    /// The four canthi (medial and lateral of each eye) with the x direction pointing away from the eye there.
+    fn canthi(&self, margins: &[Vec<Vec2>]) -> Vec<(Vec2, f32)> {
+        let mut canthi = Vec::new();
+        for (eye_idx, eye) in self.eyes.iter().enumerate() {
+            let upper = &margins[2 * eye_idx];
+            // Outward along x: medial toward the nose, lateral toward the temple.
+            canthi.push((upper[0], -eye.side));
+            canthi.push((upper[upper.len() - 1], eye.side));
+        }
+        canthi
     }
 
     /// The skull mesh: a 2.5 mm grid of [`VirtualActor::skull_z`] over the eye region.

@@ -23,6 +23,9 @@
 //! a real capture knows: `Gaze` (look at a screen target, eyes open, neutral face), `Blink` (a blink in
 //! progress; not used for the baseline aperture model), `Pose` (an action-unit sample pose or expression).
 
+pub mod actor;
+pub mod tracking;
+
 use serde::{Deserialize, Serialize};
 
 use gazeskin_shared::gaze::{GAZE_LAYOUT_VERSION, GAZE_LEN};

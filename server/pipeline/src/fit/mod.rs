@@ -31,7 +31,11 @@ use glam::Vec3;
 use nalgebra::{DMatrix, DVector, SVD, SymmetricEigen};
 
 use crate::capture::{CaptureFrame, CaptureSet, FrameKind};
-use crate::linalg::{self, Penalty, RidgeFit};
+pub mod ridge;
+
+use ridge::{Penalty, RidgeFit};
+
+use crate::progress::Progress;
 
 /// The ridge weights [`Ridge::Auto`] chooses from (on standardized inputs).
 pub const RIDGE_GRID: [f64; 13] = [1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1, 3e-1, 1.0, 3.0, 10.0, 30.0, 100.0];
@@ -149,17 +153,18 @@ impl FitError {
 
 /// Fits a subject model to a capture set; see the module docs for the steps.
 pub fn fit(capture: &CaptureSet, config: &FitConfig) -> Result<SubjectModel, FitError> {
-    fit_with_progress(capture, config, &mut |_, _| true)
+    fit_with_progress(capture, config, &mut Progress::silent())
 }
 
-/// [`fit`], calling `progress(stage, fraction)` with fractions in [0, 1] at least once per stage and inside
-/// the cross-validation loops; when it returns false the fit stops with [`FitErrorKind::Cancelled`].
+/// [`fit`], reporting each stage by its [`FitStage::name`] with fractions in [0, 1] of that stage, at least once
+/// per stage and inside the cross-validation loops; once `progress` is cancelled the fit stops with
+/// [`FitErrorKind::Cancelled`].
 pub fn fit_with_progress(
     capture: &CaptureSet,
     config: &FitConfig,
-    progress: &mut dyn FnMut(FitStage, f32) -> bool,
+    progress: &mut Progress,
 ) -> Result<SubjectModel, FitError> {
-    let mut progress = Progress { callback: progress };
+    let mut progress = FitProgress { progress };
     progress.at(FitStage::Validate, 0.0)?;
     check_config(config)?;
     capture.validate().map_err(|e| FitError::new(FitErrorKind::InvalidCapture, e.message))?;
@@ -225,13 +230,14 @@ pub fn fit_with_progress(
 }
 
 /// The caller's progress callback, turning a refusal into [`FitErrorKind::Cancelled`].
-struct Progress<'a> {
-    callback: &'a mut dyn FnMut(FitStage, f32) -> bool,
+/// The fit's view of its [`Progress`]: stages by name, cancellation as a [`FitError`].
+struct FitProgress<'p, 'a> {
+    progress: &'p mut Progress<'a>,
 }
 
-impl Progress<'_> {
+impl FitProgress<'_, '_> {
     fn at(&mut self, stage: FitStage, fraction: f32) -> Result<(), FitError> {
-        if (self.callback)(stage, fraction.clamp(0.0, 1.0)) { Ok(()) } else { Err(FitError::cancelled(stage)) }
+        self.progress.step(stage.name(), fraction).map_err(|_| FitError::cancelled(stage))
     }
 
     /// A ridge fit whose progress covers `range` of `stage`.
@@ -243,8 +249,8 @@ impl Progress<'_> {
         y: &DMatrix<f64>,
         penalty: Penalty<'_>,
     ) -> Result<RidgeFit, FitError> {
-        let callback = &mut *self.callback;
-        linalg::ridge(x, y, penalty, &mut |f| callback(stage, (lo + (hi - lo) * f).clamp(0.0, 1.0)))
+        let progress = &mut *self.progress;
+        ridge::ridge(x, y, penalty, &mut |f| progress.step(stage.name(), lo + (hi - lo) * f).is_ok())
             .map_err(|_| FitError::cancelled(stage))
     }
 }
@@ -302,7 +308,7 @@ fn gaze_of(frame: &CaptureFrame) -> Gaze {
 }
 
 /// The aperture model over the training frames that are not blinks.
-fn fit_aperture(train: &[&CaptureFrame], progress: &mut Progress<'_>) -> Result<ApertureModel, FitError> {
+fn fit_aperture(train: &[&CaptureFrame], progress: &mut FitProgress<'_, '_>) -> Result<ApertureModel, FitError> {
     progress.at(FitStage::Aperture, 0.0)?;
     let open: Vec<Gaze> = train.iter().filter(|f| f.kind != FrameKind::Blink).map(|f| gaze_of(f)).collect();
     if open.is_empty() {
@@ -401,7 +407,7 @@ fn reduce(
     skin: &SkinMotionModel,
     config: &FitConfig,
     mm_per_u: f64,
-    progress: &mut Progress<'_>,
+    progress: &mut FitProgress<'_, '_>,
 ) -> Result<(ReducedModel, PcaReport), FitError> {
     progress.at(FitStage::Pca, 0.0)?;
     // From the stored f32 matrices, so the reduced path is the projection of exactly the full model saved.
@@ -503,7 +509,7 @@ fn measure(
     held_out: &[&CaptureFrame],
     scales: &[f32],
     mm_per_u: f64,
-    progress: &mut Progress<'_>,
+    progress: &mut FitProgress<'_, '_>,
 ) -> Result<FitReport, FitError> {
     progress.at(FitStage::Report, 0.0)?;
     let reduced = model.reduced_evaluator();
@@ -936,12 +942,26 @@ mod tests {
         set: &CaptureSet,
         mut stop: impl FnMut(FitStage, usize) -> bool,
     ) -> (Vec<(FitStage, f32)>, Result<SubjectModel, FitError>) {
+        const STAGES: [FitStage; 6] = [
+            FitStage::Validate,
+            FitStage::Aperture,
+            FitStage::LidShape,
+            FitStage::SkinMotion,
+            FitStage::Pca,
+            FitStage::Report,
+        ];
         let mut calls = Vec::new();
-        let result = fit_with_progress(set, &FitConfig::default(), &mut |stage, fraction| {
-            calls.push((stage, fraction));
-            let n = calls.iter().filter(|(s, _)| *s == stage).count();
-            !stop(stage, n)
-        });
+        let stop_now = std::cell::Cell::new(false);
+        let result = {
+            let mut report = |name: &str, fraction: f32| {
+                let stage = STAGES.into_iter().find(|s| s.name() == name).expect("a fit stage's name");
+                calls.push((stage, fraction));
+                let n = calls.iter().filter(|(s, _)| *s == stage).count();
+                stop_now.set(stop(stage, n));
+            };
+            let cancel = || stop_now.get();
+            fit_with_progress(set, &FitConfig::default(), &mut Progress::new(&mut report, &cancel))
+        };
         (calls, result)
     }
 

@@ -35,8 +35,18 @@
 
 use std::ops::RangeInclusive;
 
-use glam::{DMat4, DVec3, DVec4, Mat3, Mat4, Vec2, Vec3};
+use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
+
+mod eyeballs;
+mod glb;
+mod obj;
+
+pub use eyeballs::{EyeballFit, detect_eyeballs, eyeball_attachments, lid_shells};
+use glb::read_glb;
+use obj::read_obj;
+
+use crate::geometry::connected_components;
 
 /// Caps on what an upload may contain, checked before the file is parsed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -194,21 +204,40 @@ pub enum MeshErrorKind {
     Unsupported,
 }
 
-/// An upload the importer rejects, with a lower-case message that carries context and a hint.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{message}")]
+/// An upload the importer rejects: a lower-case message that carries context, and a hint how to fix it (shown
+/// after it: "message; hint: hint").
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct MeshError {
     /// What kind of problem it is.
     pub kind: MeshErrorKind,
-    /// What was wrong and how to fix it.
+    /// What was wrong.
     pub message: String,
+    /// How to fix it.
+    pub hint: String,
 }
 
 impl MeshError {
-    fn new(kind: MeshErrorKind, message: impl Into<String>) -> Self {
-        Self { kind, message: message.into() }
+    /// `text` is "what was wrong; hint: how to fix it".
+    fn new(kind: MeshErrorKind, text: impl Into<String>) -> Self {
+        let text = text.into();
+        match text.split_once("; hint: ") {
+            Some((message, hint)) => Self { kind, message: message.to_string(), hint: hint.to_string() },
+            None => Self { kind, message: text, hint: String::new() },
+        }
     }
 }
+
+impl std::fmt::Display for MeshError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.hint.is_empty() {
+            write!(f, "{}", self.message)
+        } else {
+            write!(f, "{}; hint: {}", self.message, self.hint)
+        }
+    }
+}
+
+impl std::error::Error for MeshError {}
 
 fn fail<T>(kind: MeshErrorKind, message: impl Into<String>) -> Result<T, MeshError> {
     Err(MeshError::new(kind, message))
@@ -305,63 +334,6 @@ pub fn import_mesh_with_report(
     finish(raw, format)
 }
 
-/// Vertex sets of the connected components of a triangle mesh (vertices sharing a triangle are connected),
-/// ordered by their smallest vertex, each ascending. A vertex no triangle uses is a component of its own;
-/// indices `>= n_vertices` are ignored.
-pub fn connected_components(n_vertices: usize, triangles: &[[u32; 3]]) -> Vec<Vec<u32>> {
-    let mut forest = DisjointSets::new(n_vertices);
-    for t in triangles {
-        if t.iter().all(|&v| (v as usize) < n_vertices) {
-            forest.union(t[0] as usize, t[1] as usize);
-            forest.union(t[0] as usize, t[2] as usize);
-        }
-    }
-    let mut component_of_root = vec![u32::MAX; n_vertices];
-    let mut components: Vec<Vec<u32>> = Vec::new();
-    for v in 0..n_vertices {
-        let root = forest.find(v);
-        if component_of_root[root] == u32::MAX {
-            component_of_root[root] = components.len() as u32;
-            components.push(Vec::new());
-        }
-        components[component_of_root[root] as usize].push(v as u32);
-    }
-    components
-}
-
-/// Union-find with path halving and union by size.
-struct DisjointSets {
-    parent: Vec<u32>,
-    size: Vec<u32>,
-}
-
-impl DisjointSets {
-    fn new(n: usize) -> Self {
-        Self { parent: (0..n as u32).collect(), size: vec![1; n] }
-    }
-
-    fn find(&mut self, mut v: usize) -> usize {
-        while self.parent[v] as usize != v {
-            let grandparent = self.parent[self.parent[v] as usize];
-            self.parent[v] = grandparent;
-            v = grandparent as usize;
-        }
-        v
-    }
-
-    fn union(&mut self, a: usize, b: usize) {
-        let (mut a, mut b) = (self.find(a), self.find(b));
-        if a == b {
-            return;
-        }
-        if self.size[a] < self.size[b] {
-            std::mem::swap(&mut a, &mut b);
-        }
-        self.parent[b] = a as u32;
-        self.size[a] += self.size[b];
-    }
-}
-
 // ---------------------------------------------------------------------------------------------------------------
 // Common tail: validation, units, degenerate triangles, parts, normals.
 // ---------------------------------------------------------------------------------------------------------------
@@ -387,6 +359,35 @@ struct RawPart {
 
 fn finish(raw: RawMesh, format: MeshFormat) -> Result<(TargetMesh, ImportReport), MeshError> {
     let RawMesh { positions, file_normals, uvs, triangles, triangle_part, parts, n_skipped_primitives } = raw;
+    check_numbers(&positions, uvs.as_deref(), triangles.len())?;
+    let source_units = units_of(&positions)?;
+    let keep = non_degenerate(&positions, &triangles)?;
+    let n_degenerate = keep.iter().filter(|&&k| !k).count();
+    let (triangles, triangle_part): (Vec<[u32; 3]>, Vec<u32>) =
+        triangles.into_iter().zip(triangle_part).zip(&keep).filter(|(_, k)| **k).map(|(pair, _)| pair).unzip();
+
+    let scale = source_units.to_mm();
+    let positions_mm: Vec<Vec3> = positions.iter().map(|&p| p * scale).collect();
+    let parts = build_parts(positions_mm.len(), &triangles, &triangle_part, &parts);
+    let (normals, n_file_normals) = vertex_normals(&positions_mm, &triangles, &file_normals);
+
+    let mut used = vec![false; positions_mm.len()];
+    for &v in triangles.iter().flatten() {
+        used[v as usize] = true;
+    }
+    let report = ImportReport {
+        format,
+        n_degenerate_dropped: n_degenerate,
+        n_unused_vertices: used.iter().filter(|&&u| !u).count(),
+        n_skipped_primitives,
+        n_file_normals,
+    };
+    Ok((TargetMesh { positions_mm, normals, uvs, triangles, parts, source_units }, report))
+}
+
+/// Every coordinate finite and within [`MAX_ABS_COORDINATE`], every texture coordinate finite, and at least
+/// one vertex and one face.
+fn check_numbers(positions: &[Vec3], uvs: Option<&[Vec2]>, n_triangles: usize) -> Result<(), MeshError> {
     for (vertex_idx, p) in positions.iter().enumerate() {
         if !p.is_finite() {
             return fail(
@@ -409,7 +410,7 @@ fn finish(raw: RawMesh, format: MeshFormat) -> Result<(TargetMesh, ImportReport)
             );
         }
     }
-    if let Some(uvs) = &uvs
+    if let Some(uvs) = uvs
         && let Some(vertex_idx) = uvs.iter().position(|uv| !uv.is_finite())
     {
         return fail(
@@ -423,7 +424,7 @@ fn finish(raw: RawMesh, format: MeshFormat) -> Result<(TargetMesh, ImportReport)
     if positions.is_empty() {
         return fail(MeshErrorKind::Empty, "the file has no vertices; hint: upload a head mesh with its faces");
     }
-    if triangles.is_empty() {
+    if n_triangles == 0 {
         return fail(
             MeshErrorKind::Empty,
             format!(
@@ -434,24 +435,32 @@ fn finish(raw: RawMesh, format: MeshFormat) -> Result<(TargetMesh, ImportReport)
         );
     }
 
+    Ok(())
+}
+
+/// The file's units, from the mesh's largest extent (a human head).
+fn units_of(positions: &[Vec3]) -> Result<Units, MeshError> {
     let (min, max) = positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
     let extent = (max - min).max_element();
-    let Some(source_units) = Units::try_from_extent(extent) else {
-        return fail(
+    Units::try_from_extent(extent).ok_or_else(|| {
+        MeshError::new(
             MeshErrorKind::OutOfRange,
             format!(
                 "the mesh must be a human head in mm, cm or m (largest extent 100 to 600 mm, 10 to 60 cm or \
                  0.1 to 0.6 m), but its largest extent is {extent} file units; hint: scale the mesh to one of \
                  these units before uploading"
             ),
-        );
-    };
+        )
+    })
+}
 
-    // Degenerate triangles: dropped when they are few, else the mesh is rejected.
+/// Per triangle, whether it is kept: degenerate triangles are dropped when they are few
+/// ([`MAX_DEGENERATE_PER_MILLE`]), else the mesh is refused.
+fn non_degenerate(positions: &[Vec3], triangles: &[[u32; 3]]) -> Result<Vec<bool>, MeshError> {
     let mut first_degenerate = None;
     let mut keep = vec![true; triangles.len()];
     for (triangle_idx, t) in triangles.iter().enumerate() {
-        if is_degenerate(&positions, *t) {
+        if is_degenerate(positions, *t) {
             keep[triangle_idx] = false;
             first_degenerate.get_or_insert(triangle_idx);
         }
@@ -469,26 +478,7 @@ fn finish(raw: RawMesh, format: MeshFormat) -> Result<(TargetMesh, ImportReport)
             ),
         );
     }
-    let (triangles, triangle_part): (Vec<[u32; 3]>, Vec<u32>) =
-        triangles.into_iter().zip(triangle_part).zip(&keep).filter(|(_, k)| **k).map(|(pair, _)| pair).unzip();
-
-    let scale = source_units.to_mm();
-    let positions_mm: Vec<Vec3> = positions.iter().map(|&p| p * scale).collect();
-    let parts = build_parts(positions_mm.len(), &triangles, &triangle_part, &parts);
-    let (normals, n_file_normals) = vertex_normals(&positions_mm, &triangles, &file_normals);
-
-    let mut used = vec![false; positions_mm.len()];
-    for &v in triangles.iter().flatten() {
-        used[v as usize] = true;
-    }
-    let report = ImportReport {
-        format,
-        n_degenerate_dropped: n_degenerate,
-        n_unused_vertices: used.iter().filter(|&&u| !u).count(),
-        n_skipped_primitives,
-        n_file_normals,
-    };
-    Ok((TargetMesh { positions_mm, normals, uvs, triangles, parts, source_units }, report))
+    Ok(keep)
 }
 
 fn is_degenerate(positions: &[Vec3], t: [u32; 3]) -> bool {
@@ -582,15 +572,7 @@ fn contiguous_components(n_vertices: usize, triangles: &[[u32; 3]]) -> Option<Ve
 
 /// Unit normal per vertex and how many came from the file.
 fn vertex_normals(positions_mm: &[Vec3], triangles: &[[u32; 3]], file_normals: &[Vec3]) -> (Vec<Vec3>, usize) {
-    let mut summed = vec![Vec3::ZERO; positions_mm.len()];
-    for t in triangles {
-        let [a, b, c] = t.map(|v| positions_mm[v as usize]);
-        // Length is twice the area: the sum is area-weighted.
-        let n = (b - a).cross(c - a);
-        for &v in t {
-            summed[v as usize] += n;
-        }
-    }
+    let summed = crate::geometry::face_normal_sums(positions_mm, triangles, None, |n| n);
     let mut n_file = 0;
     let normals = summed
         .iter()
@@ -606,1052 +588,12 @@ fn vertex_normals(positions_mm: &[Vec3], triangles: &[[u32; 3]], file_normals: &
     (normals, n_file)
 }
 
-// ---------------------------------------------------------------------------------------------------------------
-// OBJ
-// ---------------------------------------------------------------------------------------------------------------
-
-/// Counts taken by a cheap scan before anything is allocated.
-struct ObjCounts {
-    n_vertices: usize,
-    n_faces: usize,
-    n_triangles: usize,
-    first_face_before_vertex: Option<usize>,
-}
-
-fn count_obj(text: &str) -> ObjCounts {
-    let mut counts = ObjCounts { n_vertices: 0, n_faces: 0, n_triangles: 0, first_face_before_vertex: None };
-    for (line_idx, line) in text.split('\n').enumerate() {
-        let mut words = line.split_whitespace();
-        match words.next() {
-            Some("v") => counts.n_vertices += 1,
-            Some("f" | "l") => {
-                counts.n_faces += 1;
-                counts.n_triangles += words.count().saturating_sub(2);
-                if counts.n_vertices == 0 && counts.first_face_before_vertex.is_none() {
-                    counts.first_face_before_vertex = Some(line_idx + 1);
-                }
-            }
-            _ => {}
-        }
-    }
-    counts
-}
-
-/// The importer's own reading of the file's positions and faces (tobj parses the rest and is checked against it).
-struct ObjScan {
-    positions: Vec<Vec3>,
-    /// Position index of each triangle corner, fan-triangulated exactly as tobj does.
-    corners: Vec<u32>,
-}
-
-fn scan_obj(text: &str) -> Result<ObjScan, MeshError> {
-    let mut scan = ObjScan { positions: Vec::new(), corners: Vec::new() };
-    let (mut n_texcoords, mut n_normals) = (0usize, 0usize);
-    let mut face = Vec::new();
-    for (line_idx, line) in text.split('\n').enumerate() {
-        let line_no = line_idx + 1;
-        let mut words = line.split_whitespace();
-        match words.next() {
-            Some("v") => scan.positions.push(parse_vertex(words, line_no)?),
-            Some("vt") => n_texcoords += 1,
-            Some("vn") => n_normals += 1,
-            Some("mtllib") => {
-                // Never opened (see `refuse_mtl`); a name beside the mesh is what exporters write, a path out of
-                // its folder is not, and says the file was not made to be shared.
-                for name in words {
-                    let outside = name.starts_with(['/', '\\', '~'])
-                        || name.as_bytes().get(1) == Some(&b':')
-                        || name.split(['/', '\\']).any(|c| c == "..");
-                    if outside {
-                        return fail(
-                            MeshErrorKind::NotAMesh,
-                            format!(
-                                "line {line_no}: `mtllib {name}` names a material file outside the mesh's folder; \
-                                 hint: materials are never read, so remove the line or name a file beside the mesh"
-                            ),
-                        );
-                    }
-                }
-            }
-            Some("f" | "l") => {
-                face.clear();
-                for corner in words {
-                    let counts = [scan.positions.len(), n_texcoords, n_normals];
-                    face.push(parse_corner(corner, counts, line_no)?);
-                }
-                // Points and lines are ignored (tobj's ignore_points / ignore_lines); polygons become fans.
-                for i in 2..face.len() {
-                    scan.corners.extend([face[0], face[i - 1], face[i]]);
-                }
-            }
-            _ => {}
-        }
-    }
-    Ok(scan)
-}
-
-/// `x y z`, `x y z w` (divided by w, as tobj does) or `x y z r g b`.
-fn parse_vertex(mut words: std::str::SplitWhitespace<'_>, line_no: usize) -> Result<Vec3, MeshError> {
-    let bad = |what: &str| {
-        MeshError::new(
-            MeshErrorKind::NotAMesh,
-            format!("the vertex on line {line_no} {what}; hint: a `v` line is `v x y z`, optionally with w or r g b"),
-        )
-    };
-    let mut xyz = [0f32; 3];
-    for c in &mut xyz {
-        *c = words.next().and_then(|w| w.parse().ok()).ok_or_else(|| bad("does not start with three numbers"))?;
-    }
-    let rest: Vec<&str> = words.take(4).collect();
-    match rest.len() {
-        0 | 3 => {}
-        1 => {
-            let w: f32 = rest[0].parse().map_err(|_| bad("has a w that is not a number"))?;
-            if w == 0.0 {
-                return Err(bad("has w = 0"));
-            }
-            for c in &mut xyz {
-                *c /= w;
-            }
-        }
-        n => return Err(bad(&format!("has {} numbers", 3 + n))),
-    }
-    Ok(Vec3::from_array(xyz))
-}
-
-/// One face corner `v`, `v/vt`, `v//vn` or `v/vt/vn`: returns the 0-based position index after checking that every
-/// index refers to an element defined above the face (which also keeps tobj's index arithmetic from overflowing).
-fn parse_corner(corner: &str, counts: [usize; 3], line_no: usize) -> Result<u32, MeshError> {
-    const WHAT: [&str; 3] = ["vertex", "texture coordinate", "normal"];
-    let mut position = None;
-    for (slot, field) in corner.split('/').enumerate() {
-        if field.is_empty() {
-            continue;
-        }
-        let Some(&count) = counts.get(slot) else {
-            return fail(
-                MeshErrorKind::NotAMesh,
-                format!(
-                    "the face on line {line_no} has a corner '{corner}' with more than three indices; hint: a corner is v, v/vt, v//vn or v/vt/vn"
-                ),
-            );
-        };
-        let what = WHAT[slot];
-        let Ok(index) = field.parse::<i64>() else {
-            return fail(
-                MeshErrorKind::BadIndex,
-                format!(
-                    "the face on line {line_no} has a {what} index '{field}' that is not an integer; hint: re-export the mesh"
-                ),
-            );
-        };
-        let resolved = if index > 0 {
-            let i = (index - 1) as u64;
-            (i < count as u64).then_some(i)
-        } else if index < 0 {
-            let back = index.unsigned_abs();
-            (back <= count as u64).then(|| count as u64 - back)
-        } else {
-            return fail(
-                MeshErrorKind::BadIndex,
-                format!(
-                    "the face on line {line_no} uses {what} index 0, but OBJ indices start at 1; hint: re-export the mesh"
-                ),
-            );
-        };
-        let Some(resolved) = resolved else {
-            return fail(
-                MeshErrorKind::BadIndex,
-                format!(
-                    "the face on line {line_no} refers to {what} {index}, but only {count} are defined above it; \
-                     hint: OBJ indices start at 1 and negative ones count back from the last definition, re-export \
-                     the mesh"
-                ),
-            );
-        };
-        if slot == 0 {
-            position = Some(resolved as u32);
-        }
-    }
-    position.ok_or_else(|| {
-        MeshError::new(
-            MeshErrorKind::BadIndex,
-            format!(
-                "the face on line {line_no} has a corner '{corner}' without a vertex index; hint: re-export the mesh"
-            ),
-        )
-    })
-}
-
-/// The material loader handed to tobj: refuses every `mtllib` without touching the file system (an upload's
-/// `mtllib ../../x` must not read anything, and tobj's MTL parser panics on short `Kd` lines).
-fn refuse_mtl(_path: &std::path::Path) -> tobj::MTLLoadResult {
-    Err(tobj::LoadError::OpenFileFailed)
-}
-
-fn tobj_error(e: tobj::LoadError) -> MeshError {
-    use tobj::LoadError as E;
-    match e {
-        E::FaceVertexOutOfBounds | E::FaceTexCoordOutOfBounds | E::FaceNormalOutOfBounds | E::FaceColorOutOfBounds => {
-            MeshError::new(
-                MeshErrorKind::BadIndex,
-                format!("the OBJ has a face index that is out of range ({e}); hint: re-export the mesh"),
-            )
-        }
-        _ => MeshError::new(
-            MeshErrorKind::NotAMesh,
-            format!("the OBJ could not be parsed ({e}); hint: re-export the mesh as plain OBJ"),
-        ),
-    }
-}
-
-fn tobj_mismatch(detail: &str) -> MeshError {
-    MeshError::new(
-        MeshErrorKind::NotAMesh,
-        format!(
-            "internal error: tobj's reading of the faces disagrees with the importer's own ({detail}); hint: this \
-             is a bug in gazeskin, please report it with the file"
-        ),
-    )
-}
-
-fn read_obj(bytes: &[u8], limits: &ImportLimits) -> Result<RawMesh, MeshError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| {
-        MeshError::new(
-            MeshErrorKind::NotAMesh,
-            format!(
-                "the file is not text (invalid UTF-8 at byte {}), so it is not an OBJ; hint: upload a .obj or .glb \
-                 mesh, not an image or archive",
-                e.valid_up_to()
-            ),
-        )
-    })?;
-    if let Some(offset) = text.bytes().position(is_binary_byte) {
-        return fail(
-            MeshErrorKind::NotAMesh,
-            format!(
-                "the file contains binary data (byte {:#04x} at offset {offset}), so it is not an OBJ; hint: upload \
-                 a .obj or .glb mesh",
-                bytes[offset]
-            ),
-        );
-    }
-    let counts = count_obj(text);
-    if counts.n_vertices > limits.max_vertices {
-        return fail(
-            MeshErrorKind::TooLarge,
-            format!(
-                "the OBJ has {} vertices, more than the limit of {}; hint: decimate the mesh before uploading",
-                counts.n_vertices, limits.max_vertices
-            ),
-        );
-    }
-    if counts.n_faces > limits.max_faces || counts.n_triangles > limits.max_faces {
-        return fail(
-            MeshErrorKind::TooLarge,
-            format!(
-                "the OBJ has {} faces ({} triangles once triangulated), more than the limit of {}; hint: decimate \
-                 the mesh before uploading",
-                counts.n_faces, counts.n_triangles, limits.max_faces
-            ),
-        );
-    }
-    if let Some(line_no) = counts.first_face_before_vertex {
-        return fail(
-            MeshErrorKind::BadIndex,
-            format!(
-                "the face on line {line_no} comes before any vertex; hint: OBJ faces refer to `v` lines above \
-                 them, re-export the mesh"
-            ),
-        );
-    }
-    let scan = scan_obj(text)?;
-
-    // `..Default::default()` in case feature unification turns on tobj's `merging`/`reordering` fields.
-    #[allow(clippy::needless_update)]
-    let options = tobj::LoadOptions {
-        single_index: false,
-        triangulate: true,
-        ignore_points: true,
-        ignore_lines: true,
-        ..Default::default()
-    };
-    let mut reader = bytes;
-    let (models, _refused_materials) = tobj::load_obj_buf(&mut reader, &options, refuse_mtl).map_err(tobj_error)?;
-
-    let n_vertices = scan.positions.len();
-    let mut file_normals = Vec::new();
-    let mut uvs: Option<Vec<Vec2>> = None;
-    let mut uv_set = Vec::new();
-    let mut normal_set = Vec::new();
-    let mut triangles = Vec::with_capacity(scan.corners.len() / 3);
-    let mut triangle_part = Vec::with_capacity(scan.corners.len() / 3);
-    let mut parts = Vec::new();
-    let mut cursor = 0usize;
-    for model in &models {
-        let mesh = &model.mesh;
-        let n_corners = mesh.indices.len();
-        if n_corners == 0 {
-            continue;
-        }
-        let file_corners =
-            scan.corners.get(cursor..cursor + n_corners).ok_or_else(|| tobj_mismatch("tobj has more corners"))?;
-        let mut local_to_file = vec![u32::MAX; mesh.positions.len() / 3];
-        let has_uvs = !mesh.texcoords.is_empty() && mesh.texcoord_indices.len() == n_corners;
-        let has_normals = !mesh.normals.is_empty() && mesh.normal_indices.len() == n_corners;
-        if has_uvs && uvs.is_none() {
-            uvs = Some(vec![Vec2::ZERO; n_vertices]);
-            uv_set = vec![false; n_vertices];
-        }
-        if has_normals && file_normals.is_empty() {
-            file_normals = vec![Vec3::NAN; n_vertices];
-            normal_set = vec![false; n_vertices];
-        }
-        for (k, (&local, &file)) in mesh.indices.iter().zip(file_corners).enumerate() {
-            let local = local as usize;
-            let slot = local_to_file.get_mut(local).ok_or_else(|| tobj_mismatch("vertex index"))?;
-            if *slot == u32::MAX {
-                let theirs = mesh.positions.get(3 * local..3 * local + 3).ok_or_else(|| tobj_mismatch("position"))?;
-                let ours = scan.positions[file as usize].to_array();
-                if theirs.iter().zip(ours).any(|(a, b)| a.to_bits() != b.to_bits()) {
-                    return Err(tobj_mismatch(&format!("position of vertex {file}")));
-                }
-                *slot = file;
-            } else if *slot != file {
-                return Err(tobj_mismatch(&format!("corner {k} of model '{}'", model.name)));
-            }
-            let file = file as usize;
-            if has_uvs
-                && let Some(uvs) = uvs.as_mut()
-                && !uv_set[file]
-            {
-                let t = mesh.texcoord_indices[k] as usize;
-                let uv = mesh.texcoords.get(2 * t..2 * t + 2).ok_or_else(|| tobj_mismatch("texcoord"))?;
-                uvs[file] = Vec2::new(uv[0], uv[1]);
-                uv_set[file] = true;
-            }
-            if has_normals && !normal_set[file] {
-                let n = mesh.normal_indices[k] as usize;
-                let normal = mesh.normals.get(3 * n..3 * n + 3).ok_or_else(|| tobj_mismatch("normal"))?;
-                file_normals[file] = Vec3::new(normal[0], normal[1], normal[2]);
-                normal_set[file] = true;
-            }
-        }
-        let part = parts.len() as u32;
-        parts.push(RawPart { name: model.name.clone(), vertex_range: None });
-        for t in file_corners.chunks_exact(3) {
-            triangles.push([t[0], t[1], t[2]]);
-            triangle_part.push(part);
-        }
-        cursor += n_corners;
-    }
-    if cursor != scan.corners.len() {
-        return Err(tobj_mismatch("tobj has fewer corners"));
-    }
-    Ok(RawMesh {
-        positions: scan.positions,
-        file_normals,
-        uvs,
-        triangles,
-        triangle_part,
-        parts,
-        n_skipped_primitives: 0,
-    })
-}
-
-// ---------------------------------------------------------------------------------------------------------------
-// GLB
-// ---------------------------------------------------------------------------------------------------------------
-
-/// Deepest node hierarchy followed (glTF does not forbid cycles syntactically).
-const MAX_NODE_DEPTH: usize = 64;
-
-/// Most mesh instances (node references) followed.
-const MAX_MESH_INSTANCES: usize = 4096;
-
-/// Longest part name kept from the file.
-const MAX_NAME_CHARS: usize = 128;
-
-fn read_glb(bytes: &[u8], limits: &ImportLimits) -> Result<RawMesh, MeshError> {
-    const TRUNCATED_HINT: &str = "hint: upload the whole file, or re-export it as binary glTF (.glb)";
-    if bytes.starts_with(b"glTF") {
-        // gltf 1.4.1 subtracts 12 from the declared length without checking: keep short headers from it.
-        let Some(declared) = bytes.get(8..12).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize) else {
-            return fail(
-                MeshErrorKind::NotAMesh,
-                format!(
-                    "the GLB is truncated: {} bytes, shorter than its 12-byte header; {TRUNCATED_HINT}",
-                    bytes.len()
-                ),
-            );
-        };
-        if declared < 20 {
-            return fail(
-                MeshErrorKind::NotAMesh,
-                format!("the GLB header declares {declared} bytes, too short for a JSON chunk; {TRUNCATED_HINT}"),
-            );
-        }
-        if declared > bytes.len() {
-            return fail(
-                MeshErrorKind::NotAMesh,
-                format!(
-                    "the GLB is truncated: its header declares {declared} bytes but the file has {}; {TRUNCATED_HINT}",
-                    bytes.len()
-                ),
-            );
-        }
-    }
-    let not_gltf = |e: gltf::Error| {
-        let mut detail = e.to_string();
-        truncate_chars(&mut detail, 400);
-        MeshError::new(MeshErrorKind::NotAMesh, format!("the file is not a valid glTF ({detail}); {TRUNCATED_HINT}"))
-    };
-    // `Gltf::from_slice` parses and validates in one go, but gltf-json 1.4.1's primitive validation indexes
-    // `accessors[POSITION]` unchecked (a panic on a dangling index): check those indices, then validate.
-    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice_without_validation(bytes).map_err(not_gltf)?;
-    let root = document.into_json();
-    let positions = gltf::json::validation::Checked::Valid(gltf::json::mesh::Semantic::Positions);
-    for (mesh_idx, mesh) in root.meshes.iter().enumerate() {
-        for (prim_idx, prim) in mesh.primitives.iter().enumerate() {
-            let accessor_idx = prim.attributes.get(&positions).map_or(0, |index| index.value());
-            if prim.attributes.contains_key(&positions) && accessor_idx >= root.accessors.len() {
-                return fail(
-                    MeshErrorKind::BadIndex,
-                    format!(
-                        "primitive {prim_idx} of mesh {mesh_idx} takes its POSITION from accessor {accessor_idx}, \
-                         but the file has {} accessors; hint: the file is damaged, re-export it",
-                        root.accessors.len()
-                    ),
-                );
-            }
-        }
-    }
-    let gltf = gltf::Gltf { document: gltf::Document::from_json(root).map_err(not_gltf)?, blob };
-
-    let blob = gltf.blob.as_deref();
-    for buffer in gltf.buffers() {
-        match buffer.source() {
-            gltf::buffer::Source::Uri(uri) => {
-                let what = if uri.starts_with("data:") {
-                    "an embedded data URI".to_owned()
-                } else {
-                    let mut uri = uri.to_owned();
-                    truncate_chars(&mut uri, 64);
-                    format!("the external file '{uri}'")
-                };
-                return fail(
-                    MeshErrorKind::Unsupported,
-                    format!(
-                        "buffer {} is stored in {what}, not in the GLB's binary chunk; hint: export as binary glTF \
-                         (.glb) with embedded buffers",
-                        buffer.index()
-                    ),
-                );
-            }
-            gltf::buffer::Source::Bin => {
-                let Some(data) = blob.filter(|_| buffer.index() == 0) else {
-                    return fail(
-                        MeshErrorKind::BadIndex,
-                        format!(
-                            "buffer {} has no data: only buffer 0 may use the GLB's binary chunk and the file \
-                             must have one; hint: re-export the file as .glb",
-                            buffer.index()
-                        ),
-                    );
-                };
-                if buffer.length() > data.len() {
-                    return fail(
-                        MeshErrorKind::BadIndex,
-                        format!(
-                            "buffer 0 declares {} bytes but the binary chunk has {}; hint: the file is damaged, \
-                             re-export it",
-                            buffer.length(),
-                            data.len()
-                        ),
-                    );
-                }
-            }
-        }
-    }
-
-    let instances = mesh_instances(&gltf)?;
-    let names = mesh_names(bytes);
-
-    // Caps from the accessor counts, before anything is read.
-    let (mut n_vertices_total, mut n_triangles_total) = (0usize, 0usize);
-    for (mesh, _) in &instances {
-        for prim in mesh.primitives().filter(|p| p.mode() == gltf::mesh::Mode::Triangles) {
-            let n_positions = prim.get(&gltf::Semantic::Positions).map_or(0, |a| a.count());
-            n_vertices_total = n_vertices_total.saturating_add(n_positions);
-            let n_corners = prim.indices().map_or(n_positions, |a| a.count());
-            n_triangles_total = n_triangles_total.saturating_add(n_corners / 3);
-        }
-    }
-    if n_vertices_total > limits.max_vertices || n_triangles_total > limits.max_faces {
-        return fail(
-            MeshErrorKind::TooLarge,
-            format!(
-                "the GLB draws {n_vertices_total} vertices and {n_triangles_total} triangles, more than the limits \
-                 of {} vertices and {} triangles; hint: decimate the mesh before uploading",
-                limits.max_vertices, limits.max_faces
-            ),
-        );
-    }
-
-    let mut raw = RawMesh {
-        positions: Vec::with_capacity(n_vertices_total),
-        file_normals: Vec::new(),
-        uvs: None,
-        triangles: Vec::with_capacity(n_triangles_total),
-        triangle_part: Vec::with_capacity(n_triangles_total),
-        parts: Vec::new(),
-        n_skipped_primitives: 0,
-    };
-    let mut normals: Vec<Vec3> = Vec::with_capacity(n_vertices_total);
-    let mut uvs: Vec<Vec2> = Vec::with_capacity(n_vertices_total);
-    let (mut any_normals, mut any_uvs) = (false, false);
-    for (mesh, world) in &instances {
-        let mesh_name = names.get(mesh.index()).cloned().flatten().unwrap_or_else(|| format!("mesh-{}", mesh.index()));
-        for prim in mesh.primitives() {
-            if prim.mode() != gltf::mesh::Mode::Triangles {
-                raw.n_skipped_primitives += 1;
-                continue;
-            }
-            let name = format!("{mesh_name}/{}", prim.index());
-            let read = read_primitive(&prim, blob, &name)?;
-            let base = raw.positions.len() as u32;
-            let n = read.positions.len() as u32;
-            let normal_matrix = Mat3::from_mat4(*world).inverse().transpose();
-            let mirrored = world.determinant() < 0.0;
-            raw.positions.extend(read.positions.iter().map(|&p| world.transform_point3(Vec3::from_array(p))));
-            match &read.normals {
-                Some(file) if normal_matrix.is_finite() => {
-                    any_normals = true;
-                    normals.extend(file.iter().map(|&n| normal_matrix * Vec3::from_array(n)));
-                }
-                _ => normals.extend(std::iter::repeat_n(Vec3::NAN, n as usize)),
-            }
-            match &read.uvs {
-                Some(file) => {
-                    any_uvs = true;
-                    uvs.extend(file.iter().map(|&[u, v]| Vec2::new(u, 1.0 - v)));
-                }
-                None => uvs.extend(std::iter::repeat_n(Vec2::ZERO, n as usize)),
-            }
-            let part = raw.parts.len() as u32;
-            raw.parts.push(RawPart { name, vertex_range: Some((base, n)) });
-            for t in read.indices.chunks_exact(3) {
-                let t = if mirrored { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] };
-                raw.triangles.push(t.map(|v| base + v));
-                raw.triangle_part.push(part);
-            }
-        }
-    }
-    if raw.triangles.is_empty() && raw.n_skipped_primitives > 0 {
-        return fail(
-            MeshErrorKind::Unsupported,
-            format!(
-                "the GLB has {} primitives but none is a triangle list (points, lines, strips and fans are not \
-                 read); hint: export the head as triangles",
-                raw.n_skipped_primitives
-            ),
-        );
-    }
-    if any_normals {
-        raw.file_normals = normals;
-    }
-    if any_uvs {
-        raw.uvs = Some(uvs);
-    }
-    Ok(raw)
-}
-
-/// Meshes to draw with their world transforms: the default scene (or the first), else every mesh untransformed.
-fn mesh_instances(gltf: &gltf::Gltf) -> Result<Vec<(gltf::Mesh<'_>, Mat4)>, MeshError> {
-    let Some(scene) = gltf.default_scene().or_else(|| gltf.scenes().next()) else {
-        return Ok(gltf.meshes().map(|mesh| (mesh, Mat4::IDENTITY)).collect());
-    };
-    let mut instances = Vec::new();
-    let mut stack: Vec<(gltf::Node<'_>, Mat4, usize)> =
-        scene.nodes().map(|node| (node, Mat4::IDENTITY, 1)).collect::<Vec<_>>().into_iter().rev().collect();
-    let mut n_visited = 0usize;
-    while let Some((node, parent, depth)) = stack.pop() {
-        n_visited += 1;
-        if depth > MAX_NODE_DEPTH || n_visited > MAX_MESH_INSTANCES * 16 {
-            return fail(
-                MeshErrorKind::BadIndex,
-                format!(
-                    "the node hierarchy is deeper than {MAX_NODE_DEPTH} levels or has too many nodes (is there a \
-                     cycle?); hint: flatten the scene before exporting"
-                ),
-            );
-        }
-        let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
-        if let Some(mesh) = node.mesh() {
-            if instances.len() == MAX_MESH_INSTANCES {
-                return fail(
-                    MeshErrorKind::TooLarge,
-                    format!("the scene draws more than {MAX_MESH_INSTANCES} meshes; hint: merge or flatten them"),
-                );
-            }
-            instances.push((mesh, world));
-        }
-        let children: Vec<_> = node.children().collect();
-        stack.extend(children.into_iter().rev().map(|child| (child, world, depth + 1)));
-    }
-    Ok(instances)
-}
-
-/// Mesh names from the JSON (gltf reads them only with its `names` feature); `None` where a mesh has none.
-fn mesh_names(bytes: &[u8]) -> Vec<Option<String>> {
-    let json = if bytes.starts_with(b"glTF") {
-        let length = bytes.get(12..16).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
-        bytes.get(20..20usize.saturating_add(length)).unwrap_or(&[])
-    } else {
-        bytes
-    };
-    let Ok(root) = serde_json::from_slice::<serde_json::Value>(json) else {
-        return Vec::new();
-    };
-    let Some(meshes) = root.get("meshes").and_then(|m| m.as_array()) else {
-        return Vec::new();
-    };
-    meshes
-        .iter()
-        .map(|mesh| {
-            mesh.get("name").and_then(|n| n.as_str()).filter(|n| !n.is_empty()).map(|n| {
-                let mut name = n.to_owned();
-                truncate_chars(&mut name, MAX_NAME_CHARS);
-                name
-            })
-        })
-        .collect()
-}
-
-fn truncate_chars(s: &mut String, max_chars: usize) {
-    if let Some((byte_idx, _)) = s.char_indices().nth(max_chars) {
-        s.truncate(byte_idx);
-    }
-}
-
-struct PrimitiveData {
-    positions: Vec<[f32; 3]>,
-    normals: Option<Vec<[f32; 3]>>,
-    uvs: Option<Vec<[f32; 2]>>,
-    /// Triangle corners, local to the primitive.
-    indices: Vec<u32>,
-}
-
-fn read_primitive(prim: &gltf::Primitive<'_>, blob: Option<&[u8]>, name: &str) -> Result<PrimitiveData, MeshError> {
-    use gltf::accessor::{DataType, Dimensions};
-    let get_data = move |buffer: gltf::Buffer<'_>| match buffer.source() {
-        gltf::buffer::Source::Bin => blob,
-        gltf::buffer::Source::Uri(_) => None,
-    };
-    let reader = prim.reader(get_data);
-    let unreadable = |what: &str| {
-        MeshError::new(
-            MeshErrorKind::BadIndex,
-            format!("the {what} of primitive '{name}' could not be read from the buffer; hint: re-export the file"),
-        )
-    };
-
-    let Some(position_accessor) = prim.get(&gltf::Semantic::Positions) else {
-        return fail(
-            MeshErrorKind::BadIndex,
-            format!("primitive '{name}' has no POSITION attribute; hint: re-export the file"),
-        );
-    };
-    if (position_accessor.data_type(), position_accessor.dimensions()) != (DataType::F32, Dimensions::Vec3) {
-        return fail(
-            MeshErrorKind::Unsupported,
-            format!(
-                "the POSITION of primitive '{name}' is {:?} {:?}, only float VEC3 is read; hint: export without \
-                 mesh quantization",
-                position_accessor.data_type(),
-                position_accessor.dimensions()
-            ),
-        );
-    }
-    check_accessor(&position_accessor, name, "POSITION")?;
-    let n_positions = position_accessor.count();
-    let positions: Vec<[f32; 3]> = reader.read_positions().ok_or_else(|| unreadable("POSITION"))?.collect();
-    if positions.len() != n_positions {
-        return Err(unreadable("POSITION"));
-    }
-
-    // Optional attributes of an unexpected type or count are ignored; out-of-bounds ones are errors.
-    let normals = match prim.get(&gltf::Semantic::Normals) {
-        Some(a) if (a.data_type(), a.dimensions()) == (DataType::F32, Dimensions::Vec3) && a.count() == n_positions => {
-            check_accessor(&a, name, "NORMAL")?;
-            let normals: Vec<[f32; 3]> = reader.read_normals().ok_or_else(|| unreadable("NORMAL"))?.collect();
-            (normals.len() == n_positions).then_some(normals)
-        }
-        _ => None,
-    };
-    let uvs = match prim.get(&gltf::Semantic::TexCoords(0)) {
-        Some(a)
-            if a.dimensions() == Dimensions::Vec2
-                && a.count() == n_positions
-                && (a.data_type() == DataType::F32
-                    || (a.normalized() && matches!(a.data_type(), DataType::U8 | DataType::U16))) =>
-        {
-            check_accessor(&a, name, "TEXCOORD_0")?;
-            let uvs: Vec<[f32; 2]> =
-                reader.read_tex_coords(0).ok_or_else(|| unreadable("TEXCOORD_0"))?.into_f32().collect();
-            (uvs.len() == n_positions).then_some(uvs)
-        }
-        _ => None,
-    };
-
-    let indices: Vec<u32> = match prim.indices() {
-        Some(a) => {
-            if a.dimensions() != Dimensions::Scalar
-                || !matches!(a.data_type(), DataType::U8 | DataType::U16 | DataType::U32)
-            {
-                return fail(
-                    MeshErrorKind::BadIndex,
-                    format!(
-                        "the indices of primitive '{name}' are {:?} {:?}, not unsigned integer scalars; hint: \
-                         re-export the file",
-                        a.data_type(),
-                        a.dimensions()
-                    ),
-                );
-            }
-            check_accessor(&a, name, "indices")?;
-            let indices: Vec<u32> = reader.read_indices().ok_or_else(|| unreadable("indices"))?.into_u32().collect();
-            if indices.len() != a.count() {
-                return Err(unreadable("indices"));
-            }
-            indices
-        }
-        None => (0..n_positions as u32).collect(),
-    };
-    if !indices.len().is_multiple_of(3) {
-        return fail(
-            MeshErrorKind::BadIndex,
-            format!(
-                "primitive '{name}' has {} triangle corners, not a multiple of 3; hint: re-export the file",
-                indices.len()
-            ),
-        );
-    }
-    if let Some((k, &v)) = indices.iter().enumerate().find(|&(_, &v)| v as usize >= n_positions) {
-        return fail(
-            MeshErrorKind::BadIndex,
-            format!(
-                "index {k} of primitive '{name}' refers to vertex {v}, but the primitive has {n_positions} vertices; \
-                 hint: re-export the file"
-            ),
-        );
-    }
-    Ok(PrimitiveData { positions, normals, uvs, indices })
-}
-
-/// Checks that an accessor can be read without tripping gltf's reader (which subtracts 1 from the count and
-/// slices by the declared offsets): dense, non-empty, stride at least the element size, and inside its view and
-/// its view inside its buffer (buffer lengths were checked against the binary chunk already).
-fn check_accessor(accessor: &gltf::Accessor<'_>, name: &str, what: &str) -> Result<(), MeshError> {
-    let index = accessor.index();
-    let bad = |detail: String| {
-        MeshError::new(
-            MeshErrorKind::BadIndex,
-            format!(
-                "accessor {index} ({what} of primitive '{name}') {detail}; hint: the file is damaged, re-export it"
-            ),
-        )
-    };
-    if accessor.sparse().is_some() {
-        return fail(
-            MeshErrorKind::Unsupported,
-            format!("accessor {index} ({what} of primitive '{name}') is sparse; hint: export without sparse accessors"),
-        );
-    }
-    let Some(view) = accessor.view() else {
-        return fail(
-            MeshErrorKind::Unsupported,
-            format!(
-                "accessor {index} ({what} of primitive '{name}') has no buffer view (compressed?); hint: export \
-                 without mesh compression such as Draco"
-            ),
-        );
-    };
-    let count = accessor.count();
-    if count == 0 {
-        return Err(bad("is empty".to_owned()));
-    }
-    let element = accessor.size();
-    let stride = view.stride().unwrap_or(element);
-    if stride < element {
-        return Err(bad(format!("has a stride of {stride} bytes, less than its {element}-byte elements")));
-    }
-    let end = stride
-        .checked_mul(count - 1)
-        .and_then(|n| n.checked_add(element))
-        .and_then(|n| n.checked_add(accessor.offset()));
-    match end {
-        Some(end) if end <= view.length() => {}
-        _ => {
-            return Err(bad(format!(
-                "reads {count} elements from offset {}, past the end of its {}-byte buffer view",
-                accessor.offset(),
-                view.length()
-            )));
-        }
-    }
-    match view.offset().checked_add(view.length()) {
-        Some(end) if end <= view.buffer().length() => Ok(()),
-        _ => {
-            Err(bad(format!("uses a buffer view that ends past the end of its {}-byte buffer", view.buffer().length())))
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------------------------------------------
-// Eyeballs
-// ---------------------------------------------------------------------------------------------------------------
-
-/// A part (or a connected component of it) that fits a sphere like an eyeball.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EyeballFit {
-    /// Index of the part in [`TargetMesh::parts`] that holds the eyeball.
-    pub part: usize,
-    /// Centre of the fitted sphere, in millimetres.
-    pub center_mm: Vec3,
-    /// Radius of the fitted sphere, in millimetres.
-    pub radius_mm: f32,
-    /// Root-mean-square distance of the vertices from the sphere, in millimetres.
-    pub rms_mm: f32,
-}
-
-/// Eyeball radius range, in millimetres (adult globes are about 12 mm; stylised characters vary).
-const EYEBALL_RADIUS_MM: RangeInclusive<f64> = 9.0..=16.0;
-
-/// Largest sphere-fit rms as a fraction of the radius.
-const EYEBALL_MAX_RELATIVE_RMS: f64 = 0.05;
-
-/// "Closed-ish": the mean unit direction from the centre to the vertices must be shorter than this. A full
-/// sphere gives 0, a hemisphere 0.5, a small cap nearly 1; an eyeball missing its cornea stays near 0.
-const EYEBALL_MAX_MEAN_DIRECTION: f64 = 0.5;
-
-/// Fewest vertices worth a sphere fit.
-const EYEBALL_MIN_VERTICES: usize = 16;
-
-/// Separation of the two eye centres along x, in millimetres (adult interpupillary distance is about 55 to 75).
-const EYE_SEPARATION_MM: RangeInclusive<f64> = 40.0..=80.0;
-
-/// Largest difference between the two radii, in millimetres.
-const EYE_MAX_RADIUS_DIFFERENCE_MM: f64 = 2.0;
-
-/// Largest difference between the two centres' heights (y), in millimetres.
-const EYE_MAX_HEIGHT_DIFFERENCE_MM: f64 = 5.0;
-
-/// Finds the two eyeballs: parts, or connected components within parts, that fit a sphere of radius 9 to 16 mm
-/// with an rms below 5 % of the radius and cover more than a hemisphere; of those, the most symmetric pair
-/// (centres on opposite sides of x = 0, 40 to 80 mm apart, radii within 2 mm, heights within 5 mm), scored by
-/// the fits' rms plus the differences in radius, height and depth. Returns `[subject's left (+X), right (-X)]`,
-/// or `None` when no such pair exists.
-pub fn detect_eyeballs(mesh: &TargetMesh) -> Option<[EyeballFit; 2]> {
-    let mut candidates = Vec::new();
-    for part_idx in 0..mesh.parts.len() {
-        for vertices in local_components(mesh.part_triangles(part_idx)) {
-            if vertices.len() < EYEBALL_MIN_VERTICES {
-                continue;
-            }
-            let points: Vec<DVec3> = vertices.iter().map(|&v| mesh.positions_mm[v as usize].as_dvec3()).collect();
-            let Some(fit) = fit_sphere(&points) else { continue };
-            if EYEBALL_RADIUS_MM.contains(&fit.radius)
-                && fit.rms < EYEBALL_MAX_RELATIVE_RMS * fit.radius
-                && fit.mean_direction < EYEBALL_MAX_MEAN_DIRECTION
-            {
-                candidates.push(EyeballFit {
-                    part: part_idx,
-                    center_mm: fit.center.as_vec3(),
-                    radius_mm: fit.radius as f32,
-                    rms_mm: fit.rms as f32,
-                });
-            }
-        }
-    }
-    let mut best: Option<(f64, [EyeballFit; 2])> = None;
-    for left in candidates.iter().filter(|c| c.center_mm.x > 0.0) {
-        for right in candidates.iter().filter(|c| c.center_mm.x < 0.0) {
-            let (l, r) = (left.center_mm.as_dvec3(), right.center_mm.as_dvec3());
-            let d_radius = f64::from((left.radius_mm - right.radius_mm).abs());
-            let d_height = (l.y - r.y).abs();
-            if !EYE_SEPARATION_MM.contains(&(l.x - r.x))
-                || d_radius > EYE_MAX_RADIUS_DIFFERENCE_MM
-                || d_height > EYE_MAX_HEIGHT_DIFFERENCE_MM
-            {
-                continue;
-            }
-            let score = f64::from(left.rms_mm + right.rms_mm) + d_radius + d_height + (l.z - r.z).abs();
-            if best.as_ref().is_none_or(|(best_score, _)| score < *best_score) {
-                best = Some((score, [*left, *right]));
-            }
-        }
-    }
-    best.map(|(_, pair)| pair)
-}
-
-/// Largest angle from the eyeball's front axis (+Z) of a vertex of an attached part, in degrees (an iris of
-/// 6 mm on a 12 mm globe spans about 30).
-const ATTACHED_MAX_ANGLE_DEG: f32 = 45.0;
-
-/// The vertices of the parts other than `eye.part` that ride on that eyeball: parts whose every vertex lies
-/// between 0.6 of its radius and 4 mm beyond it from its centre, and which either wrap round behind the centre
-/// (another layer of the globe: ICT-FaceKit models iris and cornea as a second, inner sphere) or stay within 45
-/// degrees of its front axis +Z (an iris disc). They must rotate with the globe. Lid-attached shells over the
-/// fissure (tear film, occlusion, ICT's lacrimal fluid) lie only in front and reach farther round, so they
-/// stay with the lids.
-pub fn eyeball_attachments(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<u32> {
-    let cos_max = ATTACHED_MAX_ANGLE_DEG.to_radians().cos();
-    let (r_min, r_max) = (0.6 * eye.radius_mm, eye.radius_mm + 4.0);
-    let mut out = Vec::new();
-    for part_idx in (0..mesh.parts.len()).filter(|&p| p != eye.part) {
-        let mut vertices: Vec<u32> = mesh.part_triangles(part_idx).iter().flatten().copied().collect();
-        vertices.sort_unstable();
-        vertices.dedup();
-        let offsets = || vertices.iter().map(|&v| mesh.positions_mm[v as usize] - eye.center_mm);
-        let in_band = offsets().all(|d| (r_min..=r_max).contains(&d.length()));
-        let wraps = offsets().any(|d| d.z < 0.0);
-        let front_cap = offsets().all(|d| d.z >= cos_max * d.length());
-        let rides = !vertices.is_empty() && in_band && (wraps || front_cap);
-        if rides {
-            out.extend(vertices);
-        }
-    }
-    out.sort_unstable();
-    out.dedup();
-    out
-}
-
-/// Lid-attached shells over an eyeball's fissure (tear film, occlusion, ICT-FaceKit's lacrimal fluid):
-/// connected pieces of the parts other than `eye.part` whose every vertex lies between 0.6 of its radius and
-/// 4 mm beyond it from its centre, all in front of the centre, and which do not ride on the globe (see
-/// [`eyeball_attachments`]). Artists run them along the lid margins from canthus to canthus, past the
-/// caruncle that hides the eyeball at the inner corner. Each shell as the list of its vertices.
-pub fn lid_shells(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<Vec<u32>> {
-    let cos_max = ATTACHED_MAX_ANGLE_DEG.to_radians().cos();
-    let (r_min, r_max) = (0.6 * eye.radius_mm, eye.radius_mm + 4.0);
-    let mut out = Vec::new();
-    for part_idx in (0..mesh.parts.len()).filter(|&p| p != eye.part) {
-        for vertices in local_components(mesh.part_triangles(part_idx)) {
-            let offsets = || vertices.iter().map(|&v| mesh.positions_mm[v as usize] - eye.center_mm);
-            let in_band = offsets().all(|d| (r_min..=r_max).contains(&d.length()));
-            let in_front = offsets().all(|d| d.z > 0.0);
-            let front_cap = offsets().all(|d| d.z >= cos_max * d.length());
-            if !vertices.is_empty() && in_band && in_front && !front_cap {
-                out.push(vertices);
-            }
-        }
-    }
-    out
-}
-
-/// Connected components of a set of triangles, as lists of the (global) vertices they use.
-fn local_components(triangles: &[[u32; 3]]) -> Vec<Vec<u32>> {
-    let mut vertices: Vec<u32> = triangles.iter().flatten().copied().collect();
-    vertices.sort_unstable();
-    vertices.dedup();
-    let local = |v: u32| vertices.binary_search(&v).unwrap_or(0);
-    let mut forest = DisjointSets::new(vertices.len());
-    for t in triangles {
-        forest.union(local(t[0]), local(t[1]));
-        forest.union(local(t[0]), local(t[2]));
-    }
-    let mut component_of_root = vec![usize::MAX; vertices.len()];
-    let mut components: Vec<Vec<u32>> = Vec::new();
-    for (i, &v) in vertices.iter().enumerate() {
-        let root = forest.find(i);
-        if component_of_root[root] == usize::MAX {
-            component_of_root[root] = components.len();
-            components.push(Vec::new());
-        }
-        components[component_of_root[root]].push(v);
-    }
-    components
-}
-
-struct SphereFit {
-    center: DVec3,
-    radius: f64,
-    rms: f64,
-    /// Length of the mean unit vector from the centre to the points.
-    mean_direction: f64,
-}
-
-/// Least-squares sphere: the algebraic fit (|p|^2 = 2 c.p + d, linear in c and d) refined by Gauss-Newton on
-/// the geometric distances; in coordinates centred on the points' mean for conditioning.
-fn fit_sphere(points: &[DVec3]) -> Option<SphereFit> {
-    let n = points.len() as f64;
-    let mean = points.iter().copied().sum::<DVec3>() / n;
-    let q: Vec<DVec3> = points.iter().map(|&p| p - mean).collect();
-
-    let mut ata = DMat4::ZERO;
-    let mut atb = DVec4::ZERO;
-    for p in &q {
-        let row = DVec4::new(2.0 * p.x, 2.0 * p.y, 2.0 * p.z, 1.0);
-        ata += outer(row, row);
-        atb += row * p.length_squared();
-    }
-    if ata.determinant().abs() < 1e-12 {
-        return None;
-    }
-    let x = ata.inverse() * atb;
-    let mut center = x.truncate();
-    let mut radius = (x.w + center.length_squared()).max(0.0).sqrt();
-
-    for _ in 0..10 {
-        let mut jtj = DMat4::ZERO;
-        let mut jtr = DVec4::ZERO;
-        for p in &q {
-            let d = *p - center;
-            let dist = d.length();
-            if dist < 1e-12 {
-                continue;
-            }
-            let residual = dist - radius;
-            let row = (-d / dist).extend(-1.0);
-            jtj += outer(row, row);
-            jtr += row * residual;
-        }
-        if jtj.determinant().abs() < 1e-12 {
-            break;
-        }
-        let step = jtj.inverse() * jtr;
-        center -= step.truncate();
-        radius -= step.w;
-        if step.length() < 1e-9 {
-            break;
-        }
-    }
-    if !(radius.is_finite() && radius > 0.0 && center.is_finite()) {
-        return None;
-    }
-    let mut sum_squared = 0.0;
-    let mut direction_sum = DVec3::ZERO;
-    for p in &q {
-        let d = *p - center;
-        sum_squared += (d.length() - radius).powi(2);
-        direction_sum += d.normalize_or_zero();
-    }
-    Some(SphereFit {
-        center: center + mean,
-        radius,
-        rms: (sum_squared / n).sqrt(),
-        mean_direction: (direction_sum / n).length(),
-    })
-}
-
-fn outer(a: DVec4, b: DVec4) -> DMat4 {
-    DMat4::from_cols(a * b.x, a * b.y, a * b.z, a * b.w)
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    #[allow(unused_imports)]
+    use super::{eyeballs::*, glb::*, obj::*};
+    use glam::DVec3;
 
     // -----------------------------------------------------------------------------------------------------------
     // Helpers
@@ -1664,11 +606,11 @@ pub(crate) mod tests {
     /// Asserts the error kind and that the message contains every one of `needles` and a hint.
     fn check_err(result: Result<TargetMesh, MeshError>, kind: MeshErrorKind, needles: &[&str]) {
         let e = result.expect_err("the import should fail");
-        assert_eq!(e.kind, kind, "message: {}", e.message);
+        assert_eq!(e.kind, kind, "message: {e}");
         for needle in needles {
-            assert!(e.message.contains(needle), "'{}' lacks '{needle}'", e.message);
+            assert!(e.to_string().contains(needle), "'{e}' lacks '{needle}'");
         }
-        assert!(e.message.contains("hint:"), "'{}' has no hint", e.message);
+        assert!(!e.hint.is_empty(), "'{e}' has no hint");
         assert!(!e.message.starts_with(|c: char| c.is_uppercase()), "lower case: {}", e.message);
         assert!(!e.message.ends_with('.'), "no trailing period: {}", e.message);
     }
@@ -1676,19 +618,9 @@ pub(crate) mod tests {
     /// A right triangle 200 x 150 file units: head-sized in mm.
     const TRIANGLE_MM: &str = "v 0 0 0\nv 200 0 0\nv 0 150 0\nf 1 2 3\n";
 
-    /// Reads a file of the shared real data; a missing file fails under CI and skips with a notice elsewhere.
-    fn real_mesh(relative: &str) -> Option<Vec<u8>> {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/meshes").join(relative);
-        match std::fs::read(&path) {
-            Ok(bytes) => Some(bytes),
-            Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
-                panic!("{} is required under CI: {e}", path.display())
-            }
-            Err(e) => {
-                eprintln!("notice: skipping, {} is not readable ({e})", path.display());
-                None
-            }
-        }
+    /// A real mesh of the repository's test data (`tests/data/meshes`).
+    fn real_mesh(relative: &str) -> Vec<u8> {
+        gazeskin_test_data::read(&format!("meshes/{relative}"))
     }
 
     /// The file's own digits of 0-based vertex `vertex_idx`, for comparisons free of MANIFEST rounding.
@@ -1786,7 +718,7 @@ pub(crate) mod tests {
 
     #[test]
     fn mediapipe_canonical_face_keeps_file_numbering_in_cm() {
-        let Some(bytes) = real_mesh("mediapipe/canonical_face_model.obj") else { return };
+        let bytes = real_mesh("mediapipe/canonical_face_model.obj");
         let (mesh, report) = import_mesh_with_report(&bytes, None, &ImportLimits::default()).unwrap();
         // MANIFEST: 468 vertices, 898 triangles, one UV per vertex, units about cm.
         assert_eq!(mesh.n_vertices(), 468);
@@ -1812,7 +744,7 @@ pub(crate) mod tests {
 
     #[test]
     fn ict_neutral_keeps_file_numbering_and_finds_eyeballs() {
-        let Some(bytes) = real_mesh("ict-facekit/generic_neutral_mesh.obj") else { return };
+        let bytes = real_mesh("ict-facekit/generic_neutral_mesh.obj");
         let (mesh, report) = import_mesh_with_report(&bytes, None, &ImportLimits::default()).unwrap();
         eprintln!(
             "ict: {} vertices, {} triangles, {} degenerate dropped, {} unused vertices, {} parts",
