@@ -195,77 +195,74 @@ const ANGLES: [&str; 9] = [
     "RightEyeRoll",
 ];
 
-/// Parses a Live Link Face CSV export (see the module documentation).
-pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<FaceRecording, ImportError> {
-    let (lines, _) = csv::lines(text);
-    let Some(&(header_no, header)) = lines.first() else {
-        return Err(ImportError::new(
-            ImportErrorKind::Empty,
-            1,
-            1,
-            "no header line; a Live Link Face export starts with Timecode,BlendShapeCount,EyeBlinkLeft,...",
-        ));
-    };
-    let header_fields = csv::split(header, ',');
-    let names: Vec<&str> = header_fields.iter().map(|f| f.text).collect();
-    let col = |name: &str| names.iter().position(|n| *n == name);
-    if names.first() != Some(&"Timecode") {
-        return Err(ImportError::new(
-            ImportErrorKind::MissingColumn,
-            header_no,
-            1,
-            format!("the first column is \"{}\", not Timecode; export the CSV from Live Link Face", names[0]),
-        ));
-    }
-    let Some(count_idx) = col("BlendShapeCount").or_else(|| col("BlendshapeCount")) else {
-        return Err(ImportError::new(
-            ImportErrorKind::MissingColumn,
-            header_no,
-            header_fields.get(1).map_or(1, |f| f.column),
-            "no BlendShapeCount (or BlendshapeCount) column; it follows Timecode in Live Link Face exports",
-        ));
-    };
-    for (i, f) in header_fields.iter().enumerate() {
-        if names[..i].contains(&f.text) {
-            return Err(ImportError::new(
-                ImportErrorKind::Duplicate,
-                header_no,
-                f.column,
-                format!("column {} appears twice; keep one", f.text),
-            ));
-        }
-    }
-    for r in REQUIRED {
-        if col(r).is_none() {
+/// The columns of a Live Link Face header, checked: the first step of [`parse_live_link_csv`].
+struct LiveLinkHeader<'a> {
+    /// Line number of the header.
+    line_no: usize,
+    /// The header's fields.
+    fields: Vec<csv::Field<'a>>,
+    /// The column names as written.
+    names: Vec<&'a str>,
+    /// The blend-shape count column.
+    count_idx: usize,
+}
+
+impl<'a> LiveLinkHeader<'a> {
+    /// Checks header line `header` (number `line_no`): Timecode first, then a count column somewhere, no name
+    /// twice, and the required eye columns.
+    fn read(line_no: usize, header: &'a str) -> Result<LiveLinkHeader<'a>, ImportError> {
+        let fields = csv::split(header, ',');
+        let names: Vec<&str> = fields.iter().map(|f| f.text).collect();
+        let col = |name: &str| names.iter().position(|n| *n == name);
+        if names.first() != Some(&"Timecode") {
             return Err(ImportError::new(
                 ImportErrorKind::MissingColumn,
-                header_no,
-                header.chars().count() + 1,
-                format!("no {r} column; the eye columns EyeBlinkLeft/Right and Left/RightEyeYaw/Pitch are required"),
-            ));
-        }
-    }
-    let idx = |name: &str| col(name);
-    let mut frames = Vec::with_capacity(lines.len());
-    let mut t0 = None;
-    let mut last_t: Option<f64> = None;
-    for &(line_no, line) in &lines[1..] {
-        let f = csv::split_checked(line_no, line, ',', header_fields.len())?;
-        let t =
-            timecode_s(f[0].text, options.fps).map_err(|(kind, m)| ImportError::new(kind, line_no, f[0].column, m))?;
-        if let Some(last) = last_t
-            && t <= last
-        {
-            return Err(ImportError::new(
-                ImportErrorKind::NotIncreasing,
                 line_no,
-                f[0].column,
-                format!("timecode {} is not after the previous frame's; keep the frames in recording order", f[0].text),
+                1,
+                format!("the first column is \"{}\", not Timecode; export the CSV from Live Link Face", names[0]),
             ));
         }
-        last_t = Some(t);
-        let t0 = *t0.get_or_insert(t);
-        let count = f[count_idx];
+        let Some(count_idx) = col("BlendShapeCount").or_else(|| col("BlendshapeCount")) else {
+            return Err(ImportError::new(
+                ImportErrorKind::MissingColumn,
+                line_no,
+                fields.get(1).map_or(1, |f| f.column),
+                "no BlendShapeCount (or BlendshapeCount) column; it follows Timecode in Live Link Face exports",
+            ));
+        };
+        for (i, f) in fields.iter().enumerate() {
+            if names[..i].contains(&f.text) {
+                return Err(ImportError::new(
+                    ImportErrorKind::Duplicate,
+                    line_no,
+                    f.column,
+                    format!("column {} appears twice; keep one", f.text),
+                ));
+            }
+        }
+        for r in REQUIRED {
+            if col(r).is_none() {
+                return Err(ImportError::new(
+                    ImportErrorKind::MissingColumn,
+                    line_no,
+                    header.chars().count() + 1,
+                    format!(
+                        "no {r} column; the eye columns EyeBlinkLeft/Right and Left/RightEyeYaw/Pitch are required"
+                    ),
+                ));
+            }
+        }
+        Ok(LiveLinkHeader { line_no, fields, names, count_idx })
+    }
+
+    /// The column named `name`.
+    fn column(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| *n == name)
+    }
+
+    /// Checks that the count field of frame line `line_no` (fields `f`) is a whole number.
+    fn check_count(&self, line_no: usize, f: &[csv::Field<'_>]) -> Result<(), ImportError> {
+        let count = f[self.count_idx];
         if count.text.parse::<u32>().is_err() {
             return Err(ImportError::new(
                 ImportErrorKind::NotANumber,
@@ -273,13 +270,20 @@ pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<Face
                 count.column,
                 format!(
                     "{} is \"{}\", not a whole number; write the number of blend shapes",
-                    names[count_idx], count.text
+                    self.names[self.count_idx], count.text
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// The values of frame line `line_no` (fields `f`) by column, 0 for the timecode and the count: angles
+    /// (radians) within [-pi/2, pi/2], blend-shape weights within [0, 1] give or take 0.01, clamped to it.
+    fn values(&self, line_no: usize, f: &[csv::Field<'_>]) -> Result<Vec<f32>, ImportError> {
+        let names = &self.names;
         let mut values = vec![0.0f32; names.len()];
         for (i, field) in f.iter().enumerate().skip(1) {
-            if i == count_idx {
+            if i == self.count_idx {
                 continue;
             }
             let v = csv::number(line_no, *field, names[i])?;
@@ -300,7 +304,13 @@ pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<Face
             }
             values[i] = if angle { v as f32 } else { v.clamp(0.0, 1.0) as f32 };
         }
-        let get = |name: &str| idx(name).map_or(0.0, |i| values[i]);
+        Ok(values)
+    }
+
+    /// A frame at `t_s` from its `values` by column, mapped to g (see the module documentation; columns the
+    /// header lacks count as 0).
+    fn face_frame(&self, t_s: f64, values: &[f32], options: &LiveLinkOptions) -> FaceFrame {
+        let get = |name: &str| self.column(name).map_or(0.0, |i| values[i]);
         let mean = |a: &str, b: &str| 0.5 * (get(a) + get(b));
         let (left_cols, right_cols) = match options.eye_columns {
             EyeColumns::Crossed => ("RightEye", "LeftEye"),
@@ -321,21 +331,64 @@ pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<Face
         let head = Quat::from_rotation_y(-get("HeadYaw"))
             * Quat::from_rotation_x(get("HeadPitch"))
             * Quat::from_rotation_z(get("HeadRoll"));
-        frames.push(FaceFrame {
-            t_s: t - t0,
+        FaceFrame {
+            t_s,
             fick_radians: [eye_angles(left_cols), eye_angles(right_cols)],
             closing: [closing("EyeBlinkLeft"), closing("EyeBlinkRight")],
             action_units: aus,
             head_rotation: head,
-        });
+        }
+    }
+}
+
+/// The time in seconds of a frame line's timecode `field` (line `line_no`), which must be after
+/// `last_t_s`, the previous frame's.
+fn frame_time_s(line_no: usize, field: csv::Field<'_>, fps: f64, last_t_s: Option<f64>) -> Result<f64, ImportError> {
+    let t_s = timecode_s(field.text, fps).map_err(|(kind, m)| ImportError::new(kind, line_no, field.column, m))?;
+    if let Some(last) = last_t_s
+        && t_s <= last
+    {
+        return Err(ImportError::new(
+            ImportErrorKind::NotIncreasing,
+            line_no,
+            field.column,
+            format!("timecode {} is not after the previous frame's; keep the frames in recording order", field.text),
+        ));
+    }
+    Ok(t_s)
+}
+
+/// Parses a Live Link Face CSV export (see the module documentation).
+pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<FaceRecording, ImportError> {
+    let (lines, _) = csv::lines(text);
+    let Some(&(header_no, header)) = lines.first() else {
+        return Err(ImportError::new(
+            ImportErrorKind::Empty,
+            1,
+            1,
+            "no header line; a Live Link Face export starts with Timecode,BlendShapeCount,EyeBlinkLeft,...",
+        ));
+    };
+    let header = LiveLinkHeader::read(header_no, header)?;
+    let mut frames = Vec::with_capacity(lines.len());
+    let mut t0 = None;
+    let mut last_t: Option<f64> = None;
+    for &(line_no, line) in &lines[1..] {
+        let f = csv::split_checked(line_no, line, ',', header.fields.len())?;
+        let t = frame_time_s(line_no, f[0], options.fps, last_t)?;
+        last_t = Some(t);
+        let t0 = *t0.get_or_insert(t);
+        header.check_count(line_no, &f)?;
+        let values = header.values(line_no, &f)?;
+        frames.push(header.face_frame(t - t0, &values, options));
     }
     if frames.is_empty() {
         return Err(ImportError::new(
             ImportErrorKind::Empty,
-            header_no + 1,
+            header.line_no + 1,
             1,
             "no frames after the header; the export needs at least one frame line",
         ));
     }
-    Ok(FaceRecording { frames, count_column: names[count_idx].to_owned() })
+    Ok(FaceRecording { frames, count_column: header.names[header.count_idx].to_owned() })
 }

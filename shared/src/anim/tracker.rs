@@ -283,145 +283,255 @@ impl Animator for RecordingPlayer {
     }
 }
 
+/// The first of `candidates` among the (lower-case) column `names`.
 fn find(names: &[String], candidates: &[&str]) -> Option<usize> {
     candidates.iter().find_map(|c| names.iter().position(|n| n == c))
 }
 
-/// Parses an eye-tracker recording (see the module documentation).
-pub fn parse_tracker(text: &str, options: &TrackerOptions) -> Result<GazeRecording, ImportError> {
-    let (lines, comments) = csv::lines(text);
-    let Some(&(header_no, header)) = lines.first() else {
-        return Err(ImportError::new(
-            ImportErrorKind::Empty,
-            text.lines().count().max(1),
-            1,
-            "no header line; start the file with column names such as t_ms,x_px,y_px",
-        ));
-    };
-    let delimiter = csv::detect_delimiter(header);
-    let header_fields = csv::split(header, delimiter);
-    let names: Vec<String> = header_fields.iter().map(|f| f.text.to_ascii_lowercase()).collect();
-    let time = [
-        (&["t_us", "time_us", "timestamp_us"][..], 1e-6),
-        (&["t_ms", "time_ms", "timestamp_ms"][..], 1e-3),
-        (&["t_s", "time_s", "timestamp_s"][..], 1.0),
-    ]
-    .into_iter()
-    .find_map(|(c, scale)| find(&names, c).map(|i| (i, scale)));
-    let Some((time_idx, time_scale)) = time else {
-        return Err(ImportError::new(
-            ImportErrorKind::MissingColumn,
-            header_no,
-            1,
-            "no time column; name one t_us, t_ms or t_s (or time_/timestamp_ with the unit)",
-        ));
-    };
-    let px = find(&names, &["x_px", "gaze_x_px"]).zip(find(&names, &["y_px", "gaze_y_px"]));
-    let deg = find(&names, &["x_deg", "gaze_x_deg"]).zip(find(&names, &["y_deg", "gaze_y_deg"]));
-    let geometry = options.geometry.or_else(|| comments.iter().find_map(|c| ScreenGeometry::try_from_comment(c)));
-    let use_pixels = match options.units {
-        GazeUnits::Pixels => true,
-        GazeUnits::Degrees => false,
-        GazeUnits::Auto => px.is_some() && (geometry.is_some() || deg.is_none()),
-    };
-    let gaze_cols = if use_pixels { px } else { deg };
-    let Some((x_idx, y_idx)) = gaze_cols else {
-        let wanted = if use_pixels { "x_px and y_px" } else { "x_deg and y_deg" };
-        return Err(ImportError::new(
-            ImportErrorKind::MissingColumn,
-            header_no,
-            1,
-            format!("no gaze columns {wanted}; name the gaze columns so"),
-        ));
-    };
-    let screen = match (use_pixels, geometry) {
-        (_, Some(g)) => g,
-        (true, None) => {
+/// Where a recording's columns are, found by name in its header: the first step of [`parse_tracker`].
+struct TrackerColumns<'a> {
+    /// Line number of the header.
+    header_no: usize,
+    /// The delimiter the header uses.
+    delimiter: char,
+    /// The header's fields: their names for messages, their count for every data line.
+    fields: Vec<csv::Field<'a>>,
+    /// The time column.
+    time_idx: usize,
+    /// The time column's unit in seconds.
+    time_unit_s: f64,
+    /// The pixel gaze columns (x, y), when the file has both.
+    px: Option<(usize, usize)>,
+    /// The degree gaze columns (x, y), when the file has both.
+    deg: Option<(usize, usize)>,
+    /// The label column, when the file has one.
+    label_idx: Option<usize>,
+}
+
+impl<'a> TrackerColumns<'a> {
+    /// Reads the header line `header` (line `header_no`); a header without a time column is refused.
+    fn find(header_no: usize, header: &'a str) -> Result<TrackerColumns<'a>, ImportError> {
+        let delimiter = csv::detect_delimiter(header);
+        let fields = csv::split(header, delimiter);
+        let names: Vec<String> = fields.iter().map(|f| f.text.to_ascii_lowercase()).collect();
+        let time = [
+            (&["t_us", "time_us", "timestamp_us"][..], 1e-6),
+            (&["t_ms", "time_ms", "timestamp_ms"][..], 1e-3),
+            (&["t_s", "time_s", "timestamp_s"][..], 1.0),
+        ]
+        .into_iter()
+        .find_map(|(c, scale)| find(&names, c).map(|i| (i, scale)));
+        let Some((time_idx, time_unit_s)) = time else {
             return Err(ImportError::new(
                 ImportErrorKind::MissingColumn,
                 header_no,
                 1,
-                "gaze in pixels needs the screen geometry; pass TrackerOptions::geometry or add a comment line \
-                 \"# screen 1024x768 px, 0.38x0.30 m, viewing distance 0.67 m\"",
+                "no time column; name one t_us, t_ms or t_s (or time_/timestamp_ with the unit)",
             ));
-        }
-        // Degrees without a screen: targets at a typical desktop viewing distance (chosen).
-        (false, None) => ScreenGeometry { size_px: Vec2::ONE, size_mm: Vec2::ONE, distance_mm: 650.0 },
-    };
-    let label_idx = find(&names, &["label"]);
-    let cyc = options.eyes.cyclopean_mm();
-
-    struct Raw {
-        t_s: f64,
-        target: Option<Vec3>,
-        blink: bool,
+        };
+        Ok(TrackerColumns {
+            header_no,
+            delimiter,
+            time_idx,
+            time_unit_s,
+            px: find(&names, &["x_px", "gaze_x_px"]).zip(find(&names, &["y_px", "gaze_y_px"])),
+            deg: find(&names, &["x_deg", "gaze_x_deg"]).zip(find(&names, &["y_deg", "gaze_y_deg"])),
+            label_idx: find(&names, &["label"]),
+            fields,
+        })
     }
-    let mut raw: Vec<Raw> = Vec::with_capacity(lines.len());
-    let mut t0 = None;
-    let mut last_t: Option<f64> = None;
-    for &(line_no, line) in &lines[1..] {
-        let f = csv::split_checked(line_no, line, delimiter, header_fields.len())?;
-        let t_raw = csv::number(line_no, f[time_idx], header_fields[time_idx].text)?;
-        let t = t_raw * time_scale;
-        if let Some(last) = last_t
-            && t <= last
+}
+
+/// Which gaze columns are read and the screen that turns them into targets: the second step of
+/// [`parse_tracker`].
+struct GazeColumns {
+    /// The x and y columns read.
+    xy_idx: (usize, usize),
+    /// Whether they hold pixels (else degrees).
+    pixels: bool,
+    /// The screen of the targets: the known one, or for degrees without one a stand-in at 650 mm.
+    screen: ScreenGeometry,
+    /// The screen when known (from the options or a comment line).
+    geometry: Option<ScreenGeometry>,
+}
+
+impl GazeColumns {
+    /// Chooses pixels or degrees by [`TrackerOptions::units`] and finds the screen; the chosen columns must
+    /// be there, and pixels need a known screen.
+    fn choose(
+        columns: &TrackerColumns<'_>,
+        comments: &[&str],
+        options: &TrackerOptions,
+    ) -> Result<GazeColumns, ImportError> {
+        let header_no = columns.header_no;
+        let geometry = options.geometry.or_else(|| comments.iter().find_map(|c| ScreenGeometry::try_from_comment(c)));
+        let pixels = match options.units {
+            GazeUnits::Pixels => true,
+            GazeUnits::Degrees => false,
+            GazeUnits::Auto => columns.px.is_some() && (geometry.is_some() || columns.deg.is_none()),
+        };
+        let Some(xy_idx) = (if pixels { columns.px } else { columns.deg }) else {
+            let wanted = if pixels { "x_px and y_px" } else { "x_deg and y_deg" };
+            return Err(ImportError::new(
+                ImportErrorKind::MissingColumn,
+                header_no,
+                1,
+                format!("no gaze columns {wanted}; name the gaze columns so"),
+            ));
+        };
+        let screen = match (pixels, geometry) {
+            (_, Some(g)) => g,
+            (true, None) => {
+                return Err(ImportError::new(
+                    ImportErrorKind::MissingColumn,
+                    header_no,
+                    1,
+                    "gaze in pixels needs the screen geometry; pass TrackerOptions::geometry or add a comment line \
+                     \"# screen 1024x768 px, 0.38x0.30 m, viewing distance 0.67 m\"",
+                ));
+            }
+            // Degrees without a screen: targets at a typical desktop viewing distance (chosen).
+            (false, None) => ScreenGeometry { size_px: Vec2::ONE, size_mm: Vec2::ONE, distance_mm: 650.0 },
+        };
+        Ok(GazeColumns { xy_idx, pixels, screen, geometry })
+    }
+
+    /// The target in head coordinates (mm) of gaze `xy` in the chosen columns' units.
+    fn target_mm(&self, xy: Vec2, cyclopean_mm: Vec3) -> Vec3 {
+        if self.pixels {
+            self.screen.pixel_to_head_mm(xy, cyclopean_mm)
+        } else {
+            self.screen.degrees_to_head_mm(xy, cyclopean_mm)
+        }
+    }
+}
+
+/// A sample as read, before the gaps are filled.
+struct RawSample {
+    /// Time since the first sample in seconds.
+    t_s: f64,
+    /// The target in head coordinates (mm); `None` when the sample is lost.
+    target_mm: Option<Vec3>,
+    /// Whether the sample carries the blink label.
+    blink: bool,
+}
+
+/// Reads the data lines in order into [`RawSample`]s: the third step of [`parse_tracker`].
+struct SampleReader<'c, 'a> {
+    /// The header's columns.
+    columns: &'c TrackerColumns<'a>,
+    /// The gaze columns read and their screen.
+    gaze: &'c GazeColumns,
+    /// The label of blink samples, if labels are blinks.
+    blink_label: Option<i64>,
+    /// The character's cyclopean eye in head coordinates (mm).
+    cyclopean_mm: Vec3,
+    /// Time of the first sample, in seconds of the file's clock.
+    first_t_s: Option<f64>,
+    /// Time of the last sample read, in seconds of the file's clock.
+    last_t_s: Option<f64>,
+}
+
+impl<'c, 'a> SampleReader<'c, 'a> {
+    /// A reader before the first data line.
+    fn new(columns: &'c TrackerColumns<'a>, gaze: &'c GazeColumns, options: &TrackerOptions) -> Self {
+        SampleReader {
+            columns,
+            gaze,
+            blink_label: options.blink_label,
+            cyclopean_mm: options.eyes.cyclopean_mm(),
+            first_t_s: None,
+            last_t_s: None,
+        }
+    }
+
+    /// Data line `line` (number `line_no`) as a sample: its time, its target unless it is lost, its label.
+    fn read(&mut self, line_no: usize, line: &str) -> Result<RawSample, ImportError> {
+        let columns = self.columns;
+        let f = csv::split_checked(line_no, line, columns.delimiter, columns.fields.len())?;
+        let t_s = self.time_s(line_no, &f)?;
+        let first_t_s = *self.first_t_s.get_or_insert(t_s);
+        let (x_idx, y_idx) = self.gaze.xy_idx;
+        let x = csv::optional_number(line_no, f[x_idx], columns.fields[x_idx].text)?;
+        let y = csv::optional_number(line_no, f[y_idx], columns.fields[y_idx].text)?;
+        let blink = self.is_blink(line_no, &f)?;
+        let lost_px = self.lost_in_pixels(&f);
+        let target_mm = match (x, y) {
+            (Some(x), Some(y)) if !lost_px && !blink => {
+                Some(self.gaze.target_mm(Vec2::new(x as f32, y as f32), self.cyclopean_mm))
+            }
+            _ => None,
+        };
+        Ok(RawSample { t_s: t_s - first_t_s, target_mm, blink })
+    }
+
+    /// The time of fields `f` in seconds of the file's clock; it must be after the previous sample's.
+    fn time_s(&mut self, line_no: usize, f: &[csv::Field<'_>]) -> Result<f64, ImportError> {
+        let i = self.columns.time_idx;
+        let t_s = csv::number(line_no, f[i], self.columns.fields[i].text)? * self.columns.time_unit_s;
+        if let Some(last) = self.last_t_s
+            && t_s <= last
         {
             return Err(ImportError::new(
                 ImportErrorKind::NotIncreasing,
                 line_no,
-                f[time_idx].column,
+                f[i].column,
                 format!(
                     "time {} is not after the previous sample's; sort the samples by time and drop duplicates",
-                    f[time_idx].text
+                    f[i].text
                 ),
             ));
         }
-        last_t = Some(t);
-        let t0 = *t0.get_or_insert(t);
-        let x = csv::optional_number(line_no, f[x_idx], header_fields[x_idx].text)?;
-        let y = csv::optional_number(line_no, f[y_idx], header_fields[y_idx].text)?;
-        let blink = match (label_idx, options.blink_label) {
-            (Some(i), Some(blink)) => {
-                let v: i64 = f[i].text.parse().map_err(|_| {
-                    ImportError::new(
-                        ImportErrorKind::NotANumber,
-                        line_no,
-                        f[i].column,
-                        format!("label is \"{}\", not an integer; write the label as a whole number", f[i].text),
-                    )
-                })?;
-                v == blink
-            }
-            _ => false,
+        self.last_t_s = Some(t_s);
+        Ok(t_s)
+    }
+
+    /// Whether fields `f` carry the blink label (never when the file has no labels or labels are not blinks).
+    fn is_blink(&self, line_no: usize, f: &[csv::Field<'_>]) -> Result<bool, ImportError> {
+        let (Some(i), Some(blink)) = (self.columns.label_idx, self.blink_label) else {
+            return Ok(false);
         };
-        // SMI and the Lund files write 0, 0 (in pixels) for a lost eye, whichever columns are used.
-        let lost_px = match px {
+        let v: i64 = f[i].text.parse().map_err(|_| {
+            ImportError::new(
+                ImportErrorKind::NotANumber,
+                line_no,
+                f[i].column,
+                format!("label is \"{}\", not an integer; write the label as a whole number", f[i].text),
+            )
+        })?;
+        Ok(v == blink)
+    }
+
+    /// Whether both pixel coordinates of fields `f` are 0: SMI and the Lund files write 0, 0 (in pixels)
+    /// for a lost eye, whichever columns are used.
+    fn lost_in_pixels(&self, f: &[csv::Field<'_>]) -> bool {
+        match self.columns.px {
             Some((xi, yi)) => {
                 f[xi].text.parse::<f64>().ok() == Some(0.0) && f[yi].text.parse::<f64>().ok() == Some(0.0)
             }
             None => false,
-        };
-        let target = match (x, y) {
-            (Some(x), Some(y)) if !lost_px && !blink => Some(if use_pixels {
-                screen.pixel_to_head_mm(Vec2::new(x as f32, y as f32), cyc)
-            } else {
-                screen.degrees_to_head_mm(Vec2::new(x as f32, y as f32), cyc)
-            }),
-            _ => None,
-        };
-        raw.push(Raw { t_s: t - t0, target, blink });
+        }
     }
-    if raw.is_empty() || raw.iter().all(|r| r.target.is_none()) {
+}
+
+/// Refuses a recording without samples, or whose samples are all lost (`last_line_no`: the file's last data
+/// line, where the error points).
+fn check_has_gaze(raw: &[RawSample], last_line_no: usize) -> Result<(), ImportError> {
+    if raw.is_empty() || raw.iter().all(|r| r.target_mm.is_none()) {
         let what = if raw.is_empty() { "no samples after the header" } else { "no valid gaze sample" };
         return Err(ImportError::new(
             ImportErrorKind::Empty,
-            lines.last().map_or(1, |l| l.0),
+            last_line_no,
             1,
             format!("{what}; the recording needs at least one sample with gaze"),
         ));
     }
+    Ok(())
+}
 
-    // Blinks: runs of blink labels, from the first labelled sample to the first one after the run.
+/// The blinks: runs of blink labels, from the first labelled sample to the first one after the run (the
+/// last sample for a run at the end).
+fn blink_runs(raw: &[RawSample]) -> Vec<[f64; 2]> {
     let mut blinks = Vec::new();
     let mut i = 0;
     while i < raw.len() {
@@ -436,35 +546,63 @@ pub fn parse_tracker(text: &str, options: &TrackerOptions) -> Result<GazeRecordi
             i += 1;
         }
     }
+    blinks
+}
 
-    // Gaps.
-    let primary = cyc + Vec3::new(0.0, 0.0, screen.distance_mm);
+/// The samples with every lost run filled: interpolated across short gaps, else held or blanked (at
+/// `primary_mm`, primary gaze at the screen distance) as [`TrackerOptions::long_gaps`] says.
+fn fill_gaps(raw: &[RawSample], primary_mm: Vec3, options: &TrackerOptions) -> Vec<GazeSample> {
     let mut samples: Vec<GazeSample> = Vec::with_capacity(raw.len());
     let mut i = 0;
     while i < raw.len() {
-        if let Some(target) = raw[i].target {
+        if let Some(target) = raw[i].target_mm {
             samples.push(GazeSample { t_s: raw[i].t_s, target_mm: target, status: SampleStatus::Valid });
             i += 1;
             continue;
         }
         let start = i;
-        while i < raw.len() && raw[i].target.is_none() {
+        while i < raw.len() && raw[i].target_mm.is_none() {
             i += 1;
         }
-        let before = start.checked_sub(1).map(|b| (raw[b].t_s, raw[b].target.expect("valid")));
-        let after = raw.get(i).map(|a| (a.t_s, a.target.expect("valid")));
+        let before = start.checked_sub(1).map(|b| (raw[b].t_s, raw[b].target_mm.expect("valid")));
+        let after = raw.get(i).map(|a| (a.t_s, a.target_mm.expect("valid")));
         for r in &raw[start..i] {
             let (target, status) = match (before, after) {
                 (Some((ta, a)), Some((tb, b))) if tb - ta <= options.max_interpolated_gap_s => {
                     (a.lerp(b, ((r.t_s - ta) / (tb - ta)) as f32), SampleStatus::Interpolated)
                 }
-                _ if options.long_gaps == LongGapPolicy::Blank => (primary, SampleStatus::Blank),
+                _ if options.long_gaps == LongGapPolicy::Blank => (primary_mm, SampleStatus::Blank),
                 (Some((_, a)), _) => (a, SampleStatus::Held),
                 (None, Some((_, b))) => (b, SampleStatus::Held),
-                (None, None) => (primary, SampleStatus::Blank),
+                (None, None) => (primary_mm, SampleStatus::Blank),
             };
             samples.push(GazeSample { t_s: r.t_s, target_mm: target, status });
         }
     }
-    Ok(GazeRecording { samples, blinks, geometry: Some(screen).filter(|_| geometry.is_some()), eyes: options.eyes })
+    samples
+}
+
+/// Parses an eye-tracker recording (see the module documentation).
+pub fn parse_tracker(text: &str, options: &TrackerOptions) -> Result<GazeRecording, ImportError> {
+    let (lines, comments) = csv::lines(text);
+    let Some(&(header_no, header)) = lines.first() else {
+        return Err(ImportError::new(
+            ImportErrorKind::Empty,
+            text.lines().count().max(1),
+            1,
+            "no header line; start the file with column names such as t_ms,x_px,y_px",
+        ));
+    };
+    let columns = TrackerColumns::find(header_no, header)?;
+    let gaze = GazeColumns::choose(&columns, &comments, options)?;
+    let mut reader = SampleReader::new(&columns, &gaze, options);
+    let mut raw: Vec<RawSample> = Vec::with_capacity(lines.len());
+    for &(line_no, line) in &lines[1..] {
+        raw.push(reader.read(line_no, line)?);
+    }
+    check_has_gaze(&raw, lines.last().map_or(1, |l| l.0))?;
+    let blinks = blink_runs(&raw);
+    let primary_mm = options.eyes.cyclopean_mm() + Vec3::new(0.0, 0.0, gaze.screen.distance_mm);
+    let samples = fill_gaps(&raw, primary_mm, options);
+    Ok(GazeRecording { samples, blinks, geometry: gaze.geometry, eyes: options.eyes })
 }
