@@ -283,6 +283,19 @@ impl LidSaccade {
     }
 }
 
+/// The target as the eyes see it in one substep: what [`GazeDriver::substep`] moves the eyes toward.
+#[derive(Clone, Copy, Debug)]
+struct TargetSight {
+    /// World azimuth and elevation of the target from the cyclopean eye in degrees.
+    deg: Vec2,
+    /// 1 / the target's distance from the cyclopean eye (at least 10 mm), per mm.
+    inverse_distance_per_mm: f32,
+    /// The target's angular velocity in deg/s (zero on a jump).
+    velocity_deg_s: Vec2,
+    /// Whether it moves fast enough to count as pursued ([`PursuitConfig::pursuing_above_deg_s`]).
+    pursuing: bool,
+}
+
 /// The procedural gaze driver; see the module documentation. Deterministic: the same config, seed and
 /// sequence of calls give the same frames.
 #[derive(Clone, Debug)]
@@ -519,106 +532,149 @@ impl GazeDriver {
         }
     }
 
+    /// Advances by one substep of `dt_s` seconds: the VOR, the head's translation, the idle fixations, the
+    /// target and pursuit, vergence, the eye (a running saccade or fixation), the lids.
     fn substep(&mut self, dt_s: f32) {
         self.t_s += dt_s as f64;
         let t = self.t_s;
         self.vor.update(t, dt_s, self.head);
         let cyc = self.cyclopean_world_mm();
         if cyc != self.last_cyclopean_mm {
-            // The head moved the eyes: keep the same fixation point (the translational reflex, taken as
-            // perfect), re-expressed from where the eyes are now.
-            let fixation = self.last_cyclopean_mm + direction(self.position_deg) / self.inverse_distance_per_mm;
-            let shift = angles_deg(fixation - cyc) - self.position_deg;
-            self.position_deg += shift;
-            self.inverse_distance_per_mm = 1.0 / (fixation - cyc).length().max(10.0);
-            if let Some(s) = &mut self.saccade {
-                s.from_deg += shift;
-                s.to_deg += shift;
-            }
-            self.last_cyclopean_mm = cyc;
+            self.follow_head_translation(cyc);
         }
+        if self.target_mm.is_none() && t >= self.next_idle_shift_s && self.saccade.is_none() {
+            self.shift_idle_fixation(t, cyc);
+        }
+        let sight = self.sight_target(cyc, dt_s);
+        self.pursue(sight.velocity_deg_s, dt_s);
+        self.verge(sight.inverse_distance_per_mm, dt_s);
+        match self.saccade {
+            Some(s) => self.continue_saccade(s, t, dt_s),
+            None => self.fixate(t, dt_s, sight),
+        }
+        self.move_lids(t, dt_s);
+    }
 
-        // Self-paced fixations when there is no target.
-        let idle = self.target_mm.is_none();
-        if idle && t >= self.next_idle_shift_s && self.saccade.is_none() {
-            self.pick_idle_target();
-            self.next_idle_shift_s = t + self.draw_fixation_s() as f64;
-            let to = angles_deg(self.idle_target_mm - cyc);
-            if (to - self.position_deg).length() > 0.05 {
-                self.start_saccade(to, SaccadeKind::Idle);
-            }
+    /// The head moved the eyes to `cyc` (world, mm): keeps the same fixation point (the translational
+    /// reflex, taken as perfect), re-expressed from where the eyes are now, and shifts a running saccade
+    /// with it.
+    fn follow_head_translation(&mut self, cyc: Vec3) {
+        let fixation = self.last_cyclopean_mm + direction(self.position_deg) / self.inverse_distance_per_mm;
+        let shift = angles_deg(fixation - cyc) - self.position_deg;
+        self.position_deg += shift;
+        self.inverse_distance_per_mm = 1.0 / (fixation - cyc).length().max(10.0);
+        if let Some(s) = &mut self.saccade {
+            s.from_deg += shift;
+            s.to_deg += shift;
         }
+        self.last_cyclopean_mm = cyc;
+    }
+
+    /// A self-paced fixation when there is no target: picks the next idle target and when to pick the one
+    /// after, and saccades to it from `cyc` unless it is within 0.05 degrees of the line of sight.
+    fn shift_idle_fixation(&mut self, t: f64, cyc: Vec3) {
+        self.pick_idle_target();
+        self.next_idle_shift_s = t + self.draw_fixation_s() as f64;
+        let to = angles_deg(self.idle_target_mm - cyc);
+        if (to - self.position_deg).length() > 0.05 {
+            self.start_saccade(to, SaccadeKind::Idle);
+        }
+    }
+
+    /// The target (the idle one without a target) as seen from `cyc` in this substep of `dt_s` seconds. Its
+    /// velocity is seen from where the eyes are now (so head translation is not target motion); a jump (more
+    /// than 2 degrees in one step) is a new target, not motion.
+    fn sight_target(&mut self, cyc: Vec3, dt_s: f32) -> TargetSight {
         let target_mm = self.target_mm.unwrap_or(self.idle_target_mm);
         let to_target = target_mm - cyc;
-        let target_deg = angles_deg(to_target);
-        let target_inverse_distance = 1.0 / to_target.length().max(10.0);
-
-        // Target velocity as seen from where the eyes are now (so head translation is not target motion); a
-        // jump (more than 2 degrees in one step) is a new target, not motion.
-        let velocity = match self.last_target_mm {
+        let deg = angles_deg(to_target);
+        let velocity_deg_s = match self.last_target_mm {
             Some(last) if dt_s > 0.0 => {
-                let step = target_deg - angles_deg(last - cyc);
+                let step = deg - angles_deg(last - cyc);
                 if step.length() < 2.0 { step / dt_s } else { Vec2::ZERO }
             }
             _ => Vec2::ZERO,
         };
         self.last_target_mm = Some(target_mm);
-        self.target_velocity_deg_s = velocity;
+        self.target_velocity_deg_s = velocity_deg_s;
+        TargetSight {
+            deg,
+            inverse_distance_per_mm: 1.0 / to_target.length().max(10.0),
+            velocity_deg_s,
+            pursuing: velocity_deg_s.length() > self.config.pursuit.pursuing_above_deg_s,
+        }
+    }
+
+    /// Smooth pursuit: the pursuit velocity follows the target's (times the gain, at most the fastest
+    /// pursuit) with the pursuit time constant.
+    fn pursue(&mut self, target_velocity_deg_s: Vec2, dt_s: f32) {
         let p = self.config.pursuit;
-        let commanded = (velocity * p.gain).clamp_length_max(p.max_velocity_deg_s);
+        let commanded = (target_velocity_deg_s * p.gain).clamp_length_max(p.max_velocity_deg_s);
         let k = 1.0 - (-dt_s / p.time_constant_s.max(1e-4)).exp();
         self.pursuit_velocity_deg_s += (commanded - self.pursuit_velocity_deg_s) * k;
-        let pursuing = velocity.length() > p.pursuing_above_deg_s;
+    }
 
-        // Vergence.
+    /// Vergence: the fixation distance follows the target's with the vergence time constant.
+    fn verge(&mut self, target_inverse_distance_per_mm: f32, dt_s: f32) {
         let kv = 1.0 - (-dt_s / self.config.vergence_time_constant_s.max(1e-4)).exp();
-        self.inverse_distance_per_mm += (target_inverse_distance - self.inverse_distance_per_mm) * kv;
+        self.inverse_distance_per_mm += (target_inverse_distance_per_mm - self.inverse_distance_per_mm) * kv;
+    }
 
-        if let Some(s) = self.saccade {
-            // Pursuit keeps moving the goal while the saccade runs.
-            let mut s = s;
-            s.to_deg += self.pursuit_velocity_deg_s * dt_s;
-            self.position_deg = s.position_deg(t);
-            self.saccade = if t >= s.end_s() { None } else { Some(s) };
-        } else {
-            self.position_deg += self.pursuit_velocity_deg_s * dt_s;
-            let f = self.config.fixation;
-            if f.drift_deg_per_sqrt_s > 0.0 {
-                let sd = f.drift_deg_per_sqrt_s * dt_s.sqrt();
-                let (nx, ny): (f32, f32) = (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
-                self.position_deg += Vec2::new(nx, ny) * sd;
+    /// The running saccade `s` moves the eye to its position at `t`; pursuit keeps moving its goal, and it
+    /// ends at its end time.
+    fn continue_saccade(&mut self, mut s: ActiveSaccade, t: f64, dt_s: f32) {
+        s.to_deg += self.pursuit_velocity_deg_s * dt_s;
+        self.position_deg = s.position_deg(t);
+        self.saccade = if t >= s.end_s() { None } else { Some(s) };
+    }
+
+    /// Fixation: pursuit and drift move the eye; a target off the line of sight gets a saccade after a
+    /// latency (aimed where it will be when the saccade ends), one on it a microsaccade now and then.
+    fn fixate(&mut self, t: f64, dt_s: f32, sight: TargetSight) {
+        self.position_deg += self.pursuit_velocity_deg_s * dt_s;
+        self.drift(dt_s);
+        let error = sight.deg - self.position_deg;
+        match self.pending {
+            Some((at, kind)) if t >= at => {
+                self.pending = None;
+                if error.length() > 0.5 * self.config.saccade_threshold_deg {
+                    // Aim where the target will be at the end of the saccade.
+                    let amplitude = error.length();
+                    let lead = sight.velocity_deg_s - self.pursuit_velocity_deg_s;
+                    let d = self.config.main_sequence.duration_s(amplitude);
+                    self.start_saccade(sight.deg + lead * d, kind);
+                }
             }
-            let error = target_deg - self.position_deg;
-            match self.pending {
-                Some((at, kind)) if t >= at => {
-                    self.pending = None;
-                    if error.length() > 0.5 * self.config.saccade_threshold_deg {
-                        // Aim where the target will be at the end of the saccade.
-                        let amplitude = error.length();
-                        let lead = velocity - self.pursuit_velocity_deg_s;
-                        let d = self.config.main_sequence.duration_s(amplitude);
-                        self.start_saccade(target_deg + lead * d, kind);
-                    }
-                }
-                Some(_) => {}
-                None if error.length() > self.config.saccade_threshold_deg => {
-                    let (latency, kind) = if pursuing {
-                        (p.catch_up_latency_s, SaccadeKind::CatchUp)
-                    } else {
-                        (self.draw_latency_s(), SaccadeKind::Targeted)
-                    };
-                    self.pending = Some((t + latency as f64, kind));
-                }
-                None => {
-                    let rate = f.microsaccade_rate_hz.max(0.0);
-                    if !pursuing && rate > 0.0 && self.rng.random::<f32>() < 1.0 - (-rate * dt_s).exp() {
-                        self.microsaccade(error);
-                    }
+            Some(_) => {}
+            None if error.length() > self.config.saccade_threshold_deg => {
+                let (latency, kind) = if sight.pursuing {
+                    (self.config.pursuit.catch_up_latency_s, SaccadeKind::CatchUp)
+                } else {
+                    (self.draw_latency_s(), SaccadeKind::Targeted)
+                };
+                self.pending = Some((t + latency as f64, kind));
+            }
+            None => {
+                let rate = self.config.fixation.microsaccade_rate_hz.max(0.0);
+                if !sight.pursuing && rate > 0.0 && self.rng.random::<f32>() < 1.0 - (-rate * dt_s).exp() {
+                    self.microsaccade(error);
                 }
             }
         }
+    }
 
-        // Lids: during a lid saccade the lid follows its own profile; after it, it drifts back to 1:1.
+    /// Fixational drift over `dt_s` seconds: a random-walk step of the line of sight.
+    fn drift(&mut self, dt_s: f32) {
+        let f = self.config.fixation;
+        if f.drift_deg_per_sqrt_s > 0.0 {
+            let sd = f.drift_deg_per_sqrt_s * dt_s.sqrt();
+            let (nx, ny): (f32, f32) = (StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
+            self.position_deg += Vec2::new(nx, ny) * sd;
+        }
+    }
+
+    /// The lids: during a lid saccade the lid follows its own profile; after it, it drifts back to 1:1.
+    fn move_lids(&mut self, t: f64, dt_s: f32) {
         if let Some(l) = self.lid_saccade {
             self.lid_offset_deg = l.level_deg(t) - self.position_deg.y;
             if t >= l.end_s() {
