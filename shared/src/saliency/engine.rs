@@ -377,24 +377,43 @@ impl SaliencyEngine {
     /// S = (N(I) + N(C) + N(O)) / 3 for stills, with N(F) and N(M) added (and / 5) for video; the first
     /// frame's flicker and motion are zero. Allocates nothing.
     pub fn process(&mut self, pixels: &[u8], format: PixelFormat) -> Result<&SaliencyMap, SaliencyError> {
-        let bpp = format.bytes_per_pixel();
-        let expected = self.width * self.height * bpp;
-        if pixels.len() != expected {
-            return Err(SaliencyError::new(
-                SaliencyErrorKind::BufferLength,
-                format!(
-                    "frame buffer holds {} bytes, a {} x {} {format:?} frame needs {expected} (hint: rows top to \
-                     bottom with no padding; the engine's size is fixed when it is made)",
-                    pixels.len(),
-                    self.width,
-                    self.height
-                ),
-            ));
-        }
+        self.check_frame_len(pixels.len(), format)?;
         match format {
             PixelFormat::Rgb8 => self.convert::<3>(pixels),
             PixelFormat::Rgba8 => self.convert::<4>(pixels),
         }
+        self.build_pyramids();
+        self.static_conspicuity();
+        if self.config.flicker {
+            self.flicker_conspicuity();
+        }
+        if self.config.motion {
+            self.motion_conspicuity();
+        }
+        self.has_previous = self.config.flicker || self.config.motion;
+        self.combine_channels();
+        Ok(&self.map)
+    }
+
+    /// Refuses a frame buffer of `len` bytes that is not `width * height` pixels in `format`.
+    fn check_frame_len(&self, len: usize, format: PixelFormat) -> Result<(), SaliencyError> {
+        let expected = self.width * self.height * format.bytes_per_pixel();
+        if len != expected {
+            return Err(SaliencyError::new(
+                SaliencyErrorKind::BufferLength,
+                format!(
+                    "frame buffer holds {len} bytes, a {} x {} {format:?} frame needs {expected} (hint: rows top to \
+                     bottom with no padding; the engine's size is fixed when it is made)",
+                    self.width, self.height
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The levels above 0 of the intensity and colour-opponency pyramids, and from level 2 on the Gabor
+    /// orientation pyramids (and the even responses motion needs).
+    fn build_pyramids(&mut self) {
         for l in 1..self.n_levels {
             for pyr in [&mut self.intensity, &mut self.red_green, &mut self.blue_yellow] {
                 let (lower, upper) = pyr.split_at_mut(l);
@@ -408,8 +427,12 @@ impl SaliencyEngine {
             let even = if motion { [Some(&mut e0[l]), None, Some(&mut e1[l]), None] } else { [None, None, None, None] };
             self.gabor.filter(&self.intensity[l], [&mut o0[l], &mut o1[l], &mut o2[l], &mut o3[l]], even);
         }
+    }
+
+    /// The conspicuity maps of the static channels (intensity, colour, orientation), before their own N(.).
+    fn static_conspicuity(&mut self) {
         let n = self.n_levels;
-        let [c_int, c_col, c_ori, c_fli, c_mot] = &mut self.conspicuity;
+        let [c_int, c_col, c_ori, ..] = &mut self.conspicuity;
         // Intensity: I = sum over (c, s) of N(|I(c) - I(s)|), at scale 4.
         c_int.fill(0.0);
         accumulate_center_surround(&self.intensity, n, &mut self.scratch, c_int);
@@ -425,52 +448,65 @@ impl SaliencyEngine {
             accumulate_center_surround(pyr, n, &mut self.scratch, &mut self.partial);
             add_normalized(&mut self.partial, c_ori);
         }
-        let history = self.has_previous;
-        if self.config.flicker {
-            c_fli.fill(0.0);
-            if history {
-                for l in 2..n {
-                    let (cur, prev, out) = (&self.intensity[l], &self.prev_intensity[l], &mut self.feature_a[l]);
-                    for ((o, a), b) in out.data.iter_mut().zip(&cur.data).zip(&prev.data) {
-                        *o = (a - b).abs();
-                    }
-                }
-                accumulate_center_surround(&self.feature_a, n, &mut self.scratch, c_fli);
-            }
+    }
+
+    /// The flicker conspicuity map, before its own N(.): centre-surround of |I - I_prev| (zero without a
+    /// previous frame); this frame's intensity becomes the previous.
+    fn flicker_conspicuity(&mut self) {
+        let n = self.n_levels;
+        let c_fli = &mut self.conspicuity[Channel::Flicker.idx()];
+        c_fli.fill(0.0);
+        if self.has_previous {
             for l in 2..n {
-                self.prev_intensity[l].data.copy_from_slice(&self.intensity[l].data);
-            }
-        }
-        if motion {
-            c_mot.fill(0.0);
-            if history {
-                for axis in 0..2 {
-                    for l in 2..n {
-                        reichardt(
-                            &self.even[axis][l],
-                            &self.prev_even[axis][l],
-                            axis,
-                            &mut self.feature_a[l],
-                            &mut self.feature_b[l],
-                        );
-                    }
-                    for pyr in [&self.feature_a, &self.feature_b] {
-                        self.partial.fill(0.0);
-                        accumulate_center_surround(pyr, n, &mut self.scratch, &mut self.partial);
-                        add_normalized(&mut self.partial, c_mot);
-                    }
+                let (cur, prev, out) = (&self.intensity[l], &self.prev_intensity[l], &mut self.feature_a[l]);
+                for ((o, a), b) in out.data.iter_mut().zip(&cur.data).zip(&prev.data) {
+                    *o = (a - b).abs();
                 }
             }
-            std::mem::swap(&mut self.even, &mut self.prev_even);
+            accumulate_center_surround(&self.feature_a, n, &mut self.scratch, c_fli);
         }
-        self.has_previous = self.config.flicker || motion;
+        for l in 2..n {
+            self.prev_intensity[l].data.copy_from_slice(&self.intensity[l].data);
+        }
+    }
+
+    /// The motion conspicuity map, before its own N(.): the sum over the four directions of N(sum over (c, s)
+    /// of N(Reichardt response)) (zero without a previous frame); this frame's even Gabor responses become
+    /// the previous.
+    fn motion_conspicuity(&mut self) {
+        let n = self.n_levels;
+        let c_mot = &mut self.conspicuity[Channel::Motion.idx()];
+        c_mot.fill(0.0);
+        if self.has_previous {
+            for axis in 0..2 {
+                for l in 2..n {
+                    reichardt(
+                        &self.even[axis][l],
+                        &self.prev_even[axis][l],
+                        axis,
+                        &mut self.feature_a[l],
+                        &mut self.feature_b[l],
+                    );
+                }
+                for pyr in [&self.feature_a, &self.feature_b] {
+                    self.partial.fill(0.0);
+                    accumulate_center_surround(pyr, n, &mut self.scratch, &mut self.partial);
+                    add_normalized(&mut self.partial, c_mot);
+                }
+            }
+        }
+        std::mem::swap(&mut self.even, &mut self.prev_even);
+    }
+
+    /// The saliency map: N(.) of each channel in use, averaged.
+    fn combine_channels(&mut self) {
         let mut n_channels = 3.0;
         let s = &mut self.map.plane.data;
         s.fill(0.0);
         for (idx, c) in self.conspicuity.iter_mut().enumerate() {
             let on = match idx {
                 3 => self.config.flicker,
-                4 => motion,
+                4 => self.config.motion,
                 _ => true,
             };
             if !on {
@@ -483,7 +519,6 @@ impl SaliencyEngine {
             s.iter_mut().zip(&c.data).for_each(|(s, v)| *s += v);
         }
         s.iter_mut().for_each(|v| *v /= n_channels);
-        Ok(&self.map)
     }
 
     /// Level 0 of the intensity and colour-opponency pyramids from the frame (Itti et al. 1998, section 2.1).
