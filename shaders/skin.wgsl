@@ -14,6 +14,21 @@
 // - Passes: `vs_main`/`fs_main` draw the lit surface; `vs_capture`/`fs_capture` write each vertex's posed
 //   position and normal into two rgba32float targets, one texel per vertex (parity tests, readback).
 //   Subsurface scattering and wrinkle maps are later passes that read the surface pass's outputs.
+// - Named values shared with Rust (client/src/gpu.rs tests check that they agree): the `ROLE_*` consts are
+//   `gazeskin_shared::target::VertexRole`'s values, the `FLAG_*` bits are `gpu::FLAG_*`.
+
+// How a vertex moves (`VertexIn.ids.x`; `gazeskin_shared::target::VertexRole`, keep in sync).
+const ROLE_STILL: u32 = 0u;
+const ROLE_COVERED: u32 = 1u;
+const ROLE_EXTRAPOLATED: u32 = 2u;
+const ROLE_LEFT_GLOBE: u32 = 3u;
+const ROLE_RIGHT_GLOBE: u32 = 4u;
+
+// Bits of `Frame.flags` (client/src/gpu.rs `FLAG_*`, keep in sync).
+// Skin deformation on; off, only the globes move.
+const FLAG_DEFORMATION: u32 = 1u;
+// The target has an albedo texture; without one the globes get a procedural eye.
+const FLAG_ALBEDO: u32 = 2u;
 
 struct Frame {
     view_proj: mat4x4<f32>,
@@ -33,8 +48,12 @@ struct Frame {
     depth_domain: vec4<f32>,
     normal_domain: vec4<f32>,
     globe_domain: vec4<f32>,
-    // x: skin deformation on (1) or off (0); y: albedo present (1); z: unused; w: limbus angle (radians).
-    flags: vec4<f32>,
+    // FLAG_* bits.
+    flags: u32,
+    // The limbus's angle from the optical axis (radians), for the procedural eye.
+    limbus_angle_radians: f32,
+    pad0: u32,
+    pad1: u32,
     // xy: width and height (texels) of the capture targets; zw: unused.
     capture_size: vec4<f32>,
 };
@@ -56,7 +75,7 @@ struct VertexIn {
     @location(3) u: vec4<f32>,
     // x: delta (mm); y: kappa or o (mm); z: blend b; w: unused.
     @location(4) params: vec4<f32>,
-    // x: role (0 still, 1 covered, 2 extrapolated, 3 left globe, 4 right globe); y: globe (0 left, 1 right).
+    // x: role (ROLE_*); y: globe (0 left, 1 right).
     @location(5) ids: vec2<u32>,
     @location(6) basis0: vec4<f32>,
     @location(7) basis1: vec4<f32>,
@@ -140,6 +159,14 @@ fn transport(dir_a: vec3<f32>, dir_b: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
     return n * c + cross(k, n) + k * (dot(k, n) / (1.0 + c));
 }
 
+fn has_flag(bit: u32) -> bool {
+    return (frame.flags & bit) != 0u;
+}
+
+fn is_globe(role: u32) -> bool {
+    return role == ROLE_LEFT_GLOBE || role == ROLE_RIGHT_GLOBE;
+}
+
 fn rotation(g: u32) -> mat3x3<f32> {
     let m = frame.globe_rot[g];
     return mat3x3<f32>(m[0].xyz, m[1].xyz, m[2].xyz);
@@ -151,10 +178,10 @@ fn pose(v: VertexIn) -> Posed {
     let g = v.ids.y;
     let c = frame.globe_center[g].xyz;
     let r = rotation(g);
-    if role == 3u || role == 4u {
+    if is_globe(role) {
         return Posed(c + r * (v.position - c), r * v.normal);
     }
-    if role == 0u || frame.flags.x == 0.0 {
+    if role == ROLE_STILL || !has_flag(FLAG_DEFORMATION) {
         return Posed(v.position, v.normal);
     }
     // u~ = u~0 + U~ e.
@@ -181,7 +208,7 @@ fn pose(v: VertexIn) -> Posed {
         d = q / radius;
     }
     let r_g = globe_radius(g, d);
-    if role == 2u {
+    if role == ROLE_EXTRAPOLATED {
         let b = v.params.z;
         let rr = radius + (r_g + v.params.y - radius) * b;
         let rest_dir = normalize(v.position - c);
@@ -220,7 +247,7 @@ fn vs_main(v: VertexIn) -> SurfaceOut {
 // A procedural eye for targets without an albedo (sclera, iris, pupil around the optical axis +Z).
 fn eye_color(d: vec3<f32>) -> vec3<f32> {
     let angle = acos(clamp(d.z, -1.0, 1.0));
-    let limbus = frame.flags.w;
+    let limbus = frame.limbus_angle_radians;
     let pupil = limbus * 0.42;
     let sclera = vec3<f32>(0.82, 0.78, 0.74);
     let fibres = 0.5 + 0.5 * sin(atan2(d.y, d.x) * 40.0);
@@ -235,26 +262,27 @@ fn eye_color(d: vec3<f32>) -> vec3<f32> {
 fn fs_main(in: SurfaceOut) -> @location(0) vec4<f32> {
     let n = normalize(in.normal);
     let view = normalize(frame.eye_pos.xyz - in.world);
-    let is_globe = in.role == 3u || in.role == 4u;
+    let globe = is_globe(in.role);
+    let has_albedo = has_flag(FLAG_ALBEDO);
     var base = vec3<f32>(0.72, 0.52, 0.43);
-    if frame.flags.y > 0.5 {
+    if has_albedo {
         // Mesh UVs follow the OBJ convention (v up); texture rows start at the top.
         base = textureSample(albedo, albedo_sampler, vec2<f32>(in.uv.x, 1.0 - in.uv.y)).rgb;
     }
-    if is_globe && frame.flags.y < 0.5 {
+    if globe && !has_albedo {
         base = eye_color(in.globe_dir);
     }
     let key = normalize(frame.key_light.xyz);
     let fill = normalize(frame.fill_light.xyz);
     // Wrapped diffuse on skin (light bleeding past the terminator, a cheap stand-in until the SSS pass).
-    let wrap = select(0.35, 0.0, is_globe);
+    let wrap = select(0.35, 0.0, globe);
     let diffuse_key = max((dot(n, key) + wrap) / (1.0 + wrap), 0.0) * frame.key_light.w;
     let diffuse_fill = max((dot(n, fill) + wrap) / (1.0 + wrap), 0.0) * frame.fill_light.w;
     let ambient = 0.12;
     // Blinn-Phong: broad and weak on skin, tight and bright on the wet cornea and sclera.
     let half_key = normalize(key + view);
-    let shininess = select(24.0, 400.0, is_globe);
-    let strength = select(0.06, 0.9, is_globe);
+    let shininess = select(24.0, 400.0, globe);
+    let strength = select(0.06, 0.9, globe);
     let spec = pow(max(dot(n, half_key), 0.0), shininess) * strength * frame.key_light.w;
     let color = base * (ambient + diffuse_key + diffuse_fill) + vec3<f32>(spec);
     return vec4<f32>(color, 1.0);

@@ -3,6 +3,12 @@
 use bytemuck::{Pod, Zeroable};
 use gazeskin_shared::pose::{MAX_COMPONENTS, PoseMesh};
 
+/// [`GpuFrame::flags`] bit: skin deformation on (off: only the globes move); `FLAG_DEFORMATION` in `skin.wgsl`.
+pub const FLAG_DEFORMATION: u32 = 1;
+/// [`GpuFrame::flags`] bit: the target has an albedo texture (without one the globes get a procedural eye);
+/// `FLAG_ALBEDO` in `skin.wgsl`.
+pub const FLAG_ALBEDO: u32 = 2;
+
 /// One vertex as `skin.wgsl`'s `VertexIn` reads it (keep in sync with `skin.wgsl`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -17,7 +23,7 @@ pub struct GpuVertex {
     pub u: [f32; 4],
     /// delta (mm), kappa or o (mm), blend b, unused.
     pub params: [f32; 4],
-    /// Role and globe index.
+    /// Role (`VertexRole as u32`, the `ROLE_*` consts of `skin.wgsl`) and globe index.
     pub ids: [u32; 2],
     /// The vertex's row of `U~`: eight (x, y) pairs.
     pub basis: [f32; 2 * MAX_COMPONENTS],
@@ -49,8 +55,14 @@ pub struct GpuFrame {
     pub normal_domain: [f32; 4],
     /// Globe map domain.
     pub globe_domain: [f32; 4],
-    /// Deformation on, albedo present, unused, limbus angle (radians).
-    pub flags: [f32; 4],
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// The limbus's angle from the optical axis (radians), for the procedural eye.
+    pub limbus_angle_radians: f32,
+    /// Padding to the next 16-byte member.
+    pub pad0: u32,
+    /// Padding.
+    pub pad1: u32,
     /// Capture target width and height (texels), unused, unused.
     pub capture_size: [f32; 4],
 }
@@ -102,6 +114,10 @@ pub fn vertices(mesh: &PoseMesh) -> Vec<GpuVertex> {
 
 #[cfg(test)]
 mod tests {
+    use std::collections::BTreeMap;
+
+    use gazeskin_shared::target::VertexRole;
+
     use super::*;
 
     /// The WGSL file, as the renderer embeds it.
@@ -127,6 +143,64 @@ mod tests {
             }
         }
         assert!(n >= 1, "no shaders found in {}", dir.display());
+    }
+
+    /// The module's `u32` consts whose names start with `prefix`, by name.
+    fn u32_consts(module: &naga::Module, prefix: &str) -> BTreeMap<String, u32> {
+        module
+            .constants
+            .iter()
+            .filter_map(|(_, c)| {
+                let name = c.name.as_deref().filter(|n| n.starts_with(prefix))?;
+                match module.global_expressions[c.init] {
+                    naga::Expression::Literal(naga::Literal::U32(v)) => Some((name.to_string(), v)),
+                    ref other => panic!("{name} is not a u32 literal: {other:?}"),
+                }
+            })
+            .collect()
+    }
+
+    /// Every vertex role; `_all_roles_are_listed` stops compiling when `VertexRole` gains one.
+    const ROLES: [VertexRole; 5] = [
+        VertexRole::Still,
+        VertexRole::Covered,
+        VertexRole::Extrapolated,
+        VertexRole::LeftGlobe,
+        VertexRole::RightGlobe,
+    ];
+
+    fn _all_roles_are_listed(role: VertexRole) {
+        match role {
+            VertexRole::Still
+            | VertexRole::Covered
+            | VertexRole::Extrapolated
+            | VertexRole::LeftGlobe
+            | VertexRole::RightGlobe => {}
+        }
+    }
+
+    /// The WGSL name of a role: `ROLE_` and the variant in upper snake case (`LeftGlobe`: `ROLE_LEFT_GLOBE`).
+    fn wgsl_role_name(role: VertexRole) -> String {
+        let mut name = String::from("ROLE");
+        for c in format!("{role:?}").chars() {
+            if c.is_ascii_uppercase() {
+                name.push('_');
+            }
+            name.push(c.to_ascii_uppercase());
+        }
+        name
+    }
+
+    #[test]
+    fn wgsl_role_and_flag_consts_match_rust() {
+        let module = parse(SKIN);
+        let rust_roles: BTreeMap<String, u32> = ROLES.iter().map(|&r| (wgsl_role_name(r), r as u32)).collect();
+        assert_eq!(u32_consts(&module, "ROLE_"), rust_roles, "skin.wgsl's ROLE_* against VertexRole");
+        let rust_flags = BTreeMap::from([
+            ("FLAG_ALBEDO".to_string(), FLAG_ALBEDO),
+            ("FLAG_DEFORMATION".to_string(), FLAG_DEFORMATION),
+        ]);
+        assert_eq!(u32_consts(&module, "FLAG_"), rust_flags, "skin.wgsl's FLAG_* against gpu::FLAG_*");
     }
 
     #[test]

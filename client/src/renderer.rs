@@ -6,7 +6,7 @@ use gazeskin_shared::pose::{GridMap, PoseMaps, PoseMesh};
 use glam::{Mat4, Quat, Vec3};
 use wgpu::util::DeviceExt;
 
-use crate::gpu::{GpuFrame, vertex_layout, vertices};
+use crate::gpu::{FLAG_ALBEDO, FLAG_DEFORMATION, GpuFrame, vertex_layout, vertices};
 
 /// The WGSL source of the surface and capture passes.
 pub const SKIN_WGSL: &str = include_str!("../../shaders/skin.wgsl");
@@ -464,12 +464,10 @@ pub fn frame_uniforms(mesh: &PoseMesh, domains: [[f32; 4]; 3], has_albedo: bool,
         depth_domain: domains[0],
         normal_domain: domains[1],
         globe_domain: domains[2],
-        flags: [
-            if input.deformation { 1.0 } else { 0.0 },
-            if has_albedo { 1.0 } else { 0.0 },
-            0.0,
-            mesh.globe_shapes[0].limbus_angle_radians(),
-        ],
+        flags: (if input.deformation { FLAG_DEFORMATION } else { 0 }) | (if has_albedo { FLAG_ALBEDO } else { 0 }),
+        limbus_angle_radians: mesh.globe_shapes[0].limbus_angle_radians(),
+        pad0: 0,
+        pad1: 0,
         capture_size: [0.0; 4],
     }
 }
