@@ -203,17 +203,101 @@ mod tests {
         assert_eq!(u32_consts(&module, "FLAG_"), rust_flags, "skin.wgsl's FLAG_* against gpu::FLAG_*");
     }
 
+    /// `(WGSL member name, offset, size)` of the named fields of a `Gpu*` struct (named as in WGSL).
+    macro_rules! fields {
+        ($t:ty { $($f:ident),* $(,)? }) => {{
+            let zero = <$t>::zeroed();
+            vec![$((stringify!($f), std::mem::offset_of!($t, $f), std::mem::size_of_val(&zero.$f))),*]
+        }};
+    }
+
+    /// The struct called `name` in the module, with its members.
+    fn wgsl_struct<'m>(module: &'m naga::Module, name: &str) -> (naga::Handle<naga::Type>, &'m [naga::StructMember]) {
+        let (handle, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap();
+        match &ty.inner {
+            naga::TypeInner::Struct { members, .. } => (handle, members),
+            other => panic!("{name} is not a struct: {other:?}"),
+        }
+    }
+
+    /// The vertex format a WGSL vector type is read with.
+    fn vertex_format(inner: &naga::TypeInner) -> wgpu::VertexFormat {
+        use naga::{ScalarKind as K, VectorSize as S};
+        use wgpu::VertexFormat as F;
+        let naga::TypeInner::Vector { size, scalar } = *inner else { panic!("not a vector: {inner:?}") };
+        match (scalar.kind, scalar.width, size) {
+            (K::Float, 4, S::Bi) => F::Float32x2,
+            (K::Float, 4, S::Tri) => F::Float32x3,
+            (K::Float, 4, S::Quad) => F::Float32x4,
+            (K::Uint, 4, S::Bi) => F::Uint32x2,
+            other => panic!("no vertex format for {other:?} in this test; add it"),
+        }
+    }
+
     #[test]
-    fn uniform_and_vertex_structs_match_their_wgsl() {
+    fn uniform_struct_matches_naga_layout() {
         let module = parse(SKIN);
-        let size_of = |name: &str| {
-            let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap();
-            ty.inner.size(module.to_ctx())
-        };
-        assert_eq!(size_of("Frame") as usize, std::mem::size_of::<GpuFrame>());
-        // VertexIn's locations: the Rust struct's fields, packed, in the same order.
-        let offsets: Vec<u64> = VERTEX_ATTRIBUTES.iter().map(|a| a.offset).collect();
-        assert_eq!(offsets, [0, 12, 24, 32, 48, 64, 72, 88, 104, 120]);
-        assert_eq!(std::mem::size_of::<GpuVertex>(), 136);
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (frame, members) = wgsl_struct(&module, "Frame");
+        assert_eq!(layouter[frame].size as usize, std::mem::size_of::<GpuFrame>(), "Frame against GpuFrame");
+        let rust = fields!(GpuFrame {
+            view_proj,
+            camera_inv,
+            globe_rot,
+            globe_center,
+            e,
+            eye_pos,
+            key_light,
+            fill_light,
+            depth_domain,
+            normal_domain,
+            globe_domain,
+            flags,
+            limbus_angle_radians,
+            pad0,
+            pad1,
+            capture_size,
+        });
+        let wgsl: Vec<_> = members
+            .iter()
+            .map(|m| (m.name.as_deref().unwrap(), m.offset as usize, layouter[m.ty].size as usize))
+            .collect();
+        assert_eq!(wgsl, rust, "Frame's (member, offset, size) against GpuFrame's");
+    }
+
+    #[test]
+    fn vertex_attributes_match_gpu_vertex_and_vertex_in() {
+        let module = parse(SKIN);
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (_, members) = wgsl_struct(&module, "VertexIn");
+        // GpuVertex's fields by VertexIn member; `basis` holds basis0..basis3, one vec4 each.
+        let mut rust = fields!(GpuVertex { position, normal, uv, u, params, ids });
+        let basis = std::mem::offset_of!(GpuVertex, basis);
+        let vec4 = std::mem::size_of::<[f32; 4]>();
+        rust.extend([("basis0", basis, vec4), ("basis1", basis + vec4, vec4)]);
+        rust.extend([("basis2", basis + 2 * vec4, vec4), ("basis3", basis + 3 * vec4, vec4)]);
+        assert_eq!(rust.last().map(|(_, o, s)| o + s), Some(std::mem::size_of::<GpuVertex>()), "GpuVertex is packed");
+        assert_eq!(vertex_layout().array_stride as usize, std::mem::size_of::<GpuVertex>());
+        let located: Vec<_> = members
+            .iter()
+            .filter_map(|m| match m.binding {
+                Some(naga::Binding::Location { location, .. }) => Some((m, location)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(located.len(), VERTEX_ATTRIBUTES.len(), "one attribute per location of VertexIn");
+        for (m, location) in located {
+            let name = m.name.as_deref().unwrap();
+            let attribute = VERTEX_ATTRIBUTES.iter().find(|a| a.shader_location == location).unwrap();
+            let (_, offset, size) =
+                *rust.iter().find(|(n, ..)| *n == name).unwrap_or_else(|| panic!("no field {name}"));
+            let format = vertex_format(&module.types[m.ty].inner);
+            assert_eq!(attribute.format, format, "location {location} ({name})");
+            assert_eq!(attribute.offset as usize, offset, "location {location} ({name})");
+            assert_eq!(layouter[m.ty].size as usize, size, "location {location} ({name})");
+            assert_eq!(format.size() as usize, size, "location {location} ({name})");
+        }
     }
 }
