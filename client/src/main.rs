@@ -1,16 +1,17 @@
 //! Native entry of the client: `gazeskin-client render` downloads a target from a gazeskin server and renders
 //! stills or frame sequences offscreen (lavapipe or llvmpipe where there is no GPU).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use gazeskin_client::assets::decode_target_files;
 use gazeskin_client::controls::Controls;
 use gazeskin_client::drive::Drive;
 use gazeskin_client::headless::Headless;
-use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, View};
+use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, View};
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
+use gazeskin_shared::model::{ApertureModel, EyeGeometry};
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{ActionUnit, Expression, decode_model};
 
@@ -24,67 +25,209 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a still, a horizontal gaze sweep (--frames) or a driver (--driver) as a PNG sequence.
-    Render {
-        /// Server base URL.
-        #[arg(long, default_value = "http://127.0.0.1:8080", env = "GAZESKIN_SERVER")]
-        server: String,
-        /// Subject id.
-        #[arg(long, default_value = "default")]
-        subject: String,
-        /// Target id (a character bound to the subject).
-        #[arg(long, default_value = "head")]
-        target: String,
-        /// Horizontal gaze (degrees, positive to the character's left).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        horizontal_deg: f32,
-        /// Vertical gaze (degrees, positive up).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        vertical_deg: f32,
-        /// Closing factor c: 1 open, 0 closed.
-        #[arg(long, default_value_t = 1.0)]
-        closing: f32,
-        /// Action units as NUMBER=STRENGTH (e.g. 4=0.8), repeatable.
-        #[arg(long = "au")]
-        action_units: Vec<String>,
-        /// Expression preset (surprise, anger, fear, ...), at --intensity.
-        #[arg(long)]
-        expression: Option<String>,
-        /// Expression intensity in [0, 1].
-        #[arg(long, default_value_t = 1.0)]
-        intensity: f32,
-        /// Head yaw (degrees); the eyes keep fixating.
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        head_yaw_deg: f32,
-        /// Skin deformation off (only the globes move).
-        #[arg(long)]
-        no_deformation: bool,
-        /// Image width.
-        #[arg(long, default_value_t = 1280)]
-        width: u32,
-        /// Image height.
-        #[arg(long, default_value_t = 720)]
-        height: u32,
-        /// Frames of a sweep from -30 to +30 degrees horizontal; 0 renders one still.
-        #[arg(long, default_value_t = 0)]
-        frames: u32,
-        /// Render a driver as a PNG sequence instead: interactive (procedural eyes looking at the gaze angles),
-        /// cutscene, tracker, livelink or saliency; --input names its file.
-        #[arg(long)]
-        driver: Option<String>,
-        /// The driver's input: keyframe JSON, tracker CSV/TSV, Live Link CSV, or for saliency an image or a
-        /// directory of PNG frames.
-        #[arg(long)]
-        input: Option<PathBuf>,
-        /// Frames per second of a driver sequence.
-        #[arg(long, default_value_t = 30.0)]
-        fps: f64,
-        /// Length (s) of a driver sequence; default: the recording's or clip's length, else 5 s.
-        #[arg(long)]
-        duration_s: Option<f64>,
-        /// Output PNG (a still) or directory (a sequence, frame_0000.png ...).
-        #[arg(short, long, default_value = "frame.png")]
-        output: PathBuf,
-    },
+    Render(RenderArgs),
+}
+
+// The arguments of `render` as clap reads them; `RenderConfig::try_from_args` checks and types them.
+#[derive(Args)]
+struct RenderArgs {
+    /// Server base URL.
+    #[arg(long, default_value = "http://127.0.0.1:8080", env = "GAZESKIN_SERVER")]
+    server: String,
+    /// Subject id.
+    #[arg(long, default_value = "default")]
+    subject: String,
+    /// Target id (a character bound to the subject).
+    #[arg(long, default_value = "head")]
+    target: String,
+    /// Horizontal gaze (degrees, positive to the character's left).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    horizontal_deg: f32,
+    /// Vertical gaze (degrees, positive up).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    vertical_deg: f32,
+    /// Closing factor c: 1 open, 0 closed.
+    #[arg(long, default_value_t = 1.0)]
+    closing: f32,
+    /// Action units as NUMBER=STRENGTH (e.g. 4=0.8), repeatable.
+    #[arg(long = "au")]
+    action_units: Vec<String>,
+    /// Expression preset (surprise, anger, fear, ...), at --intensity.
+    #[arg(long)]
+    expression: Option<String>,
+    /// Expression intensity in [0, 1].
+    #[arg(long, default_value_t = 1.0)]
+    intensity: f32,
+    /// Head yaw (degrees); the eyes keep fixating.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    head_yaw_deg: f32,
+    /// Skin deformation off (only the globes move).
+    #[arg(long)]
+    no_deformation: bool,
+    /// Image width.
+    #[arg(long, default_value_t = 1280)]
+    width: u32,
+    /// Image height.
+    #[arg(long, default_value_t = 720)]
+    height: u32,
+    /// Frames of a sweep from -30 to +30 degrees horizontal; 0 renders one still.
+    #[arg(long, default_value_t = 0)]
+    frames: u32,
+    /// Render a driver as a PNG sequence instead: interactive (procedural eyes looking at the gaze angles),
+    /// cutscene, tracker, livelink or saliency; --input names its file.
+    #[arg(long)]
+    driver: Option<String>,
+    /// The driver's input: keyframe JSON, tracker CSV/TSV, Live Link CSV, or for saliency an image or a
+    /// directory of PNG frames.
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// Frames per second of a driver sequence.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Length (s) of a driver sequence; default: the recording's or clip's length, else 5 s.
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Output PNG (a still) or directory (a sequence, frame_0000.png ...).
+    #[arg(short, long, default_value = "frame.png")]
+    output: PathBuf,
+}
+
+/// Where the target comes from.
+struct Source {
+    /// Server base URL, without a trailing slash.
+    base: String,
+    subject: String,
+    target: String,
+}
+
+/// A driver and its input file.
+enum DriverKind {
+    /// Procedural eyes looking at the gaze angles.
+    Interactive,
+    Cutscene(PathBuf),
+    Tracker(PathBuf),
+    LiveLink(PathBuf),
+    /// An image, or a directory of PNG frames.
+    Saliency(PathBuf),
+}
+
+/// A driver rendered at a frame rate.
+struct DriverJob {
+    kind: DriverKind,
+    fps: f64,
+    /// Default: the recording's or clip's length, else 5 s.
+    duration_s: Option<f64>,
+}
+
+/// What `render` draws.
+enum Job {
+    /// One still at the gaze angles, written to the output PNG.
+    Still,
+    /// `n_frames` of a horizontal sweep from -30 to +30 degrees, into the output directory.
+    Sweep { n_frames: u32 },
+    /// A driver, into the output directory.
+    Driver(DriverJob),
+}
+
+/// A checked `render` command.
+struct RenderConfig {
+    source: Source,
+    /// Closing, head rotation, action units and expression; the fixation is set per job.
+    controls: Controls,
+    horizontal_deg: f32,
+    vertical_deg: f32,
+    deformation: bool,
+    width: u32,
+    height: u32,
+    output: PathBuf,
+    job: Job,
+}
+
+impl DriverKind {
+    /// The driver named `name`, with its input (all but interactive need one).
+    fn try_from_args(name: &str, input: Option<PathBuf>) -> Result<DriverKind> {
+        let needs_input = |input: Option<PathBuf>| input.with_context(|| format!("--driver {name} needs --input FILE"));
+        Ok(match name {
+            "interactive" => DriverKind::Interactive,
+            "cutscene" => DriverKind::Cutscene(needs_input(input)?),
+            "tracker" => DriverKind::Tracker(needs_input(input)?),
+            "livelink" => DriverKind::LiveLink(needs_input(input)?),
+            "saliency" => DriverKind::Saliency(input.context("--driver saliency needs --input IMAGE or DIRECTORY")?),
+            other => bail!("unknown driver {other}; use interactive, cutscene, tracker, livelink or saliency"),
+        })
+    }
+
+    /// The name `--driver` takes.
+    fn name(&self) -> &'static str {
+        match self {
+            DriverKind::Interactive => "interactive",
+            DriverKind::Cutscene(_) => "cutscene",
+            DriverKind::Tracker(_) => "tracker",
+            DriverKind::LiveLink(_) => "livelink",
+            DriverKind::Saliency(_) => "saliency",
+        }
+    }
+}
+
+/// One `--au NUMBER=STRENGTH`.
+fn parse_action_unit(arg: &str) -> Result<(ActionUnit, f32)> {
+    let (n, s) = arg.split_once('=').with_context(|| format!("--au {arg}: write NUMBER=STRENGTH, e.g. 4=0.8"))?;
+    let au = n
+        .trim()
+        .parse()
+        .ok()
+        .and_then(ActionUnit::try_from_facs_number)
+        .with_context(|| format!("--au {arg}: the action units are 1, 2, 4, 5, 43 and 44"))?;
+    Ok((au, s.trim().parse().with_context(|| format!("--au {arg}: strength not a number"))?))
+}
+
+impl RenderConfig {
+    /// Checks the arguments: action units, expression, driver and output.
+    fn try_from_args(args: RenderArgs) -> Result<RenderConfig> {
+        let mut controls = Controls {
+            closing: [args.closing; 2],
+            head_rotation: glam::Quat::from_rotation_y(args.head_yaw_deg.to_radians()),
+            ..Default::default()
+        };
+        for a in &args.action_units {
+            let (au, strength) = parse_action_unit(a)?;
+            controls.action_units[au.idx()] = strength;
+        }
+        if let Some(name) = &args.expression {
+            let e = Expression::try_from_name(name).with_context(|| {
+                let names: Vec<_> = Expression::ALL.iter().map(|e| e.name()).collect();
+                format!("unknown expression {name}; use one of {}", names.join(", "))
+            })?;
+            controls.expression = Some((e, args.intensity));
+        }
+        let job = match &args.driver {
+            Some(name) => Job::Driver(DriverJob {
+                kind: DriverKind::try_from_args(name, args.input)?,
+                fps: args.fps,
+                duration_s: args.duration_s,
+            }),
+            None if args.frames == 0 => Job::Still,
+            None if args.output.extension().is_some_and(|e| e == "png") => {
+                bail!("--frames writes a sequence: give a directory as --output, not {}", args.output.display())
+            }
+            None => Job::Sweep { n_frames: args.frames },
+        };
+        Ok(RenderConfig {
+            source: Source {
+                base: args.server.trim_end_matches('/').to_string(),
+                subject: args.subject,
+                target: args.target,
+            },
+            controls,
+            horizontal_deg: args.horizontal_deg,
+            vertical_deg: args.vertical_deg,
+            deformation: !args.no_deformation,
+            width: args.width,
+            height: args.height,
+            output: args.output,
+            job,
+        })
+    }
 }
 
 fn get(url: &str) -> Result<Vec<u8>> {
@@ -92,29 +235,9 @@ fn get(url: &str) -> Result<Vec<u8>> {
     response.body_mut().with_config().limit(256 << 20).read_to_vec().with_context(|| format!("reading {url}"))
 }
 
-fn main() -> Result<()> {
-    let Command::Render {
-        server,
-        subject,
-        target,
-        horizontal_deg,
-        vertical_deg,
-        closing,
-        action_units,
-        expression,
-        intensity,
-        head_yaw_deg,
-        no_deformation,
-        width,
-        height,
-        frames,
-        driver,
-        input,
-        fps,
-        duration_s,
-        output,
-    } = Cli::parse().command;
-    let base = server.trim_end_matches('/');
+/// Downloads the subject's model (for its aperture model) and the target with its PNG files.
+fn download(source: &Source) -> Result<(ApertureModel, SceneAssets)> {
+    let Source { base, subject, target } = source;
     let subject_model = decode_model(&get(&format!("{base}/api/subjects/{subject}/model"))?)
         .context("the subject's model is not readable")?;
     let description: serde_json::Value =
@@ -132,103 +255,107 @@ fn main() -> Result<()> {
             files.push((name.to_string(), get(&format!("{base}{url}"))?));
         }
     }
-    let scene = decode_target_files(&model, &infos, &files)?;
-    let eyes = scene.mesh.globe_centers_mm.map(|c| gazeskin_shared::model::EyeGeometry {
+    Ok((subject_model.aperture, decode_target_files(&model, &infos, &files)?))
+}
+
+/// Renders the driver as a PNG sequence into `config.output`.
+fn render_driver(
+    headless: &mut Headless,
+    config: &RenderConfig,
+    job: &DriverJob,
+    centres: [glam::Vec3; 2],
+    aperture: &ApertureModel,
+) -> Result<()> {
+    let read = |path: &Path| std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()));
+    let mut controls = config.controls.clone();
+    let mut drive = Drive::new(centres, 1);
+    let mut frames_in = None;
+    match &job.kind {
+        DriverKind::Interactive => {
+            controls.fixation_mm =
+                Controls::look_at_angles(config.horizontal_deg.to_radians(), config.vertical_deg.to_radians(), 600.0);
+        }
+        DriverKind::Cutscene(path) => drive.cutscene(&read(path)?)?,
+        DriverKind::Tracker(path) => drive.tracker(&read(path)?)?,
+        DriverKind::LiveLink(path) => drive.live_link(&read(path)?)?,
+        DriverKind::Saliency(path) => {
+            let f = SaliencyFrames::open(path)?;
+            let (w, h) = f.size();
+            drive.saliency(w, h, path.is_dir())?;
+            frames_in = Some(f);
+        }
+    }
+    let sequence = SequenceConfig {
+        fps: job.fps,
+        duration_s: job.duration_s.or(drive.duration_s()).unwrap_or(5.0),
+        width: config.width,
+        height: config.height,
+        deformation: config.deformation,
+    };
+    let n = render_sequence(headless, &mut drive, frames_in.as_mut(), &controls, aperture, &sequence, &config.output)?;
+    println!("{n} frames of the {} driver in {}", job.kind.name(), config.output.display());
+    Ok(())
+}
+
+/// Renders one frame at horizontal gaze `h_deg` (and the vertical angle of `config`) to the PNG `path`.
+fn render_at(
+    headless: &mut Headless,
+    config: &RenderConfig,
+    (eyes, aperture): (&[EyeGeometry; 2], &ApertureModel),
+    h_deg: f32,
+    path: &Path,
+) -> Result<()> {
+    let mut controls = config.controls.clone();
+    controls.fixation_mm = Controls::look_at_angles(h_deg.to_radians(), config.vertical_deg.to_radians(), 600.0);
+    let g = controls.gaze(eyes, aperture, NECK_PIVOT_MM);
+    let mut view = View::eye_region(config.width as f32 / config.height as f32);
+    view.head_rotation = controls.head_rotation;
+    let input = FrameInput { gaze: &g, deformation: config.deformation, view };
+    let png = headless.render_png(&input, config.width, config.height)?;
+    std::fs::write(path, png).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Renders `n_frames` of a horizontal sweep from -30 to +30 degrees into the directory `config.output`.
+fn render_sweep(
+    headless: &mut Headless,
+    config: &RenderConfig,
+    subject: (&[EyeGeometry; 2], &ApertureModel),
+    n_frames: u32,
+) -> Result<()> {
+    let output = &config.output;
+    std::fs::create_dir_all(output).with_context(|| format!("cannot create {}", output.display()))?;
+    for f in 0..n_frames {
+        let t = if n_frames > 1 { f as f32 / (n_frames - 1) as f32 } else { 0.5 };
+        render_at(headless, config, subject, -30.0 + 60.0 * t, &output.join(format!("frame_{f:04}.png")))?;
+    }
+    println!("{} frames in {}", n_frames, output.display());
+    Ok(())
+}
+
+/// Downloads the target, sets up an offscreen renderer and runs the job.
+fn render(config: &RenderConfig) -> Result<()> {
+    let (aperture, scene) = download(&config.source)?;
+    let eyes = scene.mesh.globe_centers_mm.map(|c| EyeGeometry {
         center_mm: c.to_array(),
         globe: scene.mesh.globe_shapes[0],
         closed_plane_y_mm: 0.0,
     });
-    let mut controls = Controls {
-        closing: [closing; 2],
-        head_rotation: glam::Quat::from_rotation_y(head_yaw_deg.to_radians()),
-        ..Default::default()
-    };
-    for a in &action_units {
-        let (n, s) = a.split_once('=').with_context(|| format!("--au {a}: write NUMBER=STRENGTH, e.g. 4=0.8"))?;
-        let au = n
-            .trim()
-            .parse()
-            .ok()
-            .and_then(ActionUnit::try_from_facs_number)
-            .with_context(|| format!("--au {a}: the action units are 1, 2, 4, 5, 43 and 44"))?;
-        controls.action_units[au.idx()] =
-            s.trim().parse().with_context(|| format!("--au {a}: strength not a number"))?;
-    }
-    if let Some(name) = &expression {
-        let e = Expression::try_from_name(name).with_context(|| {
-            let names: Vec<_> = Expression::ALL.iter().map(|e| e.name()).collect();
-            format!("unknown expression {name}; use one of {}", names.join(", "))
-        })?;
-        controls.expression = Some((e, intensity));
-    }
     let centres = scene.mesh.globe_centers_mm;
     let mut headless = Headless::new()?;
     eprintln!("rendering on {}", headless.adapter_name());
     headless.upload(scene);
-    if let Some(driver) = driver {
-        let mut drive = Drive::new(centres, 1);
-        let read = || -> Result<String> {
-            let path = input.as_ref().with_context(|| format!("--driver {driver} needs --input FILE"))?;
-            std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
-        };
-        let mut frames_in = None;
-        match driver.as_str() {
-            "interactive" => {
-                controls.fixation_mm =
-                    Controls::look_at_angles(horizontal_deg.to_radians(), vertical_deg.to_radians(), 600.0);
-            }
-            "cutscene" => drive.cutscene(&read()?)?,
-            "tracker" => drive.tracker(&read()?)?,
-            "livelink" => drive.live_link(&read()?)?,
-            "saliency" => {
-                let path = input.as_ref().context("--driver saliency needs --input IMAGE or DIRECTORY")?;
-                let f = SaliencyFrames::open(path)?;
-                let (w, h) = f.size();
-                drive.saliency(w, h, path.is_dir())?;
-                frames_in = Some(f);
-            }
-            other => bail!("unknown driver {other}; use interactive, cutscene, tracker, livelink or saliency"),
+    match &config.job {
+        Job::Driver(job) => render_driver(&mut headless, config, job, centres, &aperture),
+        Job::Still => {
+            render_at(&mut headless, config, (&eyes, &aperture), config.horizontal_deg, &config.output)?;
+            println!("{}", config.output.display());
+            Ok(())
         }
-        let config = SequenceConfig {
-            fps,
-            duration_s: duration_s.or(drive.duration_s()).unwrap_or(5.0),
-            width,
-            height,
-            deformation: !no_deformation,
-        };
-        let n = render_sequence(
-            &mut headless,
-            &mut drive,
-            frames_in.as_mut(),
-            &controls,
-            &subject_model.aperture,
-            &config,
-            &output,
-        )?;
-        println!("{n} frames of the {driver} driver in {}", output.display());
-        return Ok(());
+        Job::Sweep { n_frames } => render_sweep(&mut headless, config, (&eyes, &aperture), *n_frames),
     }
-    let mut view = View::eye_region(width as f32 / height as f32);
-    view.head_rotation = controls.head_rotation;
-    let mut render = |h_deg: f32, path: &PathBuf| -> Result<()> {
-        controls.fixation_mm = Controls::look_at_angles(h_deg.to_radians(), vertical_deg.to_radians(), 600.0);
-        let g = controls.gaze(&eyes, &subject_model.aperture, NECK_PIVOT_MM);
-        let png = headless.render_png(&FrameInput { gaze: &g, deformation: !no_deformation, view }, width, height)?;
-        std::fs::write(path, png).with_context(|| format!("cannot write {}", path.display()))
-    };
-    if frames == 0 {
-        render(horizontal_deg, &output)?;
-        println!("{}", output.display());
-        return Ok(());
-    }
-    if output.extension().is_some_and(|e| e == "png") {
-        bail!("--frames writes a sequence: give a directory as --output, not {}", output.display());
-    }
-    std::fs::create_dir_all(&output).with_context(|| format!("cannot create {}", output.display()))?;
-    for f in 0..frames {
-        let t = if frames > 1 { f as f32 / (frames - 1) as f32 } else { 0.5 };
-        render(-30.0 + 60.0 * t, &output.join(format!("frame_{f:04}.png")))?;
-    }
-    println!("{} frames in {}", frames, output.display());
-    Ok(())
+}
+
+fn main() -> Result<()> {
+    let Command::Render(args) = Cli::parse().command;
+    render(&RenderConfig::try_from_args(args)?)
 }
