@@ -2,7 +2,7 @@
 // textures once (content-addressed, immutable URLs: a reload is served from the HTTP cache), hands the bytes
 // to the wasm renderer (pkg/, built by `cargo xtask wasm`), then animates offline on every animation frame.
 // window.gazeskin exposes the state for the end-to-end tests (tests/browser/e2e.mjs).
-import init, { App } from "./pkg/gazeskin_client.js";
+import init, { App, action_units_json, expressions_json } from "./pkg/gazeskin_client.js";
 
 const $ = (id) => document.getElementById(id);
 const state = { ready: false, frames: 0, errors: [], backend: null, target: null, app: null, lastFrameMs: 0 };
@@ -105,18 +105,21 @@ function setupControls(app, canvas) {
   canvas.addEventListener("pointerdown", onPointer);
   for (const el of document.querySelectorAll("input[name=mode], #gaze-h, #gaze-v, #distance")) el.addEventListener("input", fixation);
   $("closing").addEventListener("input", () => app.set_closing(num("closing"), num("closing")));
-  for (const n of [1, 2, 4, 5, 43, 44]) {
+  // The action units and expressions come from the model's tables (gazeskin_shared::gaze, through the wasm
+  // module), so the page offers exactly what the model applies.
+  for (const au of JSON.parse(action_units_json())) {
     const label = document.createElement("label");
-    label.textContent = `AU${n} `;
+    label.textContent = `${au.name} ${au.label} `;
     const input = document.createElement("input");
-    Object.assign(input, { type: "range", min: 0, max: 1, step: 0.01, value: 0, id: `au${n}` });
-    input.addEventListener("input", () => app.set_au(n, parseFloat(input.value)));
+    Object.assign(input, { type: "range", min: 0, max: 1, step: 0.01, value: 0, id: `au${au.facs_number}` });
+    input.addEventListener("input", () => app.set_au(au.facs_number, parseFloat(input.value)));
     label.appendChild(input);
     $("aus").appendChild(label);
   }
-  for (const name of ["surprise", "anger", "fear", "sadness", "suspicion", "tiredness"]) {
+  for (const e of JSON.parse(expressions_json())) {
     const o = document.createElement("option");
-    o.value = o.textContent = name;
+    o.value = o.textContent = e.name;
+    o.title = e.action_units.map((n) => `AU${n}`).join(" + ");
     $("expression").appendChild(o);
   }
   const expr = () => app.set_expression($("expression").value, num("intensity"));

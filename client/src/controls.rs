@@ -1,7 +1,9 @@
 //! What a user sets (gaze mode, fixation point, closing factor, action units, an expression preset) turned
-//! into the gaze vector g, the same for the browser's controls and the native `render` command.
+//! into the gaze vector g, the same for the browser's controls and the native `render` command; and the
+//! model's action units and expressions as the page lists them, so its controls offer exactly those.
 
 use gazeskin_shared::fick::{listing_torsion, try_direction_to_fick};
+use gazeskin_shared::gaze::EXPRESSION_TABLE;
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
 use gazeskin_shared::{ActionUnit, Expression, Eye, Gaze};
 use glam::{Quat, Vec3};
@@ -70,10 +72,73 @@ impl Controls {
     }
 }
 
+/// The action units the controls take, as JSON for the page, in gaze-vector order: `[{"idx", "facs_number",
+/// "name", "label"}, ...]`, with `idx` the index into [`Controls::action_units`], `name` "AU1" and so on,
+/// `label` the FACS name ("inner brow raiser").
+pub fn action_units_json() -> String {
+    let aus: Vec<serde_json::Value> = ActionUnit::ALL
+        .iter()
+        .map(|au| {
+            serde_json::json!({
+                "idx": au.idx(),
+                "facs_number": au.facs_number(),
+                "name": format!("AU{}", au.facs_number()),
+                "label": au.facs_name(),
+            })
+        })
+        .collect();
+    serde_json::Value::from(aus).to_string()
+}
+
+/// The expression presets, as JSON for the page, in the order of the paper's table: `[{"name",
+/// "action_units": [FACS numbers]}, ...]`; `name` is what [`Expression::try_from_name`] takes.
+pub fn expressions_json() -> String {
+    let expressions: Vec<serde_json::Value> = EXPRESSION_TABLE
+        .iter()
+        .map(|(e, aus)| {
+            let numbers: Vec<u32> = aus.iter().map(|au| au.facs_number()).collect();
+            serde_json::json!({ "name": e.name(), "action_units": numbers })
+        })
+        .collect();
+    serde_json::Value::from(expressions).to_string()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use gazeskin_shared::synthetic;
+
+    fn parse_list(json: &str) -> Vec<serde_json::Value> {
+        serde_json::from_str(json).unwrap_or_else(|e| panic!("not a JSON array ({e}): {json}"))
+    }
+
+    #[test]
+    fn the_page_gets_every_action_unit_with_its_index() {
+        let aus = parse_list(&action_units_json());
+        assert_eq!(aus.len(), ActionUnit::COUNT);
+        for (i, entry) in aus.iter().enumerate() {
+            let number = entry["facs_number"].as_u64().unwrap() as u32;
+            let au = ActionUnit::try_from_facs_number(number).unwrap();
+            assert_eq!(entry["idx"], au.idx(), "{entry}");
+            assert_eq!(au.idx(), i, "gaze-vector order: {entry}");
+            assert_eq!(entry["name"], format!("AU{number}"));
+            assert_eq!(entry["label"], au.facs_name());
+        }
+    }
+
+    // Regression: the page hard-coded its expression menu, and two of its names ("suspicion", "tiredness")
+    // were not expressions of the model, so choosing them did nothing. Every name it gets now resolves.
+    #[test]
+    fn every_expression_the_page_lists_is_one_the_model_applies() {
+        let expressions = parse_list(&expressions_json());
+        assert_eq!(expressions.len(), Expression::ALL.len());
+        for (entry, expected) in expressions.iter().zip(Expression::ALL) {
+            let e = Expression::try_from_name(entry["name"].as_str().unwrap()).unwrap();
+            assert_eq!(e, expected);
+            let numbers: Vec<u32> = e.action_units().iter().map(|au| au.facs_number()).collect();
+            assert_eq!(entry["action_units"], serde_json::json!(numbers), "{entry}");
+        }
+    }
 
     #[test]
     fn eyes_converge_on_a_near_point_and_keep_fixation_when_the_head_turns() {

@@ -9,7 +9,7 @@ use glam::{Quat, Vec3};
 use wasm_bindgen::prelude::*;
 
 use crate::assets::decode_target_files;
-use crate::controls::Controls;
+use crate::controls::{self, Controls};
 use crate::drive::Drive;
 use crate::renderer::{DEPTH_FORMAT, FrameInput, Renderer, View};
 
@@ -360,6 +360,20 @@ impl App {
         self.renderer.queue().present(frame);
         Ok(())
     }
+}
+
+/// The action units [`App::set_au`] takes, as JSON: `[{"idx", "facs_number", "name", "label"}, ...]` (see
+/// [`controls::action_units_json`]).
+#[wasm_bindgen]
+pub fn action_units_json() -> String {
+    controls::action_units_json()
+}
+
+/// The expression presets [`App::set_expression`] takes, as JSON: `[{"name", "action_units"}, ...]` (see
+/// [`controls::expressions_json`]).
+#[wasm_bindgen]
+pub fn expressions_json() -> String {
+    controls::expressions_json()
 }
 
 /// Sets up panic messages on the console.
