@@ -3,6 +3,12 @@
 use bytemuck::{Pod, Zeroable};
 use gazeskin_shared::pose::{MAX_COMPONENTS, PoseMesh};
 
+/// [`GpuFrame::flags`] bit: skin deformation on (off: only the globes move); `FLAG_DEFORMATION` in `skin.wgsl`.
+pub const FLAG_DEFORMATION: u32 = 1;
+/// [`GpuFrame::flags`] bit: the target has an albedo texture (without one the globes get a procedural eye);
+/// `FLAG_ALBEDO` in `skin.wgsl`.
+pub const FLAG_ALBEDO: u32 = 2;
+
 /// One vertex as `skin.wgsl`'s `VertexIn` reads it (keep in sync with `skin.wgsl`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -17,7 +23,7 @@ pub struct GpuVertex {
     pub u: [f32; 4],
     /// delta (mm), kappa or o (mm), blend b, unused.
     pub params: [f32; 4],
-    /// Role and globe index.
+    /// Role (`VertexRole as u32`, the `ROLE_*` consts of `skin.wgsl`) and globe index.
     pub ids: [u32; 2],
     /// The vertex's row of `U~`: eight (x, y) pairs.
     pub basis: [f32; 2 * MAX_COMPONENTS],
@@ -49,8 +55,14 @@ pub struct GpuFrame {
     pub normal_domain: [f32; 4],
     /// Globe map domain.
     pub globe_domain: [f32; 4],
-    /// Deformation on, albedo present, unused, limbus angle (radians).
-    pub flags: [f32; 4],
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// The limbus's angle from the optical axis (radians), for the procedural eye.
+    pub limbus_angle_radians: f32,
+    /// Padding to the next 16-byte member.
+    pub pad0: u32,
+    /// Padding.
+    pub pad1: u32,
     /// Capture target width and height (texels), unused, unused.
     pub capture_size: [f32; 4],
 }
@@ -102,6 +114,10 @@ pub fn vertices(mesh: &PoseMesh) -> Vec<GpuVertex> {
 
 #[cfg(test)]
 mod tests {
+    use std::collections::BTreeMap;
+
+    use gazeskin_shared::target::VertexRole;
+
     use super::*;
 
     /// The WGSL file, as the renderer embeds it.
@@ -129,17 +145,159 @@ mod tests {
         assert!(n >= 1, "no shaders found in {}", dir.display());
     }
 
+    /// The module's `u32` consts whose names start with `prefix`, by name.
+    fn u32_consts(module: &naga::Module, prefix: &str) -> BTreeMap<String, u32> {
+        module
+            .constants
+            .iter()
+            .filter_map(|(_, c)| {
+                let name = c.name.as_deref().filter(|n| n.starts_with(prefix))?;
+                match module.global_expressions[c.init] {
+                    naga::Expression::Literal(naga::Literal::U32(v)) => Some((name.to_string(), v)),
+                    ref other => panic!("{name} is not a u32 literal: {other:?}"),
+                }
+            })
+            .collect()
+    }
+
+    /// Every vertex role; `_all_roles_are_listed` stops compiling when `VertexRole` gains one.
+    const ROLES: [VertexRole; 5] = [
+        VertexRole::Still,
+        VertexRole::Covered,
+        VertexRole::Extrapolated,
+        VertexRole::LeftGlobe,
+        VertexRole::RightGlobe,
+    ];
+
+    fn _all_roles_are_listed(role: VertexRole) {
+        match role {
+            VertexRole::Still
+            | VertexRole::Covered
+            | VertexRole::Extrapolated
+            | VertexRole::LeftGlobe
+            | VertexRole::RightGlobe => {}
+        }
+    }
+
+    /// The WGSL name of a role: `ROLE_` and the variant in upper snake case (`LeftGlobe`: `ROLE_LEFT_GLOBE`).
+    fn wgsl_role_name(role: VertexRole) -> String {
+        let mut name = String::from("ROLE");
+        for c in format!("{role:?}").chars() {
+            if c.is_ascii_uppercase() {
+                name.push('_');
+            }
+            name.push(c.to_ascii_uppercase());
+        }
+        name
+    }
+
     #[test]
-    fn uniform_and_vertex_structs_match_their_wgsl() {
+    fn wgsl_role_and_flag_consts_match_rust() {
         let module = parse(SKIN);
-        let size_of = |name: &str| {
-            let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap();
-            ty.inner.size(module.to_ctx())
-        };
-        assert_eq!(size_of("Frame") as usize, std::mem::size_of::<GpuFrame>());
-        // VertexIn's locations: the Rust struct's fields, packed, in the same order.
-        let offsets: Vec<u64> = VERTEX_ATTRIBUTES.iter().map(|a| a.offset).collect();
-        assert_eq!(offsets, [0, 12, 24, 32, 48, 64, 72, 88, 104, 120]);
-        assert_eq!(std::mem::size_of::<GpuVertex>(), 136);
+        let rust_roles: BTreeMap<String, u32> = ROLES.iter().map(|&r| (wgsl_role_name(r), r as u32)).collect();
+        assert_eq!(u32_consts(&module, "ROLE_"), rust_roles, "skin.wgsl's ROLE_* against VertexRole");
+        let rust_flags = BTreeMap::from([
+            ("FLAG_ALBEDO".to_string(), FLAG_ALBEDO),
+            ("FLAG_DEFORMATION".to_string(), FLAG_DEFORMATION),
+        ]);
+        assert_eq!(u32_consts(&module, "FLAG_"), rust_flags, "skin.wgsl's FLAG_* against gpu::FLAG_*");
+    }
+
+    /// `(WGSL member name, offset, size)` of the named fields of a `Gpu*` struct (named as in WGSL).
+    macro_rules! fields {
+        ($t:ty { $($f:ident),* $(,)? }) => {{
+            let zero = <$t>::zeroed();
+            vec![$((stringify!($f), std::mem::offset_of!($t, $f), std::mem::size_of_val(&zero.$f))),*]
+        }};
+    }
+
+    /// The struct called `name` in the module, with its members.
+    fn wgsl_struct<'m>(module: &'m naga::Module, name: &str) -> (naga::Handle<naga::Type>, &'m [naga::StructMember]) {
+        let (handle, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap();
+        match &ty.inner {
+            naga::TypeInner::Struct { members, .. } => (handle, members),
+            other => panic!("{name} is not a struct: {other:?}"),
+        }
+    }
+
+    /// The vertex format a WGSL vector type is read with.
+    fn vertex_format(inner: &naga::TypeInner) -> wgpu::VertexFormat {
+        use naga::{ScalarKind as K, VectorSize as S};
+        use wgpu::VertexFormat as F;
+        let naga::TypeInner::Vector { size, scalar } = *inner else { panic!("not a vector: {inner:?}") };
+        match (scalar.kind, scalar.width, size) {
+            (K::Float, 4, S::Bi) => F::Float32x2,
+            (K::Float, 4, S::Tri) => F::Float32x3,
+            (K::Float, 4, S::Quad) => F::Float32x4,
+            (K::Uint, 4, S::Bi) => F::Uint32x2,
+            other => panic!("no vertex format for {other:?} in this test; add it"),
+        }
+    }
+
+    #[test]
+    fn uniform_struct_matches_naga_layout() {
+        let module = parse(SKIN);
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (frame, members) = wgsl_struct(&module, "Frame");
+        assert_eq!(layouter[frame].size as usize, std::mem::size_of::<GpuFrame>(), "Frame against GpuFrame");
+        let rust = fields!(GpuFrame {
+            view_proj,
+            camera_inv,
+            globe_rot,
+            globe_center,
+            e,
+            eye_pos,
+            key_light,
+            fill_light,
+            depth_domain,
+            normal_domain,
+            globe_domain,
+            flags,
+            limbus_angle_radians,
+            pad0,
+            pad1,
+            capture_size,
+        });
+        let wgsl: Vec<_> = members
+            .iter()
+            .map(|m| (m.name.as_deref().unwrap(), m.offset as usize, layouter[m.ty].size as usize))
+            .collect();
+        assert_eq!(wgsl, rust, "Frame's (member, offset, size) against GpuFrame's");
+    }
+
+    #[test]
+    fn vertex_attributes_match_gpu_vertex_and_vertex_in() {
+        let module = parse(SKIN);
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (_, members) = wgsl_struct(&module, "VertexIn");
+        // GpuVertex's fields by VertexIn member; `basis` holds basis0..basis3, one vec4 each.
+        let mut rust = fields!(GpuVertex { position, normal, uv, u, params, ids });
+        let basis = std::mem::offset_of!(GpuVertex, basis);
+        let vec4 = std::mem::size_of::<[f32; 4]>();
+        rust.extend([("basis0", basis, vec4), ("basis1", basis + vec4, vec4)]);
+        rust.extend([("basis2", basis + 2 * vec4, vec4), ("basis3", basis + 3 * vec4, vec4)]);
+        assert_eq!(rust.last().map(|(_, o, s)| o + s), Some(std::mem::size_of::<GpuVertex>()), "GpuVertex is packed");
+        assert_eq!(vertex_layout().array_stride as usize, std::mem::size_of::<GpuVertex>());
+        let located: Vec<_> = members
+            .iter()
+            .filter_map(|m| match m.binding {
+                Some(naga::Binding::Location { location, .. }) => Some((m, location)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(located.len(), VERTEX_ATTRIBUTES.len(), "one attribute per location of VertexIn");
+        for (m, location) in located {
+            let name = m.name.as_deref().unwrap();
+            let attribute = VERTEX_ATTRIBUTES.iter().find(|a| a.shader_location == location).unwrap();
+            let (_, offset, size) =
+                *rust.iter().find(|(n, ..)| *n == name).unwrap_or_else(|| panic!("no field {name}"));
+            let format = vertex_format(&module.types[m.ty].inner);
+            assert_eq!(attribute.format, format, "location {location} ({name})");
+            assert_eq!(attribute.offset as usize, offset, "location {location} ({name})");
+            assert_eq!(layouter[m.ty].size as usize, size, "location {location} ({name})");
+            assert_eq!(format.size() as usize, size, "location {location} ({name})");
+        }
     }
 }
