@@ -1,12 +1,17 @@
 //! Project automation (matklad's xtask pattern), run as `cargo xtask <task>`:
 //! - `test`: everything CI checks: the wasm32 builds, formatting, clippy, the whole test suite, and the
-//!   browser end-to-end test in headless Chromium (WebGL2 and WebGPU);
+//!   browser end-to-end test in headless Chromium (WebGL2 and WebGPU). It installs what it lacks: the Debian
+//!   packages (as root, with apt), the wasm32 target, wasm-bindgen-cli and the browser test's npm packages.
+//!   Clippy, the tests and the browser build all use the release profile, so the build scripts and proc
+//!   macros are compiled once for all three (and `run` then finds the server built);
 //! - `run`: the main job: builds the browser client (wasm) and runs the model server with the built-in
 //!   default subject and the page, on http://127.0.0.1:8080/ (extra arguments go to `gazeskin serve`);
 //! - `wasm`: builds only the browser client into `static/pkg/`.
 
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
+
+mod system;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."))
@@ -47,8 +52,12 @@ fn ensure_wasm_bindgen() -> Result<(), String> {
         return Ok(());
     }
     // PLATFORM.md: without --locked (a locked dependency is missing from the registry); 6 to 9 minutes cold.
+    // In the workspace's target directory: its dependencies (serde, syn, ...) are then shared with the release
+    // builds of the suite rather than compiled again in a temporary one.
     let mut c = cargo();
-    c.args(["install", "wasm-bindgen-cli", "--version", WASM_BINDGEN_VERSION, "--no-default-features"]);
+    c.args(["install", "wasm-bindgen-cli", "--version", WASM_BINDGEN_VERSION, "--no-default-features"])
+        .arg("--target-dir")
+        .arg(root().join("target"));
     run("cargo install wasm-bindgen-cli (once, several minutes)", c)
 }
 
@@ -134,11 +143,11 @@ fn healthy(port: u16) -> bool {
 /// Returns (passed, failed) checks.
 fn e2e() -> Result<(u64, u64), String> {
     ensure_node_modules()?;
-    // `cargo test --workspace` has just built target/debug/gazeskin (the server's tests run that binary);
-    // a separate `cargo build` would resolve other features and rebuild much of the dependency tree.
-    if !root().join("target/debug/gazeskin").exists() {
+    // `cargo test --workspace --release` has just built target/release/gazeskin (the server's tests run that
+    // binary); a separate `cargo build` would resolve other features and rebuild much of the dependency tree.
+    if !root().join("target/release/gazeskin").exists() {
         let mut c = cargo();
-        c.args(["build", "--bin", "gazeskin"]);
+        c.args(["build", "--release", "--bin", "gazeskin"]);
         run("build the server for the browser test", c)?;
     }
     let data = root().join("target/e2e-data");
@@ -146,7 +155,7 @@ fn e2e() -> Result<(u64, u64), String> {
     let (mut passed, mut failed) = (0, 0);
     for backend in ["webgl2", "webgpu"] {
         let port = free_port()?;
-        let mut server = Command::new(root().join("target/debug/gazeskin"))
+        let mut server = Command::new(root().join("target/release/gazeskin"))
             .current_dir(root())
             .args(["serve", "--addr", &format!("127.0.0.1:{port}"), "--data-dir"])
             .arg(&data)
@@ -188,6 +197,7 @@ fn e2e() -> Result<(u64, u64), String> {
 }
 
 fn test() -> Result<(), String> {
+    system::ensure_packages()?;
     ensure_wasm_target()?;
     let mut c = cargo();
     c.args(["build", "-p", "gazeskin-shared", "--target", "wasm32-unknown-unknown"]);
@@ -196,12 +206,12 @@ fn test() -> Result<(), String> {
     c.args(["fmt", "--all", "--", "--check"]);
     run("cargo fmt --check", c)?;
     let mut c = cargo();
-    c.args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]);
+    c.args(["clippy", "--workspace", "--all-targets", "--release", "--", "-D", "warnings"]);
     run("cargo clippy", c)?;
     ensure_node_modules()?;
     wasm()?;
     let mut c = cargo();
-    c.args(["test", "--workspace"]);
+    c.args(["test", "--workspace", "--release"]);
     // lavapipe/llvmpipe want a private runtime directory (PLATFORM.md), else Mesa warns on every start.
     let xdg = root().join("target/xdg-runtime");
     let _ = std::fs::create_dir_all(&xdg);
@@ -211,7 +221,7 @@ fn test() -> Result<(), String> {
         let _ = std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700));
     }
     c.env("XDG_RUNTIME_DIR", &xdg);
-    let (passed, failed, ignored, cargo_ok) = run_tests("cargo test --workspace", c)?;
+    let (passed, failed, ignored, cargo_ok) = run_tests("cargo test --workspace --release", c)?;
     let (bp, bf) = e2e()?;
     println!("{} passed, {} failed, {ignored} skipped", passed + bp, failed + bf);
     if cargo_ok && bf == 0 { Ok(()) } else { Err(format!("{} tests failed", failed + bf)) }
