@@ -133,7 +133,7 @@ function setupControls(app, canvas) {
   fixation();
 }
 
-// The drivers of issue 6: files chosen by the user, all played offline by the wasm side.
+// The drivers: files chosen by the user, all played offline by the wasm side.
 function setupDrivers(app) {
   const overlay = $("overlay");
   const octx = overlay.getContext("2d");

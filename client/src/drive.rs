@@ -1,4 +1,4 @@
-//! The animation drivers of the app (issue 6), the same in the browser and in the native `render` command:
+//! The animation drivers of the app, the same in the browser and in the native `render` command:
 //! interactive (the pointer or the controls choose the fixation; saccades, blinks and the VOR are the
 //! procedural eyes of `gazeskin_shared::anim`), a keyframed cut-scene, an eye-tracker recording, a Live Link
 //! Face recording, and saliency of a video or image (winner-take-all fixations fed to the saccade model).

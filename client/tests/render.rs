@@ -73,7 +73,7 @@ fn gpu_pose_matches_the_cpu_reference() {
         sweep(&rest).len(),
         h.adapter_name()
     );
-    // The bound: 1e-3 mm. Both sides run the same f32 operations; what is left is the GPU's freedom
+    // The bound: 1e-3 mm. Both sides run the same f32 operations; what is left is the GPU's freedom
     // to fuse multiply-adds and its own atan2/asin (measured about 1e-5 mm).
     assert!(worst < 1e-3, "GPU and CPU poses differ by {worst} mm");
 }

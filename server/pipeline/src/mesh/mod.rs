@@ -591,7 +591,6 @@ fn vertex_normals(positions_mm: &[Vec3], triangles: &[[u32; 3]], file_normals: &
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    #[allow(unused_imports)]
     use super::{eyeballs::*, glb::*, obj::*};
     use glam::DVec3;
 
