@@ -2,12 +2,15 @@
 //! jobs that run them: a step reports `(stage, fraction)` and learns that it should stop through the same
 //! value.
 
+/// Where a [`Progress`] reports `(stage, fraction of the whole job)`.
+type Report<'a> = &'a mut dyn FnMut(&str, f32);
+
 /// How a long step reports how far it got and learns that it should stop.
 ///
 /// A `Progress` covers a span of the whole job (all of it for [`Progress::new`]); fractions a step reports
 /// are mapped into that span, so a job can hand a part of its progress to a sub-step with [`Progress::span`].
 pub struct Progress<'a> {
-    report: Option<&'a mut dyn FnMut(&str, f32)>,
+    report: Option<Report<'a>>,
     cancel: Option<&'a dyn Fn() -> bool>,
     /// The part of the whole job this value covers, as fractions of it.
     span: (f32, f32),

@@ -96,6 +96,16 @@ pub enum FitStage {
 }
 
 impl FitStage {
+    /// Every stage, in the order a fit runs them.
+    pub const ALL: [FitStage; 6] = [
+        FitStage::Validate,
+        FitStage::Aperture,
+        FitStage::LidShape,
+        FitStage::SkinMotion,
+        FitStage::Pca,
+        FitStage::Report,
+    ];
+
     /// Lower-case name for messages and progress displays.
     pub fn name(self) -> &'static str {
         match self {
@@ -942,19 +952,11 @@ mod tests {
         set: &CaptureSet,
         mut stop: impl FnMut(FitStage, usize) -> bool,
     ) -> (Vec<(FitStage, f32)>, Result<SubjectModel, FitError>) {
-        const STAGES: [FitStage; 6] = [
-            FitStage::Validate,
-            FitStage::Aperture,
-            FitStage::LidShape,
-            FitStage::SkinMotion,
-            FitStage::Pca,
-            FitStage::Report,
-        ];
         let mut calls = Vec::new();
         let stop_now = std::cell::Cell::new(false);
         let result = {
             let mut report = |name: &str, fraction: f32| {
-                let stage = STAGES.into_iter().find(|s| s.name() == name).expect("a fit stage's name");
+                let stage = FitStage::ALL.into_iter().find(|s| s.name() == name).expect("a fit stage's name");
                 calls.push((stage, fraction));
                 let n = calls.iter().filter(|(s, _)| *s == stage).count();
                 stop_now.set(stop(stage, n));
@@ -970,14 +972,7 @@ mod tests {
         let (set, _) = capture(&SPEC);
         let (calls, result) = stages_of(&set, |_, _| false);
         assert!(result.is_ok());
-        let order = [
-            FitStage::Validate,
-            FitStage::Aperture,
-            FitStage::LidShape,
-            FitStage::SkinMotion,
-            FitStage::Pca,
-            FitStage::Report,
-        ];
+        let order = FitStage::ALL;
         let idx = |s: FitStage| order.iter().position(|o| *o == s).unwrap();
         assert!(calls.windows(2).all(|w| idx(w[0].0) <= idx(w[1].0)), "{calls:?}");
         assert!(calls.iter().all(|(_, f)| (0.0..=1.0).contains(f)));

@@ -590,8 +590,8 @@ fn vertex_normals(positions_mm: &[Vec3], triangles: &[[u32; 3]], file_normals: &
 
 #[cfg(test)]
 pub(crate) mod tests {
+    use super::obj::*;
     use super::*;
-    use super::{eyeballs::*, glb::*, obj::*};
     use glam::DVec3;
 
     // -----------------------------------------------------------------------------------------------------------
