@@ -200,7 +200,7 @@ fn test() -> Result<(), String> {
     system::ensure_packages()?;
     ensure_wasm_target()?;
     let mut c = cargo();
-    c.args(["build", "-p", "gazeskin-shared", "--target", "wasm32-unknown-unknown"]);
+    c.args(["build", "-p", "gazeskin-shared", "--target", "wasm32-unknown-unknown", "--release"]);
     run("shared builds for wasm32", c)?;
     let mut c = cargo();
     c.args(["fmt", "--all", "--", "--check"]);
