@@ -638,3 +638,51 @@ async fn cancelled_and_failed_transfers_leave_no_artifacts() {
     assert_eq!(stored(), before, "a failed transfer leaves nothing");
     server.stop().await;
 }
+
+/// Regressions of an attack run against the server: a static path with a segment of 256+ bytes answered 500
+/// (the filesystem's ENAMETOOLONG through ServeDir); two `mesh`, `landmarks`, `name` or `id` parts were
+/// accepted with the last one winning; target names with ESC, NUL or newlines, or of 1 MB, were stored.
+#[tokio::test]
+async fn unservable_paths_repeated_fields_and_bad_target_names_are_refused() {
+    let server = TestServer::start("hardening-upload", |_| {}).await;
+    wait_default(&server).await;
+    let c = client();
+    let before = files_under(&server.data.0);
+    for path in
+        [format!("/{}", "a".repeat(256)), format!("/pkg/{}.js", "b".repeat(300)), format!("/{}", "%41".repeat(256))]
+    {
+        let resp = c.get(server.url(&path)).send().await.unwrap();
+        check_error(resp, StatusCode::NOT_FOUND, "not_found", "longer than 255 bytes").await;
+    }
+    // 255 bytes can name a file: looked up, and not there.
+    let resp = c.get(server.url(&format!("/{}", "c".repeat(255)))).send().await.unwrap();
+    assert_eq!(resp.status(), StatusCode::NOT_FOUND);
+    // The client's page is still served.
+    assert_eq!(c.get(server.url("/")).send().await.unwrap().status(), StatusCode::OK);
+
+    let url = server.url("/api/subjects/default/targets");
+    let mesh =
+        || reqwest::multipart::Part::bytes(b"v 0 0 0\nv 200 0 0\nv 0 150 0\nf 1 2 3\n".to_vec()).file_name("head.obj");
+    let corners = r#"{"eye_corners": {"left_outer": 0, "left_inner": 1, "right_inner": 2, "right_outer": 0}}"#;
+    let twice: [(&str, reqwest::multipart::Form); 4] = [
+        ("mesh", reqwest::multipart::Form::new().part("mesh", mesh()).part("mesh", mesh())),
+        (
+            "landmarks",
+            reqwest::multipart::Form::new().part("mesh", mesh()).text("landmarks", corners).text("landmarks", corners),
+        ),
+        ("name", reqwest::multipart::Form::new().part("mesh", mesh()).text("name", "a").text("name", "b")),
+        ("id", reqwest::multipart::Form::new().part("mesh", mesh()).text("id", "t-a").text("id", "t-b")),
+    ];
+    for (field, form) in twice {
+        let resp = c.post(&url).multipart(form).send().await.unwrap();
+        check_error(resp, StatusCode::BAD_REQUEST, "bad_multipart", &format!("\"{field}\" appears more than once"))
+            .await;
+    }
+    for name in ["\u{1b}[31mred".to_string(), "a\0b".to_string(), "two\nlines".to_string(), "n".repeat(1 << 20)] {
+        let form = reqwest::multipart::Form::new().part("mesh", mesh()).text("name", name);
+        let resp = c.post(&url).multipart(form).send().await.unwrap();
+        check_error(resp, StatusCode::BAD_REQUEST, "bad_name", "1 to 200 printable characters").await;
+    }
+    assert_eq!(files_under(&server.data.0), before, "refused requests store nothing");
+    server.stop().await;
+}

@@ -222,6 +222,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/{*rest}", axum::routing::any(no_such_route))
         .fallback_service(static_files)
         .with_state(state)
+        .layer(middleware::from_fn(refuse_unservable_paths))
         // JSON bodies for errors produced by layers and extractors (413, 408, 405, ...).
         .layer(middleware::from_fn(json_errors))
         .layer(
@@ -235,6 +236,26 @@ pub fn app(state: AppState) -> Router {
             tracing::info_span!("request", method = %req.method(), route = %route, uri = %req.uri().path())
         }))
         .layer(middleware::from_fn(log_requests))
+}
+
+/// Longest path segment (bytes, decoded) a static file can have: longer ones cannot name a file (NAME_MAX is
+/// 255 bytes), and the filesystem's ENAMETOOLONG would reach the client as a 500 from ServeDir.
+const MAX_PATH_SEGMENT_BYTES: usize = 255;
+
+/// 404 for a static path that cannot name a file (a segment longer than [`MAX_PATH_SEGMENT_BYTES`]).
+async fn refuse_unservable_paths(req: Request, next: Next) -> Response {
+    let path = req.uri().path();
+    // A percent-encoded byte is three characters of the path.
+    let decoded_len = |segment: &str| segment.len() - 2 * segment.matches('%').count();
+    if !path.starts_with("/api/") && path.split('/').any(|segment| decoded_len(segment) > MAX_PATH_SEGMENT_BYTES) {
+        return json_error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            &format!("no such file: a path segment is longer than {MAX_PATH_SEGMENT_BYTES} bytes"),
+            "the client's files are at / (index.html, app.js, pkg/); the API is under /api/",
+        );
+    }
+    next.run(req).await
 }
 
 /// One log line per request with method, matched route, status and latency.
@@ -419,16 +440,26 @@ fn checked_create_query(
         message: format!("the query cannot be read: {}", e.body_text()),
         hint: "POST /api/subjects takes ?id=...&name=... (both optional, percent-encoded)".to_string(),
     })?;
-    if let Some(n) = &name
-        && (n.is_empty() || n.chars().count() > 200 || n.chars().any(char::is_control))
-    {
-        return Err(AppError::BadRequest {
-            code: "bad_name",
-            message: "name must be 1 to 200 printable characters".to_string(),
-            hint: "leave name out to use the capture set's subject name".to_string(),
-        });
+    if let Some(n) = &name {
+        checked_name(n, "leave name out to use the capture set's subject name")?;
     }
     Ok((id, name))
+}
+
+/// Longest display name of a subject or target, in characters.
+const MAX_NAME_CHARS: usize = 200;
+
+/// A display name is 1 to [`MAX_NAME_CHARS`] characters with no control characters (no ESC, NUL or newline:
+/// names end up in lists, logs and terminals); `hint` says how to do without one.
+fn checked_name(name: &str, hint: &str) -> Result<(), AppError> {
+    if name.is_empty() || name.chars().count() > MAX_NAME_CHARS || name.chars().any(char::is_control) {
+        return Err(AppError::BadRequest {
+            code: "bad_name",
+            message: format!("name must be 1 to {MAX_NAME_CHARS} printable characters"),
+            hint: hint.to_string(),
+        });
+    }
+    Ok(())
 }
 
 async fn create_subject(

@@ -15,7 +15,7 @@ use gazeskin_pipeline::transfer::{LANDMARKS_HINT, Landmarks, TransferConfig, Tra
 use super::artifacts::{Caching, serve_blob};
 use super::error::AppError;
 use super::views::TargetView;
-use super::{AppState, blocking, checked_id, load_subject};
+use super::{AppState, blocking, checked_id, checked_name, load_subject};
 use crate::jobs::JobContext;
 use crate::jobs::subject::FULL_MODEL;
 use crate::jobs::target::{TARGET_MODEL, TargetBuild, TargetSource, build_target};
@@ -136,6 +136,20 @@ async fn read_upload(mut multipart: Multipart) -> Result<Upload, AppError> {
             multipart_error(e.status(), message, "send the whole file")
         })?;
         let text = || String::from_utf8_lossy(&data).trim().to_string();
+        let seen = match field_name.as_str() {
+            "mesh" => upload.mesh.is_some(),
+            "landmarks" => upload.landmarks.is_some(),
+            "name" => upload.name.is_some(),
+            "id" => upload.id.is_some(),
+            _ => false,
+        };
+        if seen {
+            return Err(AppError::BadRequest {
+                code: "bad_multipart",
+                message: format!("the multipart field {field_name:?} appears more than once"),
+                hint: "send each of mesh, landmarks, name and id at most once".to_string(),
+            });
+        }
         match field_name.as_str() {
             "mesh" => {
                 upload.file_name = fname;
@@ -233,7 +247,11 @@ pub(super) async fn create_target(
         max_vertices: state.limits.max_mesh_vertices,
         max_faces: state.limits.max_mesh_faces,
     };
+    if let Some(n) = upload.name.as_deref().filter(|n| !n.is_empty()) {
+        checked_name(n, "leave the name field out to use the mesh's file name")?;
+    }
     let name = upload.name.filter(|n| !n.is_empty()).or(upload.file_name).unwrap_or_else(|| id.clone());
+    let name = if checked_name(&name, "").is_ok() { name } else { id.clone() };
     let landmarks_bytes = upload.landmarks;
     let (mesh, landmarks) =
         blocking(move || check_upload(&mesh_bytes, format, landmarks_bytes.as_deref(), &limits)).await?;
