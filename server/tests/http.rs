@@ -686,3 +686,25 @@ async fn unservable_paths_repeated_fields_and_bad_target_names_are_refused() {
     assert_eq!(files_under(&server.data.0), before, "refused requests store nothing");
     server.stop().await;
 }
+
+/// Regression: one ~100 KB capture declaring 1e9 skin vertices (no frames) aborted the whole process: the
+/// capture's check allocated by the declared count before comparing it with the limit.
+#[tokio::test]
+async fn a_capture_declaring_a_billion_vertices_is_refused_and_the_server_keeps_answering() {
+    let server = TestServer::start("hardening-capture", |_| {}).await;
+    let c = client();
+    let mut set = small_capture(3);
+    set.skin.n_vertices = 1_000_000_000;
+    set.frames.clear();
+    let bytes = gazeskin_pipeline::capture::encode_capture(&set).unwrap();
+    let resp = c
+        .post(server.url("/api/subjects?id=huge"))
+        .header(header::CONTENT_TYPE, msgpack())
+        .body(bytes)
+        .send()
+        .await
+        .unwrap();
+    check_error(resp, StatusCode::UNPROCESSABLE_ENTITY, "bad_capture", "more than the limit").await;
+    assert_eq!(c.get(server.url("/api/health")).send().await.unwrap().status(), StatusCode::OK);
+    server.stop().await;
+}

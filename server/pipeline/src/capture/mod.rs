@@ -162,6 +162,17 @@ impl CaptureSet {
                 ),
             ));
         }
+        // Declared counts first: the shell below allocates by them (2 n_vertices rows of its matrices), so a
+        // declared count beyond the limit must be refused before anything is allocated for it.
+        if self.skin.n_vertices > MAX_VERTICES {
+            return Err(err(
+                CaptureErrorKind::OutOfRange,
+                format!(
+                    "skin.n_vertices is {}, more than the limit of {MAX_VERTICES} skin vertices",
+                    self.skin.n_vertices
+                ),
+            ));
+        }
         // Reuse the model's checks for the shared geometry by building a throw-away shell around it.
         let shell = self.geometry_shell();
         shell.validate().map_err(|e| {
@@ -172,9 +183,6 @@ impl CaptureSet {
             };
             err(kind, format!("capture set {}", e.message().trim_start_matches("model ")))
         })?;
-        if self.skin.n_vertices > MAX_VERTICES {
-            return Err(err(CaptureErrorKind::OutOfRange, format!("more than {MAX_VERTICES} skin vertices")));
-        }
         if !CONTROL_POINTS_RANGE.contains(&self.n_control_points) {
             return Err(err(
                 CaptureErrorKind::OutOfRange,

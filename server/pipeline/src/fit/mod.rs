@@ -967,6 +967,19 @@ mod tests {
         (calls, result)
     }
 
+    /// Regression: a capture declaring 1e9 skin vertices (and no frames, about 100 KB on the wire) made
+    /// `validate` allocate a geometry shell sized by the declaration (about 1.26 TB) before checking it, and the
+    /// allocation failure aborted the server.
+    #[test]
+    fn a_declared_vertex_count_beyond_the_limit_is_refused_before_anything_is_allocated() {
+        let (mut set, _) = capture(&SPEC);
+        set.skin.n_vertices = 1_000_000_000;
+        set.frames.clear();
+        let e = set.validate().unwrap_err();
+        assert_eq!(e.kind, crate::capture::CaptureErrorKind::OutOfRange);
+        assert!(e.message.contains("1000000000") && e.message.contains("skin vertices"), "{e}");
+    }
+
     #[test]
     fn progress_visits_every_stage_in_order_and_can_cancel() {
         let (set, _) = capture(&SPEC);
