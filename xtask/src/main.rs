@@ -3,7 +3,7 @@
 //!   browser end-to-end test in headless Chromium (WebGL2 and WebGPU). It installs what it lacks: the Debian
 //!   packages (as root, with apt), the wasm32 target, wasm-bindgen-cli and the browser test's npm packages.
 //!   Clippy, the tests and the browser build all use the release profile, so the build scripts and proc
-//!   macros are compiled once for all three (and `run` then finds the server built);
+//!   macros are compiled once for all three (and `run` shares most of the dependencies);
 //! - `run`: the main job: builds the browser client (wasm) and runs the model server with the built-in
 //!   default subject and the page, on http://127.0.0.1:8080/ (extra arguments go to `gazeskin serve`);
 //! - `wasm`: builds only the browser client into `static/pkg/`.
