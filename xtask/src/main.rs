@@ -3,7 +3,7 @@
 //!   browser end-to-end test in headless Chromium (WebGL2 and WebGPU). It installs what it lacks: the Debian
 //!   packages (as root, with apt), the wasm32 target, wasm-bindgen-cli and the browser test's npm packages.
 //!   Clippy, the tests and the browser build all use the release profile, so the build scripts and proc
-//!   macros are compiled once for all three (and `run` shares most of the dependencies);
+//!   macros are compiled once for all three (`run` shares them and part of the dependencies);
 //! - `run`: the main job: builds the browser client (wasm) and runs the model server with the built-in
 //!   default subject and the page, on http://127.0.0.1:8080/ (extra arguments go to `gazeskin serve`);
 //! - `wasm`: builds only the browser client into `static/pkg/`.
@@ -258,6 +258,16 @@ fn run_tests(what: &str, mut cmd: Command) -> Result<(u64, u64, u64, bool), Stri
     Ok((passed, failed, ignored, status.success()))
 }
 
+/// The options for `gazeskin serve` after `cargo xtask run`: as the README writes them, `cargo xtask run --
+/// --addr ...`, they arrive after a `--` of their own, which clap would read as the end of the options.
+fn serve_args(args: impl Iterator<Item = String>) -> Vec<String> {
+    let mut args: Vec<String> = args.collect();
+    if args.first().is_some_and(|a| a == "--") {
+        args.remove(0);
+    }
+    args
+}
+
 fn main_job() -> Result<(), String> {
     if let Err(e) = ensure_node_modules() {
         eprintln!("xtask: {e}; the wasm file is served without wasm-opt");
@@ -266,7 +276,7 @@ fn main_job() -> Result<(), String> {
     // The server builds the default subject from the virtual actor on first start and keeps it in data/.
     let mut c = cargo();
     c.args(["run", "--release", "--bin", "gazeskin", "--", "serve"]);
-    c.args(std::env::args().skip(2));
+    c.args(serve_args(std::env::args().skip(2)));
     run("gazeskin serve (http://127.0.0.1:8080/, data in ./data)", c)
 }
 
@@ -284,5 +294,19 @@ fn main() -> ExitCode {
             eprintln!("xtask: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn serve_options_pass_with_or_without_the_readmes_separator() {
+        let args = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let want = args(&["--addr", "0.0.0.0:9000"]);
+        assert_eq!(serve_args(args(&["--", "--addr", "0.0.0.0:9000"]).into_iter()), want);
+        assert_eq!(serve_args(want.clone().into_iter()), want);
+        assert!(serve_args(std::iter::empty()).is_empty());
     }
 }
