@@ -115,15 +115,7 @@ fn opt(v: Option<u64>) -> String {
 fn target_parts(t: &TargetModel, part: &str) -> TargetModel {
     let mut c = t.clone();
     let empty_rows = SparseRows { row_start: Vec::new(), cols: Vec::new(), weights: Vec::new() };
-    let empty_extra = Extrapolation {
-        n_neighbors: 0,
-        vertices: Vec::new(),
-        neighbors: Vec::new(),
-        weights: Vec::new(),
-        blend: Vec::new(),
-        globe_offset_mm: Vec::new(),
-        globe: Vec::new(),
-    };
+    let empty_extra = Extrapolation::empty(0);
     let model = part == "model";
     if part == "mesh" {
         c.mesh.positions_mm.clear();

@@ -210,15 +210,7 @@ impl TargetMeshBuilder {
             depth_offset_mm: Vec::new(),
             roles: Vec::new(),
             triangles: Vec::new(),
-            extrapolation: Extrapolation {
-                n_neighbors: 1,
-                vertices: Vec::new(),
-                neighbors: Vec::new(),
-                weights: Vec::new(),
-                blend: Vec::new(),
-                globe_offset_mm: Vec::new(),
-                globe: Vec::new(),
-            },
+            extrapolation: Extrapolation::empty(1),
         }
     }
 

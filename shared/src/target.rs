@@ -108,6 +108,21 @@ pub struct Extrapolation {
     pub globe: Vec<u8>,
 }
 
+impl Extrapolation {
+    /// No extrapolated vertex, `n_neighbors` per vertex once some are added.
+    pub fn empty(n_neighbors: u32) -> Extrapolation {
+        Extrapolation {
+            n_neighbors,
+            vertices: Vec::new(),
+            neighbors: Vec::new(),
+            weights: Vec::new(),
+            blend: Vec::new(),
+            globe_offset_mm: Vec::new(),
+            globe: Vec::new(),
+        }
+    }
+}
+
 /// Registration quality, measured at build time.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TransferReport {

@@ -58,15 +58,7 @@ pub(crate) fn extrapolate(
         .map_err(|e| err(TransferErrorKind::Internal, format!("kd-tree of covered vertices: {e:?}")))?;
     let k_nn = config.n_neighbors.max(1).min(covered.len());
     let k_nz = std::num::NonZeroUsize::new(k_nn).unwrap_or(std::num::NonZeroUsize::MIN);
-    let mut ex = Extrapolation {
-        n_neighbors: k_nn as u32,
-        vertices: Vec::new(),
-        neighbors: Vec::new(),
-        weights: Vec::new(),
-        blend: Vec::new(),
-        globe_offset_mm: Vec::new(),
-        globe: Vec::new(),
-    };
+    let mut ex = Extrapolation::empty(k_nn as u32);
     for (i, &p) in aligned.iter().enumerate() {
         if roles[i] != VertexRole::Still {
             continue;
