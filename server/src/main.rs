@@ -256,6 +256,15 @@ fn print_report(model: &SubjectModel) -> Result<()> {
         "gaze and aperture only (the paper's case), 4 components explain {:.4}",
         p.gaze_aperture_only_explained_at_4
     );
+    let c = &r.closure;
+    match (c.reduced_max_gap_mm, c.full_max_gap_mm) {
+        (Some(reduced), Some(full)) => println!(
+            "lid closure: largest gap between the margins at closing 0 and AU43 {reduced:.3} mm reduced path \
+             ({}), {full:.3} mm full path (negative: the lids press together)",
+            c.worst_pose
+        ),
+        _ => println!("lid closure: not measured (the skin has no fissure loop around each eye)"),
+    }
     let full = size_report(model)?;
     let reduced = size_report(&model.to_reduced())?;
     println!();

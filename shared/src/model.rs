@@ -243,6 +243,23 @@ pub struct FitReport {
     pub reduced_path_by_kind: Vec<KindError>,
     /// Principal components.
     pub pca: PcaReport,
+    /// Whether the lids close: the gap left between the lid margins of the skin at closing factor 0.
+    #[serde(default)]
+    pub closure: ClosureReport,
+}
+
+/// The largest gap (mm) between the upper and the lower lid margin of the subject's skin over a set of
+/// closed poses (closing factor 0 at several gazes and fixation distances, and AU43), measured at every
+/// margin vertex away from the corners: positive is a slit, negative lids that press together. `None` when
+/// the skin has no fissure loop around each eye (nothing to measure).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClosureReport {
+    /// The reduced path `u0 + U W g`, what the client draws.
+    pub reduced_max_gap_mm: Option<f32>,
+    /// The full path `g -> l -> u`.
+    pub full_max_gap_mm: Option<f32>,
+    /// The closed pose of the reduced path's largest gap.
+    pub worst_pose: String,
 }
 
 /// Everything known about one subject: what the server stores and, without `full`, what the client gets.

@@ -2,4 +2,5 @@
 //! meshes through the transfer, with no server.
 
 mod character;
+mod closure;
 mod transfer;

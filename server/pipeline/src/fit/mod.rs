@@ -31,6 +31,7 @@ use glam::Vec3;
 use nalgebra::{DMatrix, DVector, SVD, SymmetricEigen};
 
 use crate::capture::{CaptureFrame, CaptureSet, FrameKind};
+pub mod closure;
 pub mod ridge;
 
 use ridge::{Penalty, RidgeFit};
@@ -183,20 +184,15 @@ pub fn fit_with_progress(
 
     let aperture = fit_aperture(&train, &mut progress)?;
 
-    progress.at(FitStage::LidShape, 0.0)?;
     let penalty = match config.ridge {
         Ridge::Auto => Penalty::CrossValidated { grid: &RIDGE_GRID, n_folds: CV_FOLDS },
         Ridge::Fixed(lambda) => Penalty::Fixed(lambda),
     };
     let g = DMatrix::from_fn(train.len(), GAZE_LEN, |i, j| train[i].g[j] as f64);
     let lids_in = DMatrix::from_fn(train.len(), capture.n_lid_coords(), |i, j| train[i].lids[j] as f64);
-    let lid_fit = progress.ridge(FitStage::LidShape, (0.0, 1.0), &g, &lids_in, penalty)?;
-    check_finite(&lid_fit, "eyelid shape")?;
-    let lids = LidShapeModel {
-        n_control_points: capture.n_control_points,
-        l0: to_f32(&lid_fit.intercept),
-        l: transposed(&lid_fit.coef),
-    };
+    let weights = frame_weights(&train);
+    let (lids, lambda_lids) =
+        fit_lid_shape(capture.n_control_points, (&g, &lids_in, &weights), penalty, &mut progress)?;
 
     progress.at(FitStage::SkinMotion, 0.0)?;
     let skin_out = DMatrix::from_fn(train.len(), 2 * capture.n_vertices(), |i, j| train[i].skin_u[j] as f64);
@@ -205,7 +201,7 @@ pub fn fit_with_progress(
     let skin_in = DMatrix::from_fn(train.len(), n_l + SKIN_AU_INPUTS, |i, j| {
         if j < n_l { lids_in[(i, j)] } else { train[i].g[AU_OFFSET + j - n_l] as f64 }
     });
-    let skin_fit = progress.ridge(FitStage::SkinMotion, (0.0, 1.0), &skin_in, &skin_out, penalty)?;
+    let skin_fit = progress.ridge(FitStage::SkinMotion, (0.0, 1.0), (&skin_in, &skin_out, &weights), penalty)?;
     check_finite(&skin_fit, "skin motion")?;
     let skin_motion = SkinMotionModel { u_c: to_f32(&skin_fit.intercept), m: transposed(&skin_fit.coef) };
     drop((lids_in, skin_in, skin_out));
@@ -222,10 +218,11 @@ pub fn fit_with_progress(
     report.n_train_frames = train.len() as u32;
     report.n_held_out_frames = held_out.len() as u32;
     report.declared_tracking_noise_mm = capture.tracking_noise_mm;
-    report.ridge_lambda_lids = lid_fit.lambda as f32;
+    report.ridge_lambda_lids = lambda_lids as f32;
     report.ridge_lambda_skin = skin_fit.lambda as f32;
     report.pca = pca;
     model.report = report;
+    model.report.closure = closure::closure_report(&model);
     model.validate().map_err(|e| {
         FitError::new(
             FitErrorKind::Degenerate,
@@ -239,7 +236,79 @@ pub fn fit_with_progress(
     Ok(model)
 }
 
-/// The caller's progress callback, turning a refusal into [`FitErrorKind::Cancelled`].
+/// Weight of a closed frame in the eyelid shape and skin motion fits, against 1 for every other frame.
+/// A linear model cannot follow the lids exactly everywhere (they close multiplicatively, along the
+/// globe); without this weight the fit spreads its miss evenly and a closed eye kept a slit of a few tenths
+/// of a millimetre at eccentric gaze. A closed eye is the pose a viewer checks most closely.
+const CLOSED_FRAME_WEIGHT: f64 = 8.0;
+
+/// Both apertures of an eye under this sum (mm) make its frame a closed one.
+const CLOSED_APERTURE_MM: f32 = 1.0;
+
+/// The weight of each frame: [`CLOSED_FRAME_WEIGHT`] where both eyes are closed, else 1.
+fn frame_weights(frames: &[&CaptureFrame]) -> DVector<f64> {
+    DVector::from_iterator(
+        frames.len(),
+        frames.iter().map(|f| {
+            let g = gaze_of(f);
+            let closed = Eye::BOTH
+                .iter()
+                .all(|&eye| g.upper_aperture_mm(eye).abs() + g.lower_aperture_mm(eye).abs() < CLOSED_APERTURE_MM);
+            if closed { CLOSED_FRAME_WEIGHT } else { 1.0 }
+        }),
+    )
+}
+
+/// The inputs of one eye's lids: its own Fick angles and apertures, and the action units. A lid does not
+/// depend on the other eye's angles; leaving them out keeps the fit from reading the capture's nearly
+/// constant vergence (both eyes turn together) as a direction that moves the lids, which opened closed lids
+/// by millimetres as soon as the client's fixation distance differed from the capture's.
+fn lid_inputs(eye: Eye) -> Vec<usize> {
+    let mut cols = vec![
+        Gaze::horizontal_idx(eye),
+        Gaze::vertical_idx(eye),
+        Gaze::torsion_idx(eye),
+        Gaze::upper_aperture_idx(eye),
+        Gaze::lower_aperture_idx(eye),
+    ];
+    cols.extend(AU_OFFSET..GAZE_LEN);
+    cols
+}
+
+/// The eyelid shape model `l = l0 + L g`, fitted per eye on [`lid_inputs`] (L is zero in the other eye's
+/// columns); returns it with the larger of the two eyes' ridge weights.
+fn fit_lid_shape(
+    n_control_points: u32,
+    (g, lids, weights): (&DMatrix<f64>, &DMatrix<f64>, &DVector<f64>),
+    penalty: Penalty<'_>,
+    progress: &mut FitProgress<'_, '_>,
+) -> Result<(LidShapeModel, f64), FitError> {
+    progress.at(FitStage::LidShape, 0.0)?;
+    let n_l = lids.ncols();
+    let per_eye = n_l / 2;
+    let mut l = DMatrix::<f64>::zeros(n_l, GAZE_LEN);
+    let mut l0 = DVector::<f64>::zeros(n_l);
+    let mut lambda = 0.0f64;
+    for eye in Eye::BOTH {
+        // Lid::ALL puts the left eye's two lids first.
+        let rows = eye.idx() * per_eye..(eye.idx() + 1) * per_eye;
+        let cols = lid_inputs(eye);
+        let x = DMatrix::from_fn(g.nrows(), cols.len(), |i, j| g[(i, cols[j])]);
+        let y = lids.columns(rows.start, per_eye).into_owned();
+        let range = (eye.idx() as f32 * 0.5, eye.idx() as f32 * 0.5 + 0.5);
+        let fit = progress.ridge(FitStage::LidShape, range, (&x, &y, weights), penalty)?;
+        check_finite(&fit, "eyelid shape")?;
+        for (j, &c) in cols.iter().enumerate() {
+            for (k, r) in rows.clone().enumerate() {
+                l[(r, c)] = fit.coef[(j, k)];
+            }
+        }
+        l0.rows_mut(rows.start, per_eye).copy_from(&fit.intercept);
+        lambda = lambda.max(fit.lambda);
+    }
+    Ok((LidShapeModel { n_control_points, l0: to_f32(&l0), l: transposed(&l.transpose()) }, lambda))
+}
+
 /// The fit's view of its [`Progress`]: stages by name, cancellation as a [`FitError`].
 struct FitProgress<'p, 'a> {
     progress: &'p mut Progress<'a>,
@@ -251,16 +320,16 @@ impl FitProgress<'_, '_> {
     }
 
     /// A ridge fit whose progress covers `range` of `stage`.
+    /// `samples` are the inputs, targets and weights, one row (entry) per frame.
     fn ridge(
         &mut self,
         stage: FitStage,
         (lo, hi): (f32, f32),
-        x: &DMatrix<f64>,
-        y: &DMatrix<f64>,
+        (x, y, w): (&DMatrix<f64>, &DMatrix<f64>, &DVector<f64>),
         penalty: Penalty<'_>,
     ) -> Result<RidgeFit, FitError> {
         let progress = &mut *self.progress;
-        ridge::ridge(x, y, penalty, &mut |f| progress.step(stage.name(), lo + (hi - lo) * f).is_ok())
+        ridge::ridge(x, y, w, penalty, &mut |f| progress.step(stage.name(), lo + (hi - lo) * f).is_ok())
             .map_err(|_| FitError::cancelled(stage))
     }
 }
@@ -331,14 +400,19 @@ fn fit_aperture(train: &[&CaptureFrame], progress: &mut FitProgress<'_, '_>) -> 
     // Column 2 of a(g) is the constant 1: the regression's intercept takes its place.
     const VARYING: [usize; APERTURE_INPUTS - 1] = [0, 1, 3, 4, 5, 6, 7, 8];
     let mut eyes = [Matrix::zeros(2, APERTURE_INPUTS), Matrix::zeros(2, APERTURE_INPUTS)];
+    let ones = DVector::repeat(open.len(), 1.0);
     for eye in Eye::BOTH {
         let inputs: Vec<[f32; APERTURE_INPUTS]> = open.iter().map(|g| aperture_inputs(g, eye)).collect();
         let x = DMatrix::from_fn(open.len(), VARYING.len(), |i, j| inputs[i][VARYING[j]] as f64);
         let targets = [Gaze::upper_aperture_idx(eye), Gaze::lower_aperture_idx(eye)];
         let y = DMatrix::from_fn(open.len(), 2, |i, j| open[i].0[targets[j]] as f64);
         let e = eye.idx() as f32;
-        let fit =
-            progress.ridge(FitStage::Aperture, (e / 2.0, (e + 1.0) / 2.0), &x, &y, Penalty::Fixed(APERTURE_RIDGE))?;
+        let fit = progress.ridge(
+            FitStage::Aperture,
+            (e / 2.0, (e + 1.0) / 2.0),
+            (&x, &y, &ones),
+            Penalty::Fixed(APERTURE_RIDGE),
+        )?;
         check_finite(&fit, "aperture")?;
         let a = &mut eyes[eye.idx()];
         for r in 0..2 {
@@ -650,15 +724,26 @@ mod tests {
         });
         let n_l = 8 * spec.n_control_points;
         let decay = |j: usize| spec.lid_decay.powi(j as i32);
+        // Each eye's lids depend on its own angles and apertures and on the action units (`lid_inputs`), as
+        // the fit assumes: L is block structured. Of a rank below full, the left eye's block gets the larger half.
         let r = spec.lid_rank;
-        let l = if r >= GAZE_LEN {
-            // A tall random matrix: its smallest singular value is far from 0.
-            DMatrix::from_fn(n_l, GAZE_LEN, |i, j| h(30, i * GAZE_LEN + j) * decay(j))
-        } else {
-            let p = DMatrix::from_fn(n_l, r, |i, j| h(30, i * r + j));
-            let q = DMatrix::from_fn(r, GAZE_LEN, |i, j| h(31, i * GAZE_LEN + j) * decay(j));
-            p * q / (r as f64).sqrt()
-        };
+        let per_eye = n_l / 2;
+        let mut l = DMatrix::zeros(n_l, GAZE_LEN);
+        for eye in Eye::BOTH {
+            let own = lid_inputs(eye);
+            let mask = DMatrix::from_fn(1, GAZE_LEN, |_, j| if own.contains(&j) { decay(j) } else { 0.0 });
+            let salt = 40 * eye.idx() as u64;
+            let block = if r >= GAZE_LEN {
+                // A tall random matrix: its smallest singular value is far from 0.
+                DMatrix::from_fn(per_eye, GAZE_LEN, |i, j| h(30 + salt, i * GAZE_LEN + j) * mask[(0, j)])
+            } else {
+                let r_e = if eye == Eye::Left { r.div_ceil(2) } else { r / 2 };
+                let p = DMatrix::from_fn(per_eye, r_e, |i, j| h(30 + salt, i * r_e + j));
+                let q = DMatrix::from_fn(r_e, GAZE_LEN, |i, j| h(31 + salt, i * GAZE_LEN + j) * mask[(0, j)]);
+                p * q / (r_e.max(1) as f64).sqrt()
+            };
+            l.rows_mut(eye.idx() * per_eye, per_eye).copy_from(&block);
+        }
         let l0 = DVector::from_fn(n_l, |i, _| 10.0 * h(32, i));
         let n_u = rest_u.len();
         let u_c = DVector::from_fn(n_u, |i, _| rest_u[i] as f64 + h(33, i));

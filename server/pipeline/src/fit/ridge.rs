@@ -8,7 +8,8 @@
 //! ```
 //!
 //! so lambda is measured against the correlation matrix of the inputs (whose diagonal is 1) and the
-//! intercept is never penalized. Inputs whose standard deviation is zero (or at the rounding level of their
+//! intercept is never penalized. Samples may carry weights `w_i > 0`: every sum (and mean, standard
+//! deviation, correlation and held-out error) is then the weighted one, `(1/n)` becoming `1 / sum w`. Inputs whose standard deviation is zero (or at the rounding level of their
 //! mean) carry no information; they are left out and get coefficient 0.
 //!
 //! Solves go through the symmetric eigendecomposition `C = V diag(d) V^T` of the centred correlation
@@ -71,8 +72,12 @@ struct Stats {
 }
 
 impl Stats {
-    fn of(z: &DMatrix<f64>, yc: &DMatrix<f64>) -> Stats {
-        Stats { n: z.nrows() as f64, sz: column_sums(z), gzz: z.tr_mul(z), hzy: z.tr_mul(yc), sy: column_sums(yc) }
+    /// The weighted sums of samples `z`, `yc` with weights `w`.
+    fn of(z: &DMatrix<f64>, yc: &DMatrix<f64>, w: &DVector<f64>) -> Stats {
+        let root = w.map(f64::sqrt);
+        let zw = scale_rows(z, &root);
+        let yw = scale_rows(yc, &root);
+        Stats { n: w.sum(), sz: z.tr_mul(w), gzz: zw.tr_mul(&zw), hzy: zw.tr_mul(&yw), sy: yc.tr_mul(w) }
     }
 
     fn plus(&self, other: &Stats) -> Stats {
@@ -149,33 +154,40 @@ impl Spectral {
     }
 }
 
-fn column_sums(m: &DMatrix<f64>) -> DVector<f64> {
-    DVector::from_iterator(m.ncols(), m.column_iter().map(|c| c.sum()))
+/// `diag(s) m`.
+fn scale_rows(m: &DMatrix<f64>, s: &DVector<f64>) -> DMatrix<f64> {
+    let mut out = m.clone();
+    for (mut row, si) in out.row_iter_mut().zip(s.iter()) {
+        row.scale_mut(*si);
+    }
+    out
 }
 
 /// Fits `y = intercept + coef^T x` by ridge regression on standardized inputs (see the module docs).
 ///
-/// `x` is `n x p` and `y` is `n x q`, one sample per row, `n >= 1`. `progress` gets fractions in [0, 1] and
-/// returns false to cancel.
+/// `x` is `n x p` and `y` is `n x q`, one sample per row, `n >= 1`; `weights` has one positive finite weight
+/// per sample. `progress` gets fractions in [0, 1] and returns false to cancel.
 pub(crate) fn ridge(
     x: &DMatrix<f64>,
     y: &DMatrix<f64>,
+    weights: &DVector<f64>,
     penalty: Penalty<'_>,
     progress: &mut dyn FnMut(f32) -> bool,
 ) -> Result<RidgeFit, Cancelled> {
     let (n, p) = x.shape();
     let q = y.ncols();
     debug_assert_eq!(y.nrows(), n, "x and y must have one row per sample");
-    let nf = n.max(1) as f64;
-    let mean_x: Vec<f64> = x.column_iter().map(|c| c.sum() / nf).collect();
+    debug_assert_eq!(weights.len(), n, "one weight per sample");
+    let wsum = if weights.sum() > 0.0 { weights.sum() } else { 1.0 };
+    let mean_x: Vec<f64> = x.column_iter().map(|c| c.dot(weights) / wsum).collect();
     let std_x: Vec<f64> = x
         .column_iter()
         .zip(&mean_x)
-        .map(|(c, m)| (c.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / nf).sqrt())
+        .map(|(c, m)| (c.iter().zip(weights.iter()).map(|(v, w)| w * (v - m) * (v - m)).sum::<f64>() / wsum).sqrt())
         .collect();
     let active: Vec<usize> =
         (0..p).filter(|&j| std_x[j] > 0.0 && std_x[j] > CONSTANT_RELATIVE * mean_x[j].abs()).collect();
-    let mean_y = column_sums(y) / nf;
+    let mean_y = y.tr_mul(weights) / wsum;
     let mut coef = DMatrix::zeros(p, q);
     if active.is_empty() || n == 0 {
         let lambda = match penalty {
@@ -197,12 +209,12 @@ pub(crate) fn ridge(
             if grid.len() <= 1 || n_folds < 2 {
                 (grid.first().copied().unwrap_or(0.0), None)
             } else {
-                let (lambda, total) = cross_validate(&z, &yc, grid, n_folds, progress)?;
+                let (lambda, total) = cross_validate(&z, &yc, weights, grid, n_folds, progress)?;
                 (lambda, Some(total))
             }
         }
     };
-    let spectral = Spectral::new(&total.unwrap_or_else(|| Stats::of(&z, &yc)));
+    let spectral = Spectral::new(&total.unwrap_or_else(|| Stats::of(&z, &yc, weights)));
     let (st, cz) = spectral.scaled(lambda);
     let bz = &spectral.v * st;
     for (j, &col) in active.iter().enumerate() {
@@ -217,24 +229,33 @@ pub(crate) fn ridge(
     Ok(RidgeFit { coef, intercept, lambda })
 }
 
-/// The grid lambda with the lowest total held-out squared error over interleaved folds, and the statistics
-/// of all samples (the sum of the folds').
+/// The grid lambda with the lowest total weighted held-out squared error over interleaved folds, and the
+/// statistics of all samples (the sum of the folds').
 fn cross_validate(
     z: &DMatrix<f64>,
     yc: &DMatrix<f64>,
+    weights: &DVector<f64>,
     grid: &[f64],
     n_folds: usize,
     progress: &mut dyn FnMut(f32) -> bool,
 ) -> Result<(f64, Stats), Cancelled> {
     let n = z.nrows();
     let fold_rows: Vec<Vec<usize>> = (0..n_folds).map(|f| (f..n).step_by(n_folds).collect()).collect();
-    let fold_data: Vec<(DMatrix<f64>, DMatrix<f64>)> =
-        fold_rows.iter().map(|rows| (z.select_rows(rows), yc.select_rows(rows))).collect();
-    let fold_stats: Vec<Stats> = fold_data.iter().map(|(zf, yf)| Stats::of(zf, yf)).collect();
+    let fold_data: Vec<(DMatrix<f64>, DMatrix<f64>, DVector<f64>)> = fold_rows
+        .iter()
+        .map(|rows| {
+            (
+                z.select_rows(rows),
+                yc.select_rows(rows),
+                DVector::from_iterator(rows.len(), rows.iter().map(|&i| weights[i])),
+            )
+        })
+        .collect();
+    let fold_stats: Vec<Stats> = fold_data.iter().map(|(zf, yf, wf)| Stats::of(zf, yf, wf)).collect();
     let total = fold_stats[1..].iter().fold(fold_stats[0].clone(), |a, s| a.plus(s));
     let steps = (n_folds * grid.len()) as f32;
     let mut errors = vec![0.0f64; grid.len()];
-    for (f, ((zf, yf), sf)) in fold_data.iter().zip(&fold_stats).enumerate() {
+    for (f, ((zf, yf, wf), sf)) in fold_data.iter().zip(&fold_stats).enumerate() {
         let spectral = Spectral::new(&total.minus(sf));
         // The validation inputs in the eigenbasis, so each lambda is one product with diag(s) T.
         let pf = zf * &spectral.v;
@@ -247,7 +268,12 @@ fn cross_validate(
             let mut err = 0.0;
             for (j, (pc, yc)) in pred.column_iter().zip(yf.column_iter()).enumerate() {
                 let c = cz[j];
-                err += pc.iter().zip(yc.iter()).map(|(a, b)| (b - a - c) * (b - a - c)).sum::<f64>();
+                err += pc
+                    .iter()
+                    .zip(yc.iter())
+                    .zip(wf.iter())
+                    .map(|((a, b), w)| w * (b - a - c) * (b - a - c))
+                    .sum::<f64>();
             }
             errors[li] += err;
         }
@@ -281,7 +307,7 @@ mod tests {
         for (mut col, cj) in y.column_iter_mut().zip(c.iter()) {
             col.add_scalar_mut(*cj);
         }
-        let fit = ridge(&x, &y, Penalty::Fixed(1e-14), &mut never_cancel).unwrap();
+        let fit = ridge(&x, &y, &DVector::repeat(n, 1.0), Penalty::Fixed(1e-14), &mut never_cancel).unwrap();
         // 1e-10: a lambda of 1e-14 on a correlation matrix whose eigenvalues are O(0.1) biases by about 1e-13;
         // the rest is f64 rounding.
         assert!((&fit.coef - &b).amax() < 1e-10, "{}", (&fit.coef - &b).amax());
@@ -296,13 +322,30 @@ mod tests {
         let x = DMatrix::from_fn(n, 10, |i, j| hash_unit(3, (i * 10 + j) as u64) as f64);
         let y = DMatrix::from_fn(n, 2, |i, j| hash_unit(4, (i * 2 + j) as u64) as f64);
         let grid = [1e-8, 1e-2, 1.0, 100.0];
-        let fit = ridge(&x, &y, Penalty::CrossValidated { grid: &grid, n_folds: 5 }, &mut never_cancel).unwrap();
+        let ones = DVector::repeat(n, 1.0);
+        let fit = ridge(&x, &y, &ones, Penalty::CrossValidated { grid: &grid, n_folds: 5 }, &mut never_cancel).unwrap();
         assert_eq!(fit.lambda, 100.0);
         let mut calls = 0;
-        let r = ridge(&x, &y, Penalty::CrossValidated { grid: &grid, n_folds: 5 }, &mut |_| {
+        let r = ridge(&x, &y, &ones, Penalty::CrossValidated { grid: &grid, n_folds: 5 }, &mut |_| {
             calls += 1;
             calls < 3
         });
         assert_eq!(r.unwrap_err(), Cancelled);
+    }
+
+    #[test]
+    fn an_integer_weight_is_the_same_as_repeating_the_sample() {
+        // Noisy data: weighting sample 0 by 3 must give exactly the fit of the data with sample 0 three times.
+        let n = 30;
+        let x = DMatrix::from_fn(n, 3, |i, j| hash_unit(5, (i * 3 + j) as u64) as f64);
+        let y = DMatrix::from_fn(n, 2, |i, j| x[(i, 0)] * (j as f64 + 1.0) + hash_unit(6, (i * 2 + j) as u64) as f64);
+        let mut w = DVector::repeat(n, 1.0);
+        w[0] = 3.0;
+        let weighted = ridge(&x, &y, &w, Penalty::Fixed(0.1), &mut never_cancel).unwrap();
+        let rows: Vec<usize> = [0, 0].into_iter().chain(0..n).collect();
+        let (xr, yr) = (x.select_rows(&rows), y.select_rows(&rows));
+        let repeated = ridge(&xr, &yr, &DVector::repeat(n + 2, 1.0), Penalty::Fixed(0.1), &mut never_cancel).unwrap();
+        assert!((&weighted.coef - &repeated.coef).amax() < 1e-10);
+        assert!((&weighted.intercept - &repeated.intercept).amax() < 1e-10);
     }
 }
