@@ -14,6 +14,38 @@ use crate::support::{
 };
 
 /// Asserts a JSON error response: status, stable code, and a message containing `needle`; returns the body.
+/// Two UV spheres of radius 12 mm, 64 mm apart, each its own object and material: eyeballs without a face.
+fn eyeballs_obj() -> String {
+    let (n_lat, n_lon) = (12usize, 24usize);
+    let mut out = String::new();
+    for (k, x) in [32.0f32, -32.0].iter().enumerate() {
+        out.push_str(&format!("o eye{k}\nusemtl eye{k}\n"));
+        let base = 1 + k * (n_lat + 1) * n_lon;
+        for a in 0..=n_lat {
+            let theta = std::f32::consts::PI * a as f32 / n_lat as f32;
+            for b in 0..n_lon {
+                let phi = std::f32::consts::TAU * b as f32 / n_lon as f32;
+                let (px, py, pz) = (theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
+                out.push_str(&format!("v {} {} {}\n", x + 12.0 * px, 12.0 * py, 12.0 * pz));
+            }
+        }
+        for a in 0..n_lat {
+            for b in 0..n_lon {
+                let i = base + a * n_lon + b;
+                let j = base + a * n_lon + (b + 1) % n_lon;
+                // The pole rings are one point each: leave out the triangles that would have no area.
+                if a > 0 {
+                    out.push_str(&format!("f {} {} {}\n", i, j, j + n_lon));
+                }
+                if a + 1 < n_lat {
+                    out.push_str(&format!("f {} {} {}\n", i, j + n_lon, i + n_lon));
+                }
+            }
+        }
+    }
+    out
+}
+
 async fn check_error(resp: reqwest::Response, status: StatusCode, code: &str, needle: &str) -> serde_json::Value {
     assert_eq!(resp.status(), status, "{:?}", resp.headers());
     let ct = resp.headers().get(header::CONTENT_TYPE).cloned();
@@ -528,6 +560,23 @@ async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refus
         .part("mesh", reqwest::multipart::Part::bytes(obj.clone()).file_name("face.obj"));
     let resp = c.post(&url).multipart(form).send().await.unwrap();
     check_error(resp, StatusCode::UNPROCESSABLE_ENTITY, "eye_region_not_found", "landmarks").await;
+    // Two eyeballs and nothing else: no lids to animate, refused before a job. Alone they are too small for a
+    // head, and the importer says why; with an unused vertex 200 mm away (a head's extent) the check before the
+    // job does, with landmarks or without.
+    let eyes_only = eyeballs_obj();
+    let eyes_far = format!("{eyes_only}v 0 200 0\n");
+    let corners = r#"{"eye_corners": {"left_outer": 0, "left_inner": 1, "right_inner": 300, "right_outer": 301}}"#;
+    for (mesh, landmarks, code) in
+        [(&eyes_only, None, "bad_mesh"), (&eyes_far, None, "no_skin"), (&eyes_far, Some(corners), "no_skin")]
+    {
+        let mut form = reqwest::multipart::Form::new()
+            .part("mesh", reqwest::multipart::Part::bytes(mesh.clone().into_bytes()).file_name("eyes.obj"));
+        if let Some(l) = landmarks {
+            form = form.part("landmarks", reqwest::multipart::Part::text(l));
+        }
+        let resp = c.post(&url).multipart(form).send().await.unwrap();
+        check_error(resp, StatusCode::UNPROCESSABLE_ENTITY, code, "eyeballs only").await;
+    }
     // Bad coordinates, a landmark out of range, a missing mesh field, not multipart.
     let form = reqwest::multipart::Form::new().part(
         "mesh",

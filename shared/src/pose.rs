@@ -290,6 +290,16 @@ impl PoseMesh {
                 _ => {}
             }
         }
+        // A lash vertex lifts its anchor's point: the anchor's inputs, its own rest position and normal.
+        for (&v, &a) in target.lashes.vertices.iter().zip(&target.lashes.anchors) {
+            let (v, a) = (v as usize, a as usize);
+            mesh.u0[v] = mesh.u0[a];
+            mesh.rest_u[v] = mesh.rest_u[a];
+            mesh.basis[v] = mesh.basis[a];
+            mesh.depth_offset_mm[v] = mesh.depth_offset_mm[a];
+            mesh.clearance_mm[v] = mesh.clearance_mm[a];
+            mesh.globe[v] = mesh.globe[a];
+        }
         if !mesh.roles.iter().any(|r| matches!(r, VertexRole::LeftGlobe | VertexRole::RightGlobe)) {
             for g in 0..2 {
                 mesh.append_globe(g);
@@ -363,35 +373,57 @@ impl PoseMesh {
         match self.roles[i] {
             VertexRole::Still => (p0, n0),
             VertexRole::LeftGlobe | VertexRole::RightGlobe => (c + r * (p0 - c), r * n0),
+            VertexRole::Lash => {
+                // Rides on its anchor (whose inputs it carries): the anchor's pose now minus its pose at rest;
+                // the rest normal is kept.
+                let now = self.lifted(maps, i, self.u(frame, i), (c, r));
+                let rest = self.lifted(maps, i, self.rest_u[i], (c, Mat3::IDENTITY));
+                (p0 + (now - rest), n0)
+            }
             role => {
-                let mut u = self.u0[i];
-                for (b, e) in self.basis[i].iter().zip(frame.e) {
-                    u += *b * e;
-                }
-                let depth = maps.skull_depth.sample(u).x + self.depth_offset_mm[i];
-                let x_s = unproject(&self.camera, u, depth);
-                let q = r.transpose() * (x_s - c);
-                let radius = q.length();
-                let d = if radius > 0.0 { q / radius } else { Vec3::Z };
-                let r_g = globe_radius(&maps.globe_depth[g], d);
+                let u = self.u(frame, i);
                 if role == VertexRole::Extrapolated {
-                    let b = self.blend[i];
-                    let radius = radius + (r_g + self.clearance_mm[i] - radius) * b;
-                    let x = c + r * (d * radius);
+                    let s = self.over_globe(maps, i, u, (c, r));
+                    let radius = s.radius + (s.r_g + self.clearance_mm[i] - s.radius) * self.blend[i];
+                    let x = c + r * (s.d * radius);
                     let rest_dir = (p0 - c).normalize_or(Vec3::Z);
-                    (x, transport(rest_dir, r * d, n0))
+                    (x, transport(rest_dir, r * s.d, n0))
                 } else {
-                    let x = if radius < r_g + self.clearance_mm[i] {
-                        c + r * (d * (r_g + self.clearance_mm[i]))
-                    } else {
-                        x_s
-                    };
+                    let x = self.lifted(maps, i, u, (c, r));
                     let from = maps.skull_normal.sample(self.rest_u[i]).truncate();
                     let to = maps.skull_normal.sample(u).truncate();
                     (x, transport(from, to, n0))
                 }
             }
         }
+    }
+
+    /// `u~ = u~0 + U~ e` of vertex `i`.
+    fn u(&self, frame: &PoseFrame, i: usize) -> Vec2 {
+        let mut u = self.u0[i];
+        for (b, e) in self.basis[i].iter().zip(frame.e) {
+            u += *b * e;
+        }
+        u
+    }
+
+    /// Vertex `i` lifted at `u` with the skull map and its depth offset, seen from its globe (centre and
+    /// rotation `globe`).
+    fn over_globe(&self, maps: &PoseMaps, i: usize, u: Vec2, (c, r): (Vec3, Mat3)) -> OverGlobe {
+        let depth = maps.skull_depth.sample(u).x + self.depth_offset_mm[i];
+        let x_s = unproject(&self.camera, u, depth);
+        let q = r.transpose() * (x_s - c);
+        let radius = q.length();
+        let d = if radius > 0.0 { q / radius } else { Vec3::Z };
+        let r_g = globe_radius(&maps.globe_depth[self.globe[i] as usize], d);
+        OverGlobe { x_s, radius, d, r_g }
+    }
+
+    /// A covered vertex's pose at `u`: lifted, and pushed out over the globe to its clearance.
+    fn lifted(&self, maps: &PoseMaps, i: usize, u: Vec2, (c, r): (Vec3, Mat3)) -> Vec3 {
+        let s = self.over_globe(maps, i, u, (c, r));
+        let reach = s.r_g + self.clearance_mm[i];
+        if s.radius < reach { c + r * (s.d * reach) } else { s.x_s }
     }
 
     /// Positions and normals of every vertex at `g`, into the given buffers (resized; nothing else
@@ -408,12 +440,25 @@ impl PoseMesh {
     }
 }
 
+/// A lifted vertex seen from its globe's centre.
+struct OverGlobe {
+    /// The lifted point (head frame, mm).
+    x_s: Vec3,
+    /// Its distance from the centre.
+    radius: f32,
+    /// Its direction in the globe's frame.
+    d: Vec3,
+    /// The globe's radius in that direction.
+    r_g: f32,
+}
+
 fn role_of(r: u8) -> VertexRole {
     match r {
         1 => VertexRole::Covered,
         2 => VertexRole::Extrapolated,
         3 => VertexRole::LeftGlobe,
         4 => VertexRole::RightGlobe,
+        5 => VertexRole::Lash,
         _ => VertexRole::Still,
     }
 }
@@ -450,6 +495,7 @@ pub fn transport(from: Vec3, to: Vec3, n: Vec3) -> Vec3 {
 mod tests {
     use super::*;
     use crate::synthetic;
+    use crate::target::LashBinding;
 
     #[test]
     fn rest_pose_reproduces_the_rest_mesh() {
@@ -499,11 +545,46 @@ mod tests {
                     assert!(q.length() >= r_g + mesh.clearance_mm[i] - 1e-3, "covered vertex {i} cuts the globe");
                     moved += usize::from(p[i].distance(mesh.positions[i]) > 0.01);
                 }
-                VertexRole::Extrapolated => {}
+                VertexRole::Extrapolated | VertexRole::Lash => {}
             }
             assert!((n[i].length() - 1.0).abs() < 1e-3, "normal {i} not unit");
         }
         assert!(moved > 0, "no covered vertex moved");
+    }
+
+    #[test]
+    fn a_lash_vertex_moves_with_its_anchor() {
+        let (mut target, maps) = synthetic::target(5, 3);
+        let covered: Vec<u32> = (0..target.n_vertices() as u32)
+            .filter(|&v| target.roles[v as usize] == VertexRole::Covered as u8)
+            .collect();
+        let still = (0..target.n_vertices() as u32).find(|&v| target.roles[v as usize] == VertexRole::Still as u8);
+        let (lash, anchor) = (still.expect("the synthetic target has still vertices"), covered[covered.len() / 2]);
+        target.roles[lash as usize] = VertexRole::Lash as u8;
+        target.lashes = LashBinding { vertices: vec![lash], anchors: vec![anchor] };
+        let mesh = PoseMesh::new(&target, &maps).unwrap();
+        let mut g = Gaze::ZERO;
+        for eye in Eye::BOTH {
+            g.set_fick_radians(eye, 0.2, -0.3, 0.0);
+        }
+        g.0[4] -= 4.0;
+        let frame = mesh.frame(&g);
+        let (a, l) = (anchor as usize, lash as usize);
+        let (anchor_now, _) = mesh.vertex(&maps, &frame, a);
+        let anchor_rest =
+            mesh.lifted(&maps, a, mesh.rest_u[a], (mesh.globe_centers_mm[mesh.globe[a] as usize], Mat3::IDENTITY));
+        let (lash_now, lash_normal) = mesh.vertex(&maps, &frame, l);
+        let moved = anchor_now - anchor_rest;
+        assert!(moved.length() > 0.1, "the anchor must move for the test to mean anything: {moved}");
+        assert!((lash_now - mesh.positions[l] - moved).length() < 1e-4);
+        assert_eq!(lash_normal, mesh.normals[l]);
+        // A lash on a vertex that is not covered, or a lash role without an anchor, is refused.
+        let mut bad = target.clone();
+        bad.lashes.anchors = vec![lash];
+        assert!(bad.validate(None).is_err());
+        let mut unlisted = target.clone();
+        unlisted.lashes = LashBinding::default();
+        assert!(unlisted.validate(None).is_err());
     }
 
     #[test]

@@ -136,6 +136,7 @@ pub fn target(n_side: usize, n_components: usize) -> (TargetModel, PoseMaps) {
         reduced,
         binding: SparseRows { row_start: vec![0; n + 1], cols: Vec::new(), weights: Vec::new() },
         extrapolation: mesh.extrapolation,
+        lashes: Default::default(),
         eyes: centers.map(|c| EyeGeometry { center_mm: c.to_array(), ..eye }),
         report: TransferReport::default(),
     };

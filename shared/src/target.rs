@@ -46,6 +46,18 @@ pub enum VertexRole {
     LeftGlobe = 3,
     /// Part of the right eyeball.
     RightGlobe = 4,
+    /// Eyelashes: translates with a lid-margin vertex (its anchor in [`TargetModel::lashes`]) as that vertex's
+    /// pose moves from rest.
+    Lash = 5,
+}
+
+/// Which covered lid-margin vertex each lash vertex rides on.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LashBinding {
+    /// The lash vertices (role [`VertexRole::Lash`]), ascending.
+    pub vertices: Vec<u32>,
+    /// Per lash vertex, its anchor: a covered vertex.
+    pub anchors: Vec<u32>,
 }
 
 /// The target's rest mesh in the subject's head frame (mm).
@@ -166,6 +178,18 @@ pub struct TransferReport {
     /// full closure (the character's opening is smaller than the subject's) want `lid_margins` landmarks.
     #[serde(default)]
     pub n_folding: u32,
+    /// Vertices of the mesh's eyelash pieces, bound to ride on the lid margins.
+    #[serde(default)]
+    pub n_lash_vertices: u32,
+    /// Per globe (left first), the share of its area seen from the front at rest that stays visible with the
+    /// lids closed (closing factor 0, fixating 600 mm ahead), posed as the client poses it: about 0 for a
+    /// transfer whose lids close, near 1 for one whose lids do not move. Empty when no globe shows at rest.
+    #[serde(default)]
+    pub closure_visible_globe_fraction: Vec<f32>,
+    /// The largest gap (mm) between the bound upper and lower lid-margin vertices in that pose (negative: they
+    /// overlap); `None` without bound margins.
+    #[serde(default)]
+    pub closure_lid_gap_mm: Option<f32>,
 }
 
 /// A target bound to a subject.
@@ -197,6 +221,9 @@ pub struct TargetModel {
     pub binding: SparseRows,
     /// Movement extrapolation.
     pub extrapolation: Extrapolation,
+    /// The lash vertices and the lid-margin vertices they ride on (empty for a mesh without lashes).
+    #[serde(default)]
+    pub lashes: LashBinding,
     /// The target's globes (from its own eyeballs when it has them).
     pub eyes: [EyeGeometry; 2],
     /// Quality of the registration.
@@ -299,8 +326,32 @@ impl TargetModel {
         if e.vertices.iter().chain(&e.neighbors).any(|&v| v as usize >= n) || e.globe.iter().any(|&g| g > 1) {
             return Err(bad(OutOfRange, "extrapolation: vertex or globe index out of range".into()));
         }
-        if self.roles.iter().any(|&r| r > 4) {
+        if self.roles.iter().any(|&r| r > VertexRole::Lash as u8) {
             return Err(bad(OutOfRange, "roles: unknown role".into()));
+        }
+        self.validate_lashes()
+    }
+
+    /// Every lash vertex listed once with a covered anchor, and no other vertex with the lash role.
+    fn validate_lashes(&self) -> Result<(), FormatError> {
+        let l = &self.lashes;
+        let n = self.n_vertices();
+        if l.vertices.len() != l.anchors.len() {
+            return Err(bad(FormatErrorKind::Shape, "lashes: vertices and anchors disagree in length".into()));
+        }
+        let role = |v: u32| self.roles.get(v as usize).copied();
+        let lash = VertexRole::Lash as u8;
+        let listed_ok = l.vertices.windows(2).all(|w| w[0] < w[1])
+            && l.vertices.iter().all(|&v| role(v) == Some(lash))
+            && l.anchors.iter().all(|&a| (a as usize) < n && role(a) == Some(VertexRole::Covered as u8));
+        if !listed_ok {
+            return Err(bad(
+                FormatErrorKind::OutOfRange,
+                "lashes: a vertex is not a lash, repeats, or rides on a vertex that is not covered".into(),
+            ));
+        }
+        if self.roles.iter().filter(|&&r| r == lash).count() != l.vertices.len() {
+            return Err(bad(FormatErrorKind::Shape, "lashes: a lash vertex has no anchor".into()));
         }
         Ok(())
     }

@@ -55,7 +55,7 @@ use gazeskin_shared::texture::TextureInfo;
 use crate::capture::actor::VirtualActor;
 use crate::geometry::{face_normal_sums, gauss, smoothstep};
 use crate::mesh::{Part, TargetMesh, Units};
-use crate::transfer::{EyeCorners, LandmarkSpec, Landmarks};
+use crate::transfer::{EyeCorners, LandmarkSpec, Landmarks, LidMargins};
 
 /// Settings of the default head.
 #[derive(Clone, Debug, PartialEq)]
@@ -512,8 +512,7 @@ pub fn default_head(actor: &VirtualActor, config: &HeadConfig) -> Result<Charact
     let shape = HeadShape::new(actor);
     let fissures =
         [Fissure::new(actor, Lid::LeftUpper, Lid::LeftLower), Fissure::new(actor, Lid::RightUpper, Lid::RightLower)];
-    let (head, corners, n_exact) = build_skin(&shape, &fissures, config)?;
-    let mut b = head;
+    let Skin { mesh: mut b, corners, margins, n_exact } = build_skin(&shape, &fissures, config)?;
     let mut parts = vec![Part {
         name: "head".to_string(),
         first_vertex: 0,
@@ -548,8 +547,11 @@ pub fn default_head(actor: &VirtualActor, config: &HeadConfig) -> Result<Charact
             right_inner: LandmarkSpec::Vertex(corners[2]),
             right_outer: LandmarkSpec::Vertex(corners[3]),
         },
-        // The eye region is the actor's own rest skin: its margins are the subject's already.
-        lid_margins: None,
+        // The eye region is the actor's own rest skin: its margins are the subject's already, and listing them
+        // binds every one of them margin to margin. Unlisted, the margin points between two of the subject's
+        // margin vertices landed on the subject's boundary, were left to the extrapolation and lagged behind
+        // their neighbours: a saw-toothed slit when the lids closed.
+        lid_margins: Some(margins),
     };
     let (albedo_png, albedo_info) = paint_albedo(&shape, &fissures, actor, config)?;
     Ok(CharacterHead {
@@ -580,12 +582,20 @@ fn hex_grid(x_range: (f32, f32), y_range: (f32, f32), spacing: f32) -> Vec<Vec2>
     out
 }
 
-/// The skin: positions, UVs, triangles; the eye-corner vertices; the number of exact eye-region vertices.
-fn build_skin(
-    shape: &HeadShape<'_>,
-    fissures: &[Fissure; 2],
-    config: &HeadConfig,
-) -> Result<(MeshBuilder, [u32; 4], usize), CharacterError> {
+/// The skin as [`build_skin`] lays it.
+struct Skin {
+    /// Positions, UVs, triangles.
+    mesh: MeshBuilder,
+    /// The eye-corner vertices: left outer, left inner, right inner, right outer.
+    corners: [u32; 4],
+    /// The lid-margin vertices between the corners.
+    margins: LidMargins,
+    /// The number of exact eye-region vertices (the first ones).
+    n_exact: usize,
+}
+
+/// The skin of the head (see the module docs).
+fn build_skin(shape: &HeadShape<'_>, fissures: &[Fissure; 2], config: &HeadConfig) -> Result<Skin, CharacterError> {
     let mut points = SkinPoints::default();
     let loops = points.add_margins(fissures);
     // Left eye (+X): medial canthus = inner (index 0 of its loop), lateral = outer (index MARGIN_POINTS - 1).
@@ -617,7 +627,20 @@ fn build_skin(
         }
     }
     let uvs = lon_lat.iter().map(|ll| skin_uv(ll.x, ll.y)).collect();
-    Ok((MeshBuilder { positions, uvs, triangles }, corners, n_exact))
+    Ok(Skin { mesh: MeshBuilder { positions, uvs, triangles }, corners, margins: margin_lists(&loops), n_exact })
+}
+
+/// The lid margins of the two fissure loops (each: the upper margin from the inner corner to the outer one,
+/// then the lower margin back), the corners left out.
+fn margin_lists(loops: &[Vec<usize>]) -> LidMargins {
+    let upper = |l: &Vec<usize>| l[1..MARGIN_POINTS - 1].iter().map(|&v| v as u32).collect();
+    let lower = |l: &Vec<usize>| l[MARGIN_POINTS..].iter().map(|&v| v as u32).collect();
+    LidMargins {
+        left_upper: upper(&loops[0]),
+        left_lower: lower(&loops[0]),
+        right_upper: upper(&loops[1]),
+        right_lower: lower(&loops[1]),
+    }
 }
 
 /// The skin's points as they are laid: each 3D position and its (longitude, latitude) for the UV (the seam's

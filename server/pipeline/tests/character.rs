@@ -190,3 +190,22 @@ fn the_default_heads_lids_stay_on_the_face_when_they_close() {
     eprintln!("default head: largest lifted travel {travel:.2} mm");
     assert!(travel < 12.0, "a vertex travels {travel} mm from rest");
 }
+
+#[test]
+fn the_closure_figures_tell_closing_lids_from_still_ones() {
+    let out = transferred();
+    let r = &out.target.report;
+    // The default head's lids close over its globes: nothing of them stays visible, the margins meet.
+    assert_eq!(r.closure_visible_globe_fraction.len(), 2, "{r:?}");
+    assert!(r.closure_visible_globe_fraction.iter().all(|&f| f < 0.01), "{r:?}");
+    assert!(r.closure_lid_gap_mm.is_some_and(|g| g < 0.1), "{r:?}");
+    // The same target with its skin motion taken away: the figures must see lids that do not move.
+    let mut still = out.target.clone();
+    still.reduced.u.data.iter_mut().for_each(|x| *x = 0.0);
+    still.reduced.u0 = still.rest_u.clone();
+    let margins = head().landmarks.lid_margins.as_ref();
+    let bound: Vec<bool> = (0..still.n_vertices() as u32).map(|v| r.lid_margin_vertices.contains(&v)).collect();
+    let f = gazeskin_pipeline::transfer::closure_figures(&still, &out.pose_maps, subject(), (margins, &bound)).unwrap();
+    assert!(f.visible_globe_fraction.iter().all(|&x| x > 0.9), "{f:?}");
+    assert!(f.lid_gap_mm.is_some_and(|g| g > 5.0), "{f:?}");
+}

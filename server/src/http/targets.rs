@@ -193,10 +193,12 @@ fn check_upload(
         ),
         None => None,
     };
-    check_alignable(&mesh, landmarks.as_ref()).map_err(|e| {
-        let code =
-            if e.kind == TransferErrorKind::EyeRegionNotFound { "eye_region_not_found" } else { "bad_landmarks" };
-        unprocessable(code, e.message, LANDMARKS_HINT)
+    check_alignable(&mesh, landmarks.as_ref()).map_err(|e| match e.kind {
+        TransferErrorKind::NoSkin => {
+            unprocessable("no_skin", e.message, "upload the head or face mesh with its skin around the eyes")
+        }
+        TransferErrorKind::EyeRegionNotFound => unprocessable("eye_region_not_found", e.message, LANDMARKS_HINT),
+        _ => unprocessable("bad_landmarks", e.message, LANDMARKS_HINT),
     })?;
     Ok((mesh, landmarks))
 }

@@ -93,14 +93,19 @@ pub fn detect_eyeballs(mesh: &TargetMesh) -> Option<[EyeballFit; 2]> {
 /// 6 mm on a 12 mm globe spans about 30).
 const ATTACHED_MAX_ANGLE_DEG: f32 = 45.0;
 
+/// A front cap riding on the globe has a vertex within this angle (degrees) of the front axis: it covers the
+/// pupil.
+const ATTACHED_AXIS_DEG: f32 = 10.0;
+
 /// The vertices of the parts other than `eye.part` that ride on that eyeball: parts whose every vertex lies
 /// between 0.6 of its radius and 4 mm beyond it from its centre, and which either wrap round behind the centre
 /// (another layer of the globe: ICT-FaceKit models iris and cornea as a second, inner sphere) or stay within 45
-/// degrees of its front axis +Z (an iris disc). They must rotate with the globe. Lid-attached shells over the
+/// degrees of its front axis +Z and cover the pupil (an iris disc; lash cards along the margins do not). They must rotate with the globe. Lid-attached shells over the
 /// fissure (tear film, occlusion, ICT's lacrimal fluid) lie only in front and reach farther round, so they
 /// stay with the lids.
 pub fn eyeball_attachments(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<u32> {
     let cos_max = ATTACHED_MAX_ANGLE_DEG.to_radians().cos();
+    let cos_axis = ATTACHED_AXIS_DEG.to_radians().cos();
     let (r_min, r_max) = (0.6 * eye.radius_mm, eye.radius_mm + 4.0);
     let mut out = Vec::new();
     for part_idx in (0..mesh.parts.len()).filter(|&p| p != eye.part) {
@@ -110,7 +115,9 @@ pub fn eyeball_attachments(mesh: &TargetMesh, eye: &EyeballFit) -> Vec<u32> {
         let offsets = || vertices.iter().map(|&v| mesh.positions_mm[v as usize] - eye.center_mm);
         let in_band = offsets().all(|d| (r_min..=r_max).contains(&d.length()));
         let wraps = offsets().any(|d| d.z < 0.0);
-        let front_cap = offsets().all(|d| d.z >= cos_max * d.length());
+        // A cap over the pupil: lash cards along the lid margins stay as close but never cross the axis.
+        let over_pupil = offsets().any(|d| d.z >= cos_axis * d.length());
+        let front_cap = offsets().all(|d| d.z >= cos_max * d.length()) && over_pupil;
         let rides = !vertices.is_empty() && in_band && (wraps || front_cap);
         if rides {
             out.extend(vertices);

@@ -259,7 +259,9 @@ pub fn detect_format(bytes: &[u8]) -> Option<MeshFormat> {
     if bytes.starts_with(b"glTF") {
         return Some(MeshFormat::Glb);
     }
-    // Look at the first 8 KiB: a cut in the middle of a UTF-8 sequence at the end is fine.
+    // Look at the first 8 KiB: a cut in the middle of a UTF-8 sequence at the end is fine. NUL padding at the
+    // end of a file is not binary data.
+    let bytes = obj::without_end_padding(bytes);
     let head = &bytes[..bytes.len().min(8 << 10)];
     let text = match std::str::from_utf8(head) {
         Ok(text) => text,
@@ -360,7 +362,8 @@ struct RawPart {
 fn finish(raw: RawMesh, format: MeshFormat) -> Result<(TargetMesh, ImportReport), MeshError> {
     let RawMesh { positions, file_normals, uvs, triangles, triangle_part, parts, n_skipped_primitives } = raw;
     check_numbers(&positions, uvs.as_deref(), triangles.len())?;
-    let source_units = units_of(&positions)?;
+    let source_units =
+        units_of(&positions).map_err(|e| eyeballs_only(&positions, &triangles, &triangle_part, &parts).unwrap_or(e))?;
     let keep = non_degenerate(&positions, &triangles)?;
     let n_degenerate = keep.iter().filter(|&&k| !k).count();
     let (triangles, triangle_part): (Vec<[u32; 3]>, Vec<u32>) =
@@ -451,6 +454,43 @@ fn units_of(positions: &[Vec3]) -> Result<Units, MeshError> {
                  these units before uploading"
             ),
         )
+    })
+}
+
+/// The error for a mesh too small for a head because it is a pair of eyeballs and nothing else (in mm, cm or
+/// m), if it is one.
+fn eyeballs_only(
+    positions: &[Vec3],
+    triangles: &[[u32; 3]],
+    triangle_part: &[u32],
+    raw: &[RawPart],
+) -> Option<MeshError> {
+    let parts = build_parts(positions.len(), triangles, triangle_part, raw);
+    [Units::Millimetres, Units::Centimetres, Units::Metres].into_iter().find_map(|units| {
+        let scale = units.to_mm();
+        let positions_mm: Vec<Vec3> = positions.iter().map(|&p| p * scale).collect();
+        let mesh = TargetMesh {
+            normals: vec![Vec3::Z; positions_mm.len()],
+            positions_mm,
+            uvs: None,
+            triangles: triangles.to_vec(),
+            parts: parts.clone(),
+            source_units: units,
+        };
+        let eyes = detect_eyeballs(&mesh)?;
+        let in_eyes = |v: u32| {
+            eyes.iter().any(|e| {
+                (parts[e.part].first_vertex..parts[e.part].first_vertex + parts[e.part].n_vertices).contains(&v)
+            })
+        };
+        triangles.iter().all(|t| t.iter().all(|&v| in_eyes(v))).then(|| {
+            MeshError::new(
+                MeshErrorKind::OutOfRange,
+                "the mesh is eyeballs only: two eyeball parts and no skin in front of them, so there are no lids to \
+                 animate; hint: upload the whole head (or at least the face around the eyes) with its eyeballs"
+                    .to_string(),
+            )
+        })
     })
 }
 
@@ -840,6 +880,20 @@ pub(crate) mod tests {
         );
         // Valid UTF-8 with control bytes (tobj would accept it as an empty mesh).
         check_err(obj("v 0 0 0\n\x01\x02\x03\n"), MeshErrorKind::NotAMesh, &["binary data"]);
+        // A NUL inside the text is binary data too.
+        check_err(obj("v 0 0 0\nv 1 0 0\n\0v 0 1 0\nf 1 2 3\n"), MeshErrorKind::NotAMesh, &["binary data"]);
+    }
+
+    #[test]
+    fn nul_padding_and_whitespace_at_the_end_of_an_obj_are_accepted() {
+        // A mesh from a public repository ended in one NUL byte and was refused as binary.
+        let mut bytes = real_mesh("mediapipe/canonical_face_model.obj");
+        let plain = import_mesh(&bytes, None, &ImportLimits::default()).unwrap();
+        bytes.extend_from_slice(b"\0");
+        assert_eq!(import_mesh(&bytes, None, &ImportLimits::default()).unwrap(), plain);
+        bytes.extend_from_slice(b"\n \t\0\0\r\n");
+        assert_eq!(detect_format(&bytes), Some(MeshFormat::Obj));
+        assert_eq!(import_mesh(&bytes, Some(MeshFormat::Obj), &ImportLimits::default()).unwrap(), plain);
     }
 
     #[test]

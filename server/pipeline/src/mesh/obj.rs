@@ -224,14 +224,16 @@ pub(crate) fn read_obj(bytes: &[u8], limits: &ImportLimits) -> Result<RawMesh, M
         ignore_lines: true,
         ..Default::default()
     };
-    let mut reader = bytes;
+    let mut reader = text.as_bytes();
     let (models, _refused_materials) = tobj::load_obj_buf(&mut reader, &options, refuse_mtl).map_err(tobj_error)?;
 
     merge_models(&models, scan)
 }
 
-/// The file as text, refused when it is not UTF-8 or holds binary bytes (not an OBJ).
+/// The file as text without the NUL bytes and whitespace some exporters pad its end with, refused when it is
+/// not UTF-8 or holds binary bytes elsewhere (not an OBJ).
 fn obj_text(bytes: &[u8]) -> Result<&str, MeshError> {
+    let bytes = without_end_padding(bytes);
     let text = std::str::from_utf8(bytes).map_err(|e| {
         MeshError::new(
             MeshErrorKind::NotAMesh,
@@ -253,6 +255,12 @@ fn obj_text(bytes: &[u8]) -> Result<&str, MeshError> {
         );
     }
     Ok(text)
+}
+
+/// `bytes` without trailing NUL bytes and ASCII whitespace.
+pub(crate) fn without_end_padding(bytes: &[u8]) -> &[u8] {
+    let end = bytes.iter().rposition(|&b| b != 0 && !b.is_ascii_whitespace()).map_or(0, |i| i + 1);
+    &bytes[..end]
 }
 
 /// Vertex, face and triangle counts against the caps, and faces that come before any vertex, all counted

@@ -11,7 +11,7 @@ use super::fissure::corners_from_eye_holes;
 use super::landmarks::{LANDMARKS_HINT, Landmarks, check_corners, landmark_corners};
 use super::{TransferError, TransferErrorKind, err};
 use crate::geometry::similarity;
-use crate::mesh::{TargetMesh, detect_eyeballs};
+use crate::mesh::{EyeballFit, TargetMesh, detect_eyeballs, eyeball_attachments, lid_shells};
 
 /// Scales of the alignment a transfer accepts: beyond them the "eye corners" are not a face's.
 const SCALE_RANGE: std::ops::RangeInclusive<f32> = 0.3..=3.0;
@@ -131,13 +131,38 @@ fn eye_region_not_found() -> TransferError {
     )
 }
 
+/// Whether `mesh` has any triangle that is not part of its eyeballs (`e`), of the parts riding on them or of a
+/// lid shell over them.
+fn has_skin(mesh: &TargetMesh, e: &[EyeballFit; 2]) -> bool {
+    let mut not_skin = vec![false; mesh.positions_mm.len()];
+    for fit in e {
+        let part = &mesh.parts[fit.part];
+        for v in part.first_vertex..part.first_vertex + part.n_vertices {
+            not_skin[v as usize] = true;
+        }
+        for v in eyeball_attachments(mesh, fit).into_iter().chain(lid_shells(mesh, fit).into_iter().flatten()) {
+            not_skin[v as usize] = true;
+        }
+    }
+    mesh.triangles.iter().any(|t| t.iter().any(|&v| !not_skin[v as usize]))
+}
+
 /// Checks, cheaply and before any work, that `mesh` can be aligned: landmarks are given, or the mesh has eye
 /// holes or eyeball parts to find the eyes by.
 pub fn check_alignable(mesh: &TargetMesh, landmarks: Option<&Landmarks>) -> Result<(), TransferError> {
+    let eyeballs = detect_eyeballs(mesh);
+    if let Some(e) = &eyeballs
+        && !has_skin(mesh, e)
+    {
+        return Err(err(
+            TransferErrorKind::NoSkin,
+            "the mesh is eyeballs only: it has two eyeball parts and no skin in front of them, so there are no lids \
+             to animate; upload the whole head (or at least the face around the eyes) with its eyeballs",
+        ));
+    }
     if let Some(l) = landmarks {
         return check_corners(l, &landmark_corners(mesh, l).0);
     }
-    let eyeballs = detect_eyeballs(mesh);
     if eyeballs.is_some() || corners_from_eye_holes(mesh, None).is_some() {
         return Ok(());
     }

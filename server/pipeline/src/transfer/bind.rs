@@ -22,6 +22,8 @@ pub(crate) struct SubjectSkin {
     pub triangles: Vec<[u32; 3]>,
     /// Closest-point queries on it.
     pub index: SurfaceIndex,
+    /// Per subject vertex, whether it lies on a lid margin (the fissure loop around an eye).
+    pub on_margin: Vec<bool>,
 }
 
 impl SubjectSkin {
@@ -31,7 +33,19 @@ impl SubjectSkin {
         let triangles: Vec<[u32; 3]> = subject.skin.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
         let surface = Surface { positions, triangles: triangles.clone() };
         let index = SurfaceIndex::new(&surface).map_err(|e| err(TransferErrorKind::BadSubject, e.message))?;
-        Ok(SubjectSkin { triangles, index })
+        let mut on_margin = vec![false; subject.n_vertices()];
+        for f in crate::fit::closure::fissures(subject).iter().flatten() {
+            for &v in f.upper.iter().chain(&f.lower) {
+                on_margin[v as usize] = true;
+            }
+        }
+        Ok(SubjectSkin { triangles, index, on_margin })
+    }
+
+    /// Whether a closest point on triangle `t`'s boundary edge lies on a lid margin rather than on the outer
+    /// border of the subject's skin.
+    fn margin_triangle(&self, t: u32) -> bool {
+        self.triangles[t as usize].iter().any(|&v| self.on_margin[v as usize])
     }
 }
 
@@ -39,6 +53,26 @@ impl SubjectSkin {
 /// inner, right outer], from corner vertices [left outer, left inner, right inner, right outer].
 pub(crate) fn inner_outer(corners: [u32; 4], tu: &dyn Fn(u32) -> Vec2) -> [Vec2; 4] {
     [tu(corners[1]), tu(corners[0]), tu(corners[2]), tu(corners[3])]
+}
+
+/// A point on an edge of the subject's lid margin: `(1 - f) a + f b`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct MarginPoint {
+    /// The edge's subject vertices.
+    pub a: u32,
+    /// See `a`.
+    pub b: u32,
+    /// The fraction of the way from `a` to `b`.
+    pub f: f32,
+}
+
+/// A target lid-margin vertex and where it binds on the subject's margin.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct MarginPin {
+    /// The target vertex.
+    pub vertex: u32,
+    /// Its place on the subject's margin.
+    pub at: MarginPoint,
 }
 
 /// Per vertex, where a lid-margin vertex of the target binds on the subject's margin (see
@@ -49,13 +83,13 @@ pub(crate) fn margin_pins(
     corners: Option<[u32; 4]>,
     region: &Region,
     tu: &dyn Fn(u32) -> Vec2,
-) -> Result<Vec<Option<Vec3>>, TransferError> {
-    let mut pins: Vec<Option<Vec3>> = vec![None; region.active.len()];
+) -> Result<Vec<Option<MarginPoint>>, TransferError> {
+    let mut pins: Vec<Option<MarginPoint>> = vec![None; region.active.len()];
     let (Some(m), Some(cv)) = (margins, corners) else { return Ok(pins) };
-    for lm in margin_bindings(subject, m, inner_outer(cv, tu), tu)? {
-        let slot = &mut pins[lm.vertex as usize];
-        if region.active[lm.vertex as usize] && !cv.contains(&lm.vertex) && slot.is_none() {
-            *slot = Some(lm.target);
+    for pin in margin_bindings(subject, m, inner_outer(cv, tu), tu)? {
+        let slot = &mut pins[pin.vertex as usize];
+        if region.active[pin.vertex as usize] && !cv.contains(&pin.vertex) && slot.is_none() {
+            *slot = Some(pin.at);
         }
     }
     Ok(pins)
@@ -107,15 +141,18 @@ pub(crate) struct Binding {
     pub registration_max_mm: f32,
 }
 
-/// Snaps each registered vertex of the region within `config.cover_distance_mm` of the subject's skin (off its
-/// boundary) to its closest subject triangle, and each margin vertex to where `pins` binds it: the rows of B.
-/// Eyeball vertices get their globe's role.
+/// Snaps each registered vertex of the region within `config.cover_distance_mm` of the subject's skin to its
+/// closest subject triangle, and each margin vertex to where `pins` binds it: the rows of B. A vertex whose
+/// closest point is on the subject's outer border is left to the extrapolation (skin beyond the subject's
+/// lands there); one whose closest point is on a lid margin of the subject is the target's lid margin and is
+/// bound there, so a target whose margins nobody listed still closes its lids (unbound, those vertices lagged
+/// behind their bound neighbours: a saw-toothed slit). Eyeball vertices get their globe's role.
 pub(crate) fn snap(
     registered: &[Vec3],
     region: &Region,
     analysis: &MeshAnalysis,
     skin: &SubjectSkin,
-    pins: &[Option<Vec3>],
+    pins: &[Option<MarginPoint>],
     config: &TransferConfig,
 ) -> Result<Binding, TransferError> {
     let n = registered.len();
@@ -126,22 +163,24 @@ pub(crate) fn snap(
     for i in 0..n {
         if region.active[i] {
             let c = skin.index.closest(registered[i]);
-            // The subject's boundary is where skin beyond its region lands; a margin vertex is bound there.
-            let bound = pins[i].map(|p| skin.index.closest(p));
-            if bound.is_some() || (!c.on_boundary && c.distance <= config.cover_distance_mm) {
-                let hit = bound.as_ref().unwrap_or(&c);
-                for (&v, &w) in skin.triangles[hit.triangle as usize].iter().zip(&hit.barycentric) {
+            let on_skin = !c.on_boundary || skin.margin_triangle(c.triangle);
+            if let Some(at) = pins[i] {
+                // Exactly on the subject's margin edge: the lid margins of both move as one.
+                b.cols.extend([at.a, at.b]);
+                b.weights.extend([1.0 - at.f, at.f]);
+                roles[i] = VertexRole::Covered;
+                n_covered += 1;
+            } else if on_skin && c.distance <= config.cover_distance_mm {
+                for (&v, &w) in skin.triangles[c.triangle as usize].iter().zip(&c.barycentric) {
                     b.cols.push(v);
                     b.weights.push(w);
                 }
                 roles[i] = VertexRole::Covered;
                 n_covered += 1;
                 // The registration error is the snapped vertices'; a bound margin vertex may lie off the skin.
-                if bound.is_none() {
-                    reg_sum += c.distance as f64;
-                    reg_max = reg_max.max(c.distance);
-                    n_snapped += 1;
-                }
+                reg_sum += c.distance as f64;
+                reg_max = reg_max.max(c.distance);
+                n_snapped += 1;
             }
         }
         b.row_start.push(b.cols.len() as u32);
@@ -169,19 +208,17 @@ pub(crate) fn snap(
 /// Where the target's lid margin vertices bind on the subject (`margins`; `inner_outer` = the target's
 /// corners [left inner, left outer, right inner, right outer] in u, `tu` a vertex's rest u): each goes to the
 /// point of the subject's skin boundary nearest, in u, to the subject's margin at the same fraction of the way
-/// from the inner corner to the outer one (the margin curves at neutral gaze), lifted to 3D along that
-/// boundary edge.
+/// from the inner corner to the outer one (the margin curves at neutral gaze).
 pub(crate) fn margin_bindings(
     subject: &SubjectModel,
     margins: &LidMargins,
     inner_outer: [Vec2; 4],
     tu: &dyn Fn(u32) -> Vec2,
-) -> Result<Vec<Landmark>, TransferError> {
+) -> Result<Vec<MarginPin>, TransferError> {
     let curves = subject_lid_margins(subject)?;
     let skin = &subject.skin;
     let n_s = skin.rest_u.len() / 2;
     let su = |v: u32| Vec2::new(skin.rest_u[2 * v as usize], skin.rest_u[2 * v as usize + 1]);
-    let sx = |v: u32| Vec3::from_slice(&skin.rest_x_mm[3 * v as usize..3 * v as usize + 3]);
     let tris: Vec<[u32; 3]> = skin.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
     let edges: Vec<(u32, u32)> = boundary_loops(n_s, &tris)
         .iter()
@@ -209,11 +246,11 @@ pub(crate) fn margin_bindings(
                     let (pi, pj) = (su(i), su(j));
                     let ab = pj - pi;
                     let f = ((q - pi).dot(ab) / ab.length_squared().max(1e-9)).clamp(0.0, 1.0);
-                    ((pi + f * ab).distance(q), sx(i).lerp(sx(j), f))
+                    ((pi + f * ab).distance(q), MarginPoint { a: i, b: j, f })
                 })
                 .min_by(|x, y| x.0.total_cmp(&y.0));
-            if let Some((_, target)) = best {
-                out.push(Landmark { vertex: v, target });
+            if let Some((_, at)) = best {
+                out.push(MarginPin { vertex: v, at });
             }
         }
     }

@@ -28,6 +28,8 @@ pub(crate) struct TargetMaps {
     pub textures: Vec<BakedTexture>,
     /// Per vertex: what the depth map misses at a moving vertex's rest u (0 for the others).
     pub depth_offset_mm: Vec<f32>,
+    /// The same maps as the client decodes them, for the figures of the transfer report.
+    pub pose_maps: gazeskin_shared::pose::PoseMaps,
 }
 
 fn bake_err(e: BakeError) -> TransferError {
@@ -95,7 +97,9 @@ pub(crate) fn bake_target_maps(
     for (eye, geometry) in Eye::BOTH.iter().zip(eyes) {
         maps.push(bake_globe_depth(*eye, &geometry.globe, config.bake.globe_resolution).map_err(bake_err)?);
     }
-    Ok(TargetMaps { textures: encode_maps(&maps)?, depth_offset_mm })
+    let pose_maps = gazeskin_shared::pose::PoseMaps::from_textures(maps.iter().map(|(i, t)| (i, t.as_slice())))
+        .map_err(|e| err(TransferErrorKind::Internal, format!("baked maps: {e}")))?;
+    Ok(TargetMaps { textures: encode_maps(&maps)?, depth_offset_mm, pose_maps })
 }
 
 /// Per-vertex depth offsets: what the map misses at each moving vertex's rest u (hidden vertices, the

@@ -27,12 +27,15 @@ mod analysis;
 mod bind;
 mod fissure;
 mod landmarks;
+mod lashes;
 mod maps;
 mod motion;
+mod quality;
 mod region;
 mod subject;
 mod untangle;
 
+use std::collections::HashSet;
 use std::time::Instant;
 
 use glam::{Mat4, Vec2, Vec3};
@@ -43,8 +46,10 @@ use gazeskin_shared::target::{TargetModel, TargetRestMesh, TransferReport, Verte
 pub use align::{AlignedMesh, Alignment, check_alignable};
 pub use analysis::MeshAnalysis;
 pub use landmarks::{EyeCorners, LANDMARKS_HINT, LandmarkSpec, Landmarks, LidMargins, MAX_MARGIN_VERTICES};
+pub use quality::{ClosureFigures, closure_figures};
 pub use subject::{neutral_gaze, subject_eye_corners, subject_lid_margins};
 pub use untangle::Untangled;
+pub use untangle::without_fissure_spans;
 
 use crate::bake::{BakeConfig, BakedTexture, skull_domain};
 use crate::mesh::TargetMesh;
@@ -92,6 +97,8 @@ pub enum TransferErrorKind {
     BadLandmarks,
     /// No landmarks and no eyeballs or eye holes to find the eyes by.
     EyeRegionNotFound,
+    /// The mesh has eyeballs and nothing else: no skin in front of the eyes to animate.
+    NoSkin,
     /// The mesh does not reach the subject's eye region after alignment, or registration failed.
     RegistrationFailed,
     /// Stopped on request.
@@ -153,6 +160,8 @@ pub struct TransferOutput {
     /// Per vertex, whether it took part in the registration (the eye region's skin; `report.n_registered` of
     /// them): what a peer registration must be given to solve the same problem.
     pub registered: Vec<bool>,
+    /// The maps of `textures` decoded as the client decodes them.
+    pub pose_maps: gazeskin_shared::pose::PoseMaps,
 }
 
 /// Binds `request.mesh` to `request.subject`; reports its stages (align, register, bind, untangle, bake) to
@@ -186,7 +195,34 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
 
     progress.step("bind", 0.0)?;
     let mut binding = bind::snap(&registered, &region, &analysis, &skin, &pins, config)?;
-    let (eyes, globes) = motion::target_globes(subject, &analysis, &alignment);
+    let lashes = lashes::bind_lashes(
+        &aligned.positions,
+        &analysis,
+        &region,
+        (margins, alignment.corner_vertices),
+        &pins,
+        &mut binding.roles,
+    );
+    let (mut eyes, globes) = motion::target_globes(subject, &analysis, &alignment);
+    if analysis.eyeballs.is_none() {
+        // Skin in front of a generated globe: the region's skin, less the triangles across a fissure.
+        let mut in_front = vec![false; aligned.positions.len()];
+        let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
+        for t in mesh.triangles.iter().filter(|t| !spans.contains(*t)) {
+            for &v in t {
+                in_front[v as usize] = region.is_skin(&analysis, v as usize);
+            }
+        }
+        let rims: [Vec<u32>; 2] = match (margins, alignment.corner_vertices) {
+            (Some(m), Some(c)) => [
+                [c[0], c[1]].iter().chain(&m.left_upper).chain(&m.left_lower).copied().collect(),
+                [c[2], c[3]].iter().chain(&m.right_upper).chain(&m.right_lower).copied().collect(),
+            ],
+            _ => [Vec::new(), Vec::new()],
+        };
+        let moved = motion::seat_globes(&mut eyes, &aligned.positions, &in_front, [&rims[0], &rims[1]]);
+        tracing::debug!(?moved, "generated globes seated behind the skin");
+    }
     let extrapolation = motion::extrapolate(&aligned.positions, &mut binding.roles, &eyes, config)?;
     progress.step("bind", 1.0)?;
 
@@ -199,10 +235,16 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     let fixed: Vec<bool> = pins.iter().map(Option::is_some).collect();
     let moving: Vec<bool> =
         binding.roles.iter().map(|r| matches!(r, VertexRole::Covered | VertexRole::Extrapolated)).collect();
+    // Triangles spanning a fissure from lid to lid (MediaPipe covers its eyes with them) shut with the eye:
+    // not folds to repair, and no link between the two lids' motions.
+    let fold_triangles: Vec<[u32; 3]> = match (margins, alignment.corner_vertices) {
+        (Some(m), Some(cv)) => untangle::without_fissure_spans(&mesh.triangles, m, cv),
+        _ => mesh.triangles.clone(),
+    };
     let fold_skin = untangle::FoldSkin {
         positions: &aligned.positions,
         rest_u: &rest_u,
-        triangles: &mesh.triangles,
+        triangles: &fold_triangles,
         moving: &moving,
         excluded: &analysis.is_eyeball,
         fixed: &fixed,
@@ -243,26 +285,39 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         n_folding_before: untangled.folds_before as u32,
         n_untangled: untangled.vertices_smoothed as u32,
         n_folding: untangled.folds_left as u32,
+        n_lash_vertices: lashes.vertices.len() as u32,
+        ..TransferReport::default()
     };
-    let target = TargetModel {
+    let mut target = TargetModel {
         name: request.name.to_string(),
         subject_id: request.subject_id.to_string(),
         gaze_layout_version: subject.gaze_layout_version,
         camera: subject.camera,
-        mesh: rest_mesh(mesh, &aligned, &alignment, &analysis),
+        mesh: rest_mesh(
+            mesh,
+            &aligned,
+            &alignment,
+            &analysis,
+            &fissure_spans(mesh, margins, alignment.corner_vertices),
+        ),
         roles: binding.roles.iter().map(|r| *r as u8).collect(),
         rest_u,
         depth_offset_mm: maps.depth_offset_mm,
         reduced: ReducedModel { u0, u: u_t, w: subject.reduced.w.clone() },
         binding: binding.b,
         extrapolation,
+        lashes,
         eyes,
         report,
     };
     target
         .validate(Some(subject.n_vertices()))
         .map_err(|e| err(TransferErrorKind::Internal, e.message().to_string()))?;
-    Ok(TransferOutput { target, textures: maps.textures, registered: region.active })
+    let closure = quality::closure_figures(&target, &maps.pose_maps, subject, (margins, &fixed))
+        .map_err(|e| err(TransferErrorKind::Internal, format!("closure figures: {e}")))?;
+    target.report.closure_visible_globe_fraction = closure.visible_globe_fraction;
+    target.report.closure_lid_gap_mm = closure.lid_gap_mm;
+    Ok(TransferOutput { target, textures: maps.textures, registered: region.active, pose_maps: maps.pose_maps })
 }
 
 /// The fold repair of the target's rows of U~ over the model's extreme states ([`untangle::untangle`]); the
@@ -283,15 +338,25 @@ fn repair_folds(
     Ok(untangled)
 }
 
-/// The target's rest mesh in the head frame; lid shells come apart from the skin's triangles.
+/// The triangles of `mesh` that span a fissure from lid to lid (see [`untangle::without_fissure_spans`]).
+fn fissure_spans(mesh: &TargetMesh, margins: Option<&LidMargins>, corners: Option<[u32; 4]>) -> HashSet<[u32; 3]> {
+    let (Some(m), Some(c)) = (margins, corners) else { return HashSet::new() };
+    let kept: HashSet<[u32; 3]> = untangle::without_fissure_spans(&mesh.triangles, m, c).into_iter().collect();
+    mesh.triangles.iter().copied().filter(|t| !kept.contains(t)).collect()
+}
+
+/// The target's rest mesh in the head frame; lid shells and the triangles across a fissure (`spans`: a mask
+/// over the eye, as MediaPipe's) come apart from the skin's triangles: the globe shows there and the lids close
+/// over it.
 fn rest_mesh(
     mesh: &TargetMesh,
     aligned: &AlignedMesh,
     alignment: &Alignment,
     analysis: &MeshAnalysis,
+    spans: &HashSet<[u32; 3]>,
 ) -> TargetRestMesh {
     let (shell_triangles, skin_triangles): (Vec<[u32; 3]>, Vec<[u32; 3]>) =
-        mesh.triangles.iter().partition(|t| t.iter().all(|&v| analysis.is_shell[v as usize]));
+        mesh.triangles.iter().partition(|t| t.iter().all(|&v| analysis.is_shell[v as usize]) || spans.contains(*t));
     TargetRestMesh {
         n_vertices: aligned.positions.len() as u32,
         positions_mm: aligned.positions.iter().flat_map(|p| p.to_array()).collect(),

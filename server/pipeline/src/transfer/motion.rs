@@ -42,6 +42,51 @@ pub(crate) fn target_globes(
     ([g(0), g(1)], "mesh eyeballs")
 }
 
+/// How far (mm) a generated globe stays behind the skin around it.
+const SEAT_CLEARANCE_MM: f32 = 0.5;
+
+/// Largest factor by which [`seat_globes`] scales a generated globe to fill its fissure.
+const MAX_GLOBE_SCALE: f32 = 1.25;
+
+/// Seats generated globes (the subject's, for a mesh without eyeballs) in the target's fissures: each grows
+/// (by at most [`MAX_GLOBE_SCALE`]) until its silhouette covers its fissure's rim (`rims`: the corner and
+/// margin vertices of each eye, left first) with [`SEAT_CLEARANCE_MM`] to spare, so no gap opens between globe
+/// and corner, then moves back along -Z until every skin vertex in front of its silhouette (`skin`; the lid
+/// margins included) lies at least [`SEAT_CLEARANCE_MM`] in front of its surface. The subject's globes, placed
+/// by the alignment alone, stood out through a flatter face (MediaPipe's eye region lies behind the subject's
+/// corneas). Returns how far each moved.
+pub(crate) fn seat_globes(eyes: &mut [EyeGeometry; 2], aligned: &[Vec3], skin: &[bool], rims: [&[u32]; 2]) -> [f32; 2] {
+    let mut moved = [0.0f32; 2];
+    for (k, eye) in eyes.iter_mut().enumerate() {
+        let c = Vec3::from(eye.center_mm);
+        let reach =
+            rims[k].iter().map(|&v| (aligned[v as usize].truncate() - c.truncate()).length()).fold(0.0, f32::max);
+        let f = ((reach + SEAT_CLEARANCE_MM) / eye.globe.sclera_radius_mm).clamp(1.0, MAX_GLOBE_SCALE);
+        eye.globe = GlobeShape {
+            sclera_radius_mm: eye.globe.sclera_radius_mm * f,
+            cornea_radius_mm: eye.globe.cornea_radius_mm * f,
+            limbus_radius_mm: eye.globe.limbus_radius_mm * f,
+        };
+        let r = eye.globe.sclera_radius_mm;
+        let shift = aligned
+            .iter()
+            .zip(skin)
+            .filter(|(p, s)| **s && p.z > c.z)
+            .filter_map(|(p, _)| {
+                let rho = (p.truncate() - c.truncate()).length();
+                // The front of the globe (sclera sphere and corneal cap) at this distance from its axis.
+                (rho < r).then(|| {
+                    let angle = (rho / r).asin();
+                    c.z + eye.globe.radius_mm_at(angle) * angle.cos() + SEAT_CLEARANCE_MM - p.z
+                })
+            })
+            .fold(0.0f32, f32::max);
+        eye.center_mm[2] -= shift;
+        moved[k] = shift;
+    }
+    moved
+}
+
 /// The movement extrapolation (paper section 5): every still vertex within `config.blend_mm` of covered skin
 /// follows its `config.n_neighbors` nearest covered vertices with inverse-distance weights, blended to zero
 /// toward the still head, and keeps its radial offset o from the nearer globe. Marks them extrapolated in

@@ -8,7 +8,9 @@ use gazeskin_shared::Matrix;
 use gazeskin_shared::gaze::{Eye, Gaze};
 use gazeskin_shared::model::SubjectModel;
 
+use super::landmarks::LidMargins;
 use super::{TransferError, TransferErrorKind, err};
+use std::collections::HashSet;
 
 /// Extreme states of the model the target must animate without folding, as reduced weights relative to the
 /// neutral ones (`e - e_rest`): primary gaze and gaze at 25 degrees each way (the four sides and the four
@@ -82,6 +84,20 @@ const CONTRACT_PASSES: usize = 60;
 /// triangles were left after 60 with its corner landmarks, 42 with the corners it finds itself): its margin
 /// rows, held first, have spread their motion to the skin about them, which then draws in slowly.
 const RELEASED_PASSES: usize = 240;
+
+/// `triangles` without those spanning a fissure: every corner on a lid margin of `margins` or an eye corner
+/// (`corners`), at least one on an upper and one on a lower lid.
+pub fn without_fissure_spans(triangles: &[[u32; 3]], margins: &LidMargins, corners: [u32; 4]) -> Vec<[u32; 3]> {
+    let lists = margins.lists();
+    let upper: HashSet<u32> = [0, 2].iter().flat_map(|&l| lists[l].2.iter().copied()).collect();
+    let lower: HashSet<u32> = [1, 3].iter().flat_map(|&l| lists[l].2.iter().copied()).collect();
+    let spans = |t: &[u32; 3]| {
+        t.iter().all(|v| upper.contains(v) || lower.contains(v) || corners.contains(v))
+            && t.iter().any(|v| upper.contains(v))
+            && t.iter().any(|v| lower.contains(v))
+    };
+    triangles.iter().filter(|t| !spans(t)).copied().collect()
+}
 
 /// The target's mesh as [`untangle`] sees it.
 pub(crate) struct FoldSkin<'a> {
