@@ -23,12 +23,16 @@ const ROLE_COVERED: u32 = 1u;
 const ROLE_EXTRAPOLATED: u32 = 2u;
 const ROLE_LEFT_GLOBE: u32 = 3u;
 const ROLE_RIGHT_GLOBE: u32 = 4u;
+// Carries its anchor's inputs (u~0, U~, delta, kappa) and translates as the anchor's pose moves from rest.
+const ROLE_LASH: u32 = 5u;
 
 // Bits of `Frame.flags` (client/src/gpu.rs `FLAG_*`, keep in sync).
 // Skin deformation on; off, only the globes move.
 const FLAG_DEFORMATION: u32 = 1u;
 // The target has an albedo texture; without one the globes get a procedural eye.
 const FLAG_ALBEDO: u32 = 2u;
+// Unlit flat colours per part instead of lighting (`gazeskin-client render --shading roles`).
+const FLAG_ROLES: u32 = 4u;
 
 struct Frame {
     view_proj: mat4x4<f32>,
@@ -184,7 +188,24 @@ fn pose(v: VertexIn) -> Posed {
     if role == ROLE_STILL || !has_flag(FLAG_DEFORMATION) {
         return Posed(v.position, v.normal);
     }
-    // u~ = u~0 + U~ e.
+    let u = posed_u(v);
+    if role == ROLE_LASH {
+        let now = lifted(v, u, c, r, g);
+        let rest = lifted(v, v.u.zw, c, mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0)), g);
+        return Posed(v.position + (now - rest), v.normal);
+    }
+    if role == ROLE_EXTRAPOLATED {
+        let s = over_globe(v, u, c, r, g);
+        let b = v.params.z;
+        let rr = s.radius + (s.r_g + v.params.y - s.radius) * b;
+        let rest_dir = normalize(v.position - c);
+        return Posed(c + r * (s.d * rr), transport(rest_dir, r * s.d, v.normal));
+    }
+    return Posed(lifted(v, u, c, r, g), transport(sample_normal(v.u.zw), sample_normal(u), v.normal));
+}
+
+// u~ = u~0 + U~ e.
+fn posed_u(v: VertexIn) -> vec2<f32> {
     let e0 = frame.e[0];
     let e1 = frame.e[1];
     var u = v.u.xy;
@@ -196,29 +217,39 @@ fn pose(v: VertexIn) -> Posed {
     u = u + v.basis2.zw * e1.y;
     u = u + v.basis3.xy * e1.z;
     u = u + v.basis3.zw * e1.w;
-    // Lift with the skull map and the vertex's depth offset, through P^-1.
+    return u;
+}
+
+struct OverGlobe {
+    x_s: vec3<f32>,
+    radius: f32,
+    d: vec3<f32>,
+    r_g: f32,
+};
+
+// Lift with the skull map and the vertex's depth offset, through P^-1; seen from the globe (centre c,
+// rotation r) (gazeskin_shared::pose::PoseMesh::over_globe).
+fn over_globe(v: VertexIn, u: vec2<f32>, c: vec3<f32>, r: mat3x3<f32>, g: u32) -> OverGlobe {
     let depth = sample_depth(u) + v.params.x;
     let h = frame.camera_inv * vec4<f32>(u, depth, 1.0);
     let x_s = h.xyz / h.w;
-    // Over the globe, in the globe's frame.
     let q = transpose(r) * (x_s - c);
     let radius = length(q);
     var d = vec3<f32>(0.0, 0.0, 1.0);
     if radius > 0.0 {
         d = q / radius;
     }
-    let r_g = globe_radius(g, d);
-    if role == ROLE_EXTRAPOLATED {
-        let b = v.params.z;
-        let rr = radius + (r_g + v.params.y - radius) * b;
-        let rest_dir = normalize(v.position - c);
-        return Posed(c + r * (d * rr), transport(rest_dir, r * d, v.normal));
+    return OverGlobe(x_s, radius, d, globe_radius(g, d));
+}
+
+// A covered vertex at u: lifted, pushed out over the globe to its clearance (PoseMesh::lifted).
+fn lifted(v: VertexIn, u: vec2<f32>, c: vec3<f32>, r: mat3x3<f32>, g: u32) -> vec3<f32> {
+    let s = over_globe(v, u, c, r, g);
+    let reach = s.r_g + v.params.y;
+    if s.radius < reach {
+        return c + r * (s.d * reach);
     }
-    var x = x_s;
-    if radius < r_g + v.params.y {
-        x = c + r * (d * (r_g + v.params.y));
-    }
-    return Posed(x, transport(sample_normal(v.u.zw), sample_normal(u), v.normal));
+    return s.x_s;
 }
 
 struct SurfaceOut {
@@ -258,8 +289,26 @@ fn eye_color(d: vec3<f32>) -> vec3<f32> {
     return select(col, sclera, angle > limbus);
 }
 
+// The flat colour of a part in the roles render: skin red, globes and what rides on them green, lashes blue,
+// anything else white (client/src/roles.rs reads these back).
+fn role_color(role: u32) -> vec3<f32> {
+    if role == ROLE_STILL || role == ROLE_COVERED || role == ROLE_EXTRAPOLATED {
+        return vec3<f32>(1.0, 0.0, 0.0);
+    }
+    if is_globe(role) {
+        return vec3<f32>(0.0, 1.0, 0.0);
+    }
+    if role == ROLE_LASH {
+        return vec3<f32>(0.0, 0.0, 1.0);
+    }
+    return vec3<f32>(1.0, 1.0, 1.0);
+}
+
 @fragment
 fn fs_main(in: SurfaceOut) -> @location(0) vec4<f32> {
+    if has_flag(FLAG_ROLES) {
+        return vec4<f32>(role_color(in.role), 1.0);
+    }
     let n = normalize(in.normal);
     let view = normalize(frame.eye_pos.xyz - in.world);
     let globe = is_globe(in.role);
@@ -271,6 +320,9 @@ fn fs_main(in: SurfaceOut) -> @location(0) vec4<f32> {
     }
     if globe && !has_albedo {
         base = eye_color(in.globe_dir);
+    }
+    if in.role == ROLE_LASH && !has_albedo {
+        base = vec3<f32>(0.035, 0.028, 0.024);
     }
     let key = normalize(frame.key_light.xyz);
     let fill = normalize(frame.fill_light.xyz);

@@ -8,6 +8,8 @@ pub const FLAG_DEFORMATION: u32 = 1;
 /// [`GpuFrame::flags`] bit: the target has an albedo texture (without one the globes get a procedural eye);
 /// `FLAG_ALBEDO` in `skin.wgsl`.
 pub const FLAG_ALBEDO: u32 = 2;
+/// [`GpuFrame::flags`] bit: unlit flat colours per part ([`crate::roles`]); `FLAG_ROLES` in `skin.wgsl`.
+pub const FLAG_ROLES: u32 = 4;
 
 /// One vertex as `skin.wgsl`'s `VertexIn` reads it (keep in sync with `skin.wgsl`).
 #[repr(C)]
@@ -161,12 +163,13 @@ mod tests {
     }
 
     /// Every vertex role; `_all_roles_are_listed` stops compiling when `VertexRole` gains one.
-    const ROLES: [VertexRole; 5] = [
+    const ROLES: [VertexRole; 6] = [
         VertexRole::Still,
         VertexRole::Covered,
         VertexRole::Extrapolated,
         VertexRole::LeftGlobe,
         VertexRole::RightGlobe,
+        VertexRole::Lash,
     ];
 
     fn _all_roles_are_listed(role: VertexRole) {
@@ -175,7 +178,8 @@ mod tests {
             | VertexRole::Covered
             | VertexRole::Extrapolated
             | VertexRole::LeftGlobe
-            | VertexRole::RightGlobe => {}
+            | VertexRole::RightGlobe
+            | VertexRole::Lash => {}
         }
     }
 
@@ -199,6 +203,7 @@ mod tests {
         let rust_flags = BTreeMap::from([
             ("FLAG_ALBEDO".to_string(), FLAG_ALBEDO),
             ("FLAG_DEFORMATION".to_string(), FLAG_DEFORMATION),
+            ("FLAG_ROLES".to_string(), FLAG_ROLES),
         ]);
         assert_eq!(u32_consts(&module, "FLAG_"), rust_flags, "skin.wgsl's FLAG_* against gpu::FLAG_*");
     }

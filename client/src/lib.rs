@@ -5,9 +5,11 @@
 //! - [`gpu`]: the vertex and uniform layouts shared with `shaders/skin.wgsl`;
 //! - [`controls`]: the user's controls (fixation, closing, action units, head) turned into g;
 //! - [`drive`]: the animation drivers (interactive, cut-scene, eye tracker, Live Link, saliency);
+//! - [`roles`]: reading a roles render (which part each pixel shows; globe left visible, see-through pixels);
 //! - [`assets`]: decoding the downloaded target document and its PNG maps;
 //! - `headless` (native): offscreen frames and vertex readback on any adapter, lavapipe included;
 //! - `sequence` (native): a driver rendered to a PNG sequence;
+//! - `sheet` (native): the contact sheet of the standard poses and its roles figures;
 //! - `web` (wasm32): the browser entry point driven by `static/app.js`.
 
 #![deny(missing_docs)]
@@ -19,7 +21,10 @@ pub mod gpu;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;
 pub mod renderer;
+pub mod roles;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod sequence;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod sheet;
 #[cfg(target_arch = "wasm32")]
 pub mod web;

@@ -1,16 +1,18 @@
 //! Native entry of the client: `gazeskin-client render` downloads a target from a gazeskin server and renders
-//! stills or frame sequences offscreen (lavapipe or llvmpipe where there is no GPU).
+//! stills or frame sequences offscreen (lavapipe or llvmpipe where there is no GPU); `sheet` renders the
+//! standard poses of a target into one contact sheet and prints their roles figures.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use gazeskin_client::assets::decode_target_files;
 use gazeskin_client::controls::Controls;
 use gazeskin_client::drive::Drive;
 use gazeskin_client::headless::Headless;
-use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, View};
+use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, Shading, View};
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
+use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{ActionUnit, Expression, decode_model};
@@ -26,11 +28,32 @@ struct Cli {
 enum Command {
     /// Render a still, a horizontal gaze sweep (--frames) or a driver (--driver) as a PNG sequence.
     Render(RenderArgs),
+    /// Render the standard poses (rest, gaze +-25 horizontal and +-20 vertical, closing 0.5 and 0, surprise,
+    /// AU4) zoomed on the eyes into one contact sheet, and print each pose's roles figures.
+    Sheet(SheetArgs),
 }
 
-// The arguments of `render` as clap reads them; `RenderConfig::try_from_args` checks and types them.
+/// How pixels are coloured.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ShadingArg {
+    /// Lit skin and eyes.
+    Lit,
+    /// Unlit flat colours per part: skin red, globes green, lashes blue, anything else white, background black.
+    Roles,
+}
+
+impl From<ShadingArg> for Shading {
+    fn from(s: ShadingArg) -> Shading {
+        match s {
+            ShadingArg::Lit => Shading::Lit,
+            ShadingArg::Roles => Shading::Roles,
+        }
+    }
+}
+
+// Where a target comes from, as both commands take it.
 #[derive(Args)]
-struct RenderArgs {
+struct SourceArgs {
     /// Server base URL.
     #[arg(long, default_value = "http://127.0.0.1:8080", env = "GAZESKIN_SERVER")]
     server: String,
@@ -40,6 +63,38 @@ struct RenderArgs {
     /// Target id (a character bound to the subject).
     #[arg(long, default_value = "head")]
     target: String,
+}
+
+impl From<SourceArgs> for Source {
+    fn from(a: SourceArgs) -> Source {
+        Source { base: a.server.trim_end_matches('/').to_string(), subject: a.subject, target: a.target }
+    }
+}
+
+// The arguments of `sheet`.
+#[derive(Args)]
+struct SheetArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Width of one cell.
+    #[arg(long, default_value_t = 640)]
+    cell_width: u32,
+    /// Height of one cell.
+    #[arg(long, default_value_t = 320)]
+    cell_height: u32,
+    /// Shading of the sheet's cells.
+    #[arg(long, value_enum, default_value_t = ShadingArg::Lit)]
+    shading: ShadingArg,
+    /// Output PNG.
+    #[arg(short, long, default_value = "sheet.png")]
+    output: PathBuf,
+}
+
+// The arguments of `render` as clap reads them; `RenderConfig::try_from_args` checks and types them.
+#[derive(Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    source: SourceArgs,
     /// Horizontal gaze (degrees, positive to the character's left).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     horizontal_deg: f32,
@@ -64,6 +119,9 @@ struct RenderArgs {
     /// Skin deformation off (only the globes move).
     #[arg(long)]
     no_deformation: bool,
+    /// Shading: lit, or roles (flat colours per part, no anti-aliasing).
+    #[arg(long, value_enum, default_value_t = ShadingArg::Lit)]
+    shading: ShadingArg,
     /// Image width.
     #[arg(long, default_value_t = 1280)]
     width: u32,
@@ -137,6 +195,7 @@ struct RenderConfig {
     horizontal_deg: f32,
     vertical_deg: f32,
     deformation: bool,
+    shading: Shading,
     width: u32,
     height: u32,
     output: PathBuf,
@@ -213,15 +272,12 @@ impl RenderConfig {
             None => Job::Sweep { n_frames: args.frames },
         };
         Ok(RenderConfig {
-            source: Source {
-                base: args.server.trim_end_matches('/').to_string(),
-                subject: args.subject,
-                target: args.target,
-            },
+            source: args.source.into(),
             controls,
             horizontal_deg: args.horizontal_deg,
             vertical_deg: args.vertical_deg,
             deformation: !args.no_deformation,
+            shading: args.shading.into(),
             width: args.width,
             height: args.height,
             output: args.output,
@@ -332,18 +388,30 @@ fn render_sweep(
     Ok(())
 }
 
-/// Downloads the target, sets up an offscreen renderer and runs the job.
-fn render(config: &RenderConfig) -> Result<()> {
-    let (aperture, scene) = download(&config.source)?;
-    let eyes = scene.mesh.globe_centers_mm.map(|c| EyeGeometry {
+/// The target's eyes as the controls need them (centres and globe shapes).
+fn target_eyes(scene: &SceneAssets) -> [EyeGeometry; 2] {
+    scene.mesh.globe_centers_mm.map(|c| EyeGeometry {
         center_mm: c.to_array(),
         globe: scene.mesh.globe_shapes[0],
         closed_plane_y_mm: 0.0,
-    });
-    let centres = scene.mesh.globe_centers_mm;
+    })
+}
+
+/// An offscreen renderer with `scene` uploaded.
+fn headless_with(scene: SceneAssets) -> Result<Headless> {
     let mut headless = Headless::new()?;
     eprintln!("rendering on {}", headless.adapter_name());
     headless.upload(scene);
+    Ok(headless)
+}
+
+/// Downloads the target, sets up an offscreen renderer and runs the job.
+fn render(config: &RenderConfig) -> Result<()> {
+    let (aperture, scene) = download(&config.source)?;
+    let eyes = target_eyes(&scene);
+    let centres = scene.mesh.globe_centers_mm;
+    let mut headless = headless_with(scene)?;
+    headless.renderer().set_shading(config.shading);
     match &config.job {
         Job::Driver(job) => render_driver(&mut headless, config, job, centres, &aperture),
         Job::Still => {
@@ -355,7 +423,26 @@ fn render(config: &RenderConfig) -> Result<()> {
     }
 }
 
+/// Downloads the target, renders its sheet to `args.output` and prints the figures.
+fn sheet(args: SheetArgs) -> Result<()> {
+    if args.cell_width < 16 || args.cell_height < 16 || args.cell_width > 4096 || args.cell_height > 4096 {
+        bail!("--cell-width and --cell-height must be between 16 and 4096 pixels");
+    }
+    let (aperture, scene) = download(&args.source.into())?;
+    let eyes = target_eyes(&scene);
+    let mut headless = headless_with(scene)?;
+    let scene = SheetScene { eyes: &eyes, aperture: &aperture };
+    let sheet = render_sheet(&mut headless, &scene, (args.cell_width, args.cell_height), args.shading.into())?;
+    let png = gazeskin_client::headless::encode_png(sheet.width, sheet.height, &sheet.rgba)?;
+    std::fs::write(&args.output, png).with_context(|| format!("cannot write {}", args.output.display()))?;
+    print!("{}", figures_table(&sheet.figures));
+    println!("{}", args.output.display());
+    Ok(())
+}
+
 fn main() -> Result<()> {
-    let Command::Render(args) = Cli::parse().command;
-    render(&RenderConfig::try_from_args(args)?)
+    match Cli::parse().command {
+        Command::Render(args) => render(&RenderConfig::try_from_args(args)?),
+        Command::Sheet(args) => sheet(args),
+    }
 }

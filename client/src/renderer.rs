@@ -6,7 +6,7 @@ use gazeskin_shared::pose::{GridMap, PoseMaps, PoseMesh};
 use glam::{Mat4, Quat, Vec3};
 use wgpu::util::DeviceExt;
 
-use crate::gpu::{FLAG_ALBEDO, FLAG_DEFORMATION, GpuFrame, vertex_layout, vertices};
+use crate::gpu::{FLAG_ALBEDO, FLAG_DEFORMATION, FLAG_ROLES, GpuFrame, vertex_layout, vertices};
 
 /// The WGSL source of the surface and capture passes.
 pub const SKIN_WGSL: &str = include_str!("../../shaders/skin.wgsl");
@@ -47,6 +47,24 @@ impl View {
         }
     }
 
+    /// A close view of both eyes from the front: centred between the globe centres `centres`, framing the
+    /// brows and the upper cheeks.
+    pub fn eyes(centres: [Vec3; 2], aspect: f32) -> View {
+        let mid = (centres[0] + centres[1]) * 0.5;
+        let separation = centres[0].distance(centres[1]).max(10.0);
+        let fov_y_radians = 20f32.to_radians();
+        // Two separations wide fill the image's width.
+        let width = 2.0 * separation;
+        let distance_mm = width / (2.0 * (fov_y_radians * 0.5).tan() * aspect.max(1e-3));
+        View {
+            look_at_mm: mid + Vec3::new(0.0, 2.0, 10.0),
+            distance_mm,
+            fov_y_radians,
+            head_rotation: Quat::IDENTITY,
+            aspect,
+        }
+    }
+
     /// The camera's position in the world (the head frame at rest).
     pub fn camera_position_mm(&self) -> Vec3 {
         self.look_at_mm + Vec3::Z * self.distance_mm
@@ -77,6 +95,26 @@ pub struct FrameInput<'a> {
     pub deformation: bool,
     /// Camera and head.
     pub view: View,
+}
+
+/// How the surface pass colours pixels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Shading {
+    /// Lit skin and eyes on a dark background.
+    #[default]
+    Lit,
+    /// Unlit flat colours per part on black, for tests and for checking a transfer ([`crate::roles`]).
+    Roles,
+}
+
+impl Shading {
+    /// The background the surface pass clears to.
+    fn background(self) -> wgpu::Color {
+        match self {
+            Shading::Lit => wgpu::Color { r: 0.035, g: 0.04, b: 0.05, a: 1.0 },
+            Shading::Roles => wgpu::Color::BLACK,
+        }
+    }
 }
 
 /// A decoded target ready for upload: its pose inputs, maps and optional albedo (RGBA8, sRGB).
@@ -116,6 +154,7 @@ pub struct Renderer {
     sampler: wgpu::Sampler,
     scene: Option<Uploaded>,
     frame: GpuFrame,
+    shading: Shading,
 }
 
 fn data_texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
@@ -226,6 +265,7 @@ impl Renderer {
             sampler,
             scene: None,
             frame: GpuFrame::default(),
+            shading: Shading::Lit,
         }
     }
 
@@ -237,6 +277,11 @@ impl Renderer {
     /// The queue.
     pub fn queue(&self) -> &wgpu::Queue {
         &self.queue
+    }
+
+    /// How the next frames are shaded (from the next [`Renderer::update`]).
+    pub fn set_shading(&mut self, shading: Shading) {
+        self.shading = shading;
     }
 
     /// The uploaded pose mesh, if any.
@@ -334,6 +379,9 @@ impl Renderer {
     pub fn update(&mut self, input: &FrameInput<'_>) {
         let Some(scene) = &self.scene else { return };
         self.frame = frame_uniforms(&scene.mesh, scene.domains, scene.has_albedo, input);
+        if self.shading == Shading::Roles {
+            self.frame.flags |= FLAG_ROLES;
+        }
         self.frame.capture_size = capture_size(scene.n_vertices);
         self.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&self.frame));
     }
@@ -352,7 +400,7 @@ impl Renderer {
                 depth_slice: None,
                 resolve_target: None,
                 ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color { r: 0.035, g: 0.04, b: 0.05, a: 1.0 }),
+                    load: wgpu::LoadOp::Clear(self.shading.background()),
                     store: wgpu::StoreOp::Store,
                 },
             })],
