@@ -203,26 +203,7 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         &pins,
         &mut binding.roles,
     );
-    let (mut eyes, globes) = motion::target_globes(subject, &analysis, &alignment);
-    if analysis.eyeballs.is_none() {
-        // Skin in front of a generated globe: the region's skin, less the triangles across a fissure.
-        let mut in_front = vec![false; aligned.positions.len()];
-        let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
-        for t in mesh.triangles.iter().filter(|t| !spans.contains(*t)) {
-            for &v in t {
-                in_front[v as usize] = region.is_skin(&analysis, v as usize);
-            }
-        }
-        let rims: [Vec<u32>; 2] = match (margins, alignment.corner_vertices) {
-            (Some(m), Some(c)) => [
-                [c[0], c[1]].iter().chain(&m.left_upper).chain(&m.left_lower).copied().collect(),
-                [c[2], c[3]].iter().chain(&m.right_upper).chain(&m.right_lower).copied().collect(),
-            ],
-            _ => [Vec::new(), Vec::new()],
-        };
-        let moved = motion::seat_globes(&mut eyes, &aligned.positions, &in_front, [&rims[0], &rims[1]]);
-        tracing::debug!(?moved, "generated globes seated behind the skin");
-    }
+    let (eyes, globes) = globes_of(subject, mesh, (&analysis, &alignment, &region), &aligned.positions, margins);
     let extrapolation = motion::extrapolate(&aligned.positions, &mut binding.roles, &eyes, config)?;
     progress.step("bind", 1.0)?;
 
@@ -237,10 +218,8 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         binding.roles.iter().map(|r| matches!(r, VertexRole::Covered | VertexRole::Extrapolated)).collect();
     // Triangles spanning a fissure from lid to lid (MediaPipe covers its eyes with them) shut with the eye:
     // not folds to repair, and no link between the two lids' motions.
-    let fold_triangles: Vec<[u32; 3]> = match (margins, alignment.corner_vertices) {
-        (Some(m), Some(cv)) => untangle::without_fissure_spans(&mesh.triangles, m, cv),
-        _ => mesh.triangles.clone(),
-    };
+    let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
+    let fold_triangles: Vec<[u32; 3]> = mesh.triangles.iter().copied().filter(|t| !spans.contains(t)).collect();
     let fold_skin = untangle::FoldSkin {
         positions: &aligned.positions,
         rest_u: &rest_u,
@@ -254,18 +233,7 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     let u0 = motion::rest_offset(&rest_u, &u_t, &e_rest);
 
     progress.step("bake", 0.0)?;
-    let domain = skull_domain(subject);
-    let is_skin: Vec<bool> = (0..aligned.positions.len()).map(|i| region.is_skin(&analysis, i)).collect();
-    let skull = maps::visible_skull(
-        &subject.camera,
-        &aligned.positions,
-        &mesh.triangles,
-        &is_skin,
-        &analysis.is_eyeball,
-        domain,
-    );
-    let maps =
-        maps::bake_target_maps(&subject.camera, &skull, domain, &eyes, &aligned.positions, &binding.roles, config)?;
+    let maps = bake(subject, mesh, (&analysis, &region), &aligned.positions, (&eyes, &binding.roles), config)?;
     progress.step("bake", 1.0)?;
 
     let report = TransferReport {
@@ -293,13 +261,7 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         subject_id: request.subject_id.to_string(),
         gaze_layout_version: subject.gaze_layout_version,
         camera: subject.camera,
-        mesh: rest_mesh(
-            mesh,
-            &aligned,
-            &alignment,
-            &analysis,
-            &fissure_spans(mesh, margins, alignment.corner_vertices),
-        ),
+        mesh: rest_mesh(mesh, &aligned, &alignment, &analysis, &spans),
         roles: binding.roles.iter().map(|r| *r as u8).collect(),
         rest_u,
         depth_offset_mm: maps.depth_offset_mm,
@@ -315,9 +277,57 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         .map_err(|e| err(TransferErrorKind::Internal, e.message().to_string()))?;
     let closure = quality::closure_figures(&target, &maps.pose_maps, subject, (margins, &fixed))
         .map_err(|e| err(TransferErrorKind::Internal, format!("closure figures: {e}")))?;
-    target.report.closure_visible_globe_fraction = closure.visible_globe_fraction;
-    target.report.closure_lid_gap_mm = closure.lid_gap_mm;
+    (target.report.closure_visible_globe_fraction, target.report.closure_lid_gap_mm) =
+        (closure.visible_globe_fraction, closure.lid_gap_mm);
     Ok(TransferOutput { target, textures: maps.textures, registered: region.active, pose_maps: maps.pose_maps })
+}
+
+/// The target's own skull map (from its visible skin) and globe maps, and the depth offsets of its vertices.
+fn bake(
+    subject: &SubjectModel,
+    mesh: &TargetMesh,
+    (analysis, region): (&MeshAnalysis, &region::Region),
+    aligned: &[Vec3],
+    (eyes, roles): (&[gazeskin_shared::model::EyeGeometry; 2], &[VertexRole]),
+    config: &TransferConfig,
+) -> Result<maps::TargetMaps, TransferError> {
+    let domain = skull_domain(subject);
+    let is_skin: Vec<bool> = (0..aligned.len()).map(|i| region.is_skin(analysis, i)).collect();
+    let skull = maps::visible_skull(&subject.camera, aligned, &mesh.triangles, &is_skin, &analysis.is_eyeball, domain);
+    maps::bake_target_maps(&subject.camera, &skull, domain, eyes, aligned, roles, config)
+}
+
+/// The target's globes and where they come from: its own eyeballs, or the subject's seated behind its skin
+/// and scaled to fill its fissures ([`motion::seat_globes`]).
+fn globes_of(
+    subject: &SubjectModel,
+    mesh: &TargetMesh,
+    (analysis, alignment, region): (&MeshAnalysis, &align::Alignment, &region::Region),
+    aligned: &[Vec3],
+    margins: Option<&LidMargins>,
+) -> ([gazeskin_shared::model::EyeGeometry; 2], &'static str) {
+    let (mut eyes, globes) = motion::target_globes(subject, analysis, alignment);
+    if analysis.eyeballs.is_some() {
+        return (eyes, globes);
+    }
+    // Skin in front of a generated globe: the region's skin, less the triangles across a fissure.
+    let mut in_front = vec![false; aligned.len()];
+    let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
+    for t in mesh.triangles.iter().filter(|t| !spans.contains(*t)) {
+        for &v in t {
+            in_front[v as usize] = region.is_skin(analysis, v as usize);
+        }
+    }
+    let rims: [Vec<u32>; 2] = match (margins, alignment.corner_vertices) {
+        (Some(m), Some(c)) => [
+            [c[0], c[1]].iter().chain(&m.left_upper).chain(&m.left_lower).copied().collect(),
+            [c[2], c[3]].iter().chain(&m.right_upper).chain(&m.right_lower).copied().collect(),
+        ],
+        _ => [Vec::new(), Vec::new()],
+    };
+    let moved = motion::seat_globes(&mut eyes, aligned, &in_front, [&rims[0], &rims[1]]);
+    tracing::debug!(?moved, "generated globes seated behind the skin");
+    (eyes, globes)
 }
 
 /// The fold repair of the target's rows of U~ over the model's extreme states ([`untangle::untangle`]); the
