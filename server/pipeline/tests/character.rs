@@ -209,3 +209,45 @@ fn the_closure_figures_tell_closing_lids_from_still_ones() {
     assert!(f.visible_globe_fraction.iter().all(|&x| x > 0.9), "{f:?}");
     assert!(f.lid_gap_mm.is_some_and(|g| g > 5.0), "{f:?}");
 }
+
+#[test]
+fn a_head_with_its_eyes_closed_is_refused_before_a_job() {
+    use gazeskin_pipeline::transfer::{TransferErrorKind, check_alignable};
+    let h = head();
+    assert_eq!(check_alignable(&h.mesh, Some(&h.landmarks)), Ok(()));
+    // The same head with each fissure shut by a dome of skin over the eyeball (a scan of closed eyes).
+    let mut shut: TargetMesh = h.mesh.clone();
+    let margins = h.landmarks.lid_margins.as_ref().unwrap();
+    let c = h.eye_corner_vertices; // left outer, left inner, right inner, right outer
+    let rings = [
+        [vec![c[1]], margins.left_upper.clone(), vec![c[0]], margins.left_lower.clone()].concat(),
+        [vec![c[2]], margins.right_upper.clone(), vec![c[3]], margins.right_lower.clone()].concat(),
+    ];
+    for ring in &rings {
+        let centre = ring.iter().map(|&v| shut.positions_mm[v as usize]).sum::<glam::Vec3>() / ring.len() as f32;
+        let front = ring.iter().map(|&v| shut.positions_mm[v as usize].z).fold(f32::NEG_INFINITY, f32::max);
+        let apex = shut.positions_mm.len() as u32;
+        // A steep cone, in front of the globe out to the corners (the cornea stands 2 to 3 mm out of the margins).
+        shut.positions_mm.push(glam::Vec3::new(centre.x, centre.y, front + 25.0));
+        shut.normals.push(glam::Vec3::Z);
+        if let Some(uv) = shut.uvs.as_mut() {
+            uv.push(glam::Vec2::ZERO);
+        }
+        for k in 0..ring.len() {
+            shut.triangles.push([ring[k], ring[(k + 1) % ring.len()], apex]);
+        }
+    }
+    // The new triangles join the head's part (they follow its triangles; the eyeballs come after it).
+    let n_new = rings.iter().map(Vec::len).sum::<usize>();
+    let tail = shut.triangles.split_off(shut.triangles.len() - n_new);
+    let head_end = shut.parts[0].n_triangles as usize;
+    shut.triangles.splice(head_end..head_end, tail);
+    shut.parts[0].n_triangles += n_new as u32;
+    for p in shut.parts.iter_mut().skip(1) {
+        p.first_triangle += n_new as u32;
+    }
+    assert!(detect_eyeballs(&shut).is_some(), "the eyeballs are still found");
+    let e = check_alignable(&shut, Some(&h.landmarks)).unwrap_err();
+    assert_eq!(e.kind, TransferErrorKind::EyesClosed, "{e}");
+    assert!(e.message.contains("eyes are closed") && e.message.contains("open"), "{e}");
+}

@@ -197,6 +197,9 @@ fn check_upload(
         TransferErrorKind::NoSkin => {
             unprocessable("no_skin", e.message, "upload the head or face mesh with its skin around the eyes")
         }
+        TransferErrorKind::EyesClosed => {
+            unprocessable("eyes_closed", e.message, "the model needs an open neutral pose: export the eyes open")
+        }
         TransferErrorKind::EyeRegionNotFound => unprocessable("eye_region_not_found", e.message, LANDMARKS_HINT),
         _ => unprocessable("bad_landmarks", e.message, LANDMARKS_HINT),
     })?;

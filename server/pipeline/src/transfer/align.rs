@@ -7,7 +7,7 @@ use glam::{Mat3, Mat4, Vec3};
 use gazeskin_shared::model::SubjectModel;
 
 use super::analysis::MeshAnalysis;
-use super::fissure::corners_from_eye_holes;
+use super::fissure::{corners_from_eye_holes, eyes_shut};
 use super::landmarks::{LANDMARKS_HINT, Landmarks, check_corners, landmark_corners};
 use super::{TransferError, TransferErrorKind, err};
 use crate::geometry::similarity;
@@ -158,6 +158,15 @@ pub fn check_alignable(mesh: &TargetMesh, landmarks: Option<&Landmarks>) -> Resu
             TransferErrorKind::NoSkin,
             "the mesh is eyeballs only: it has two eyeball parts and no skin in front of them, so there are no lids \
              to animate; upload the whole head (or at least the face around the eyes) with its eyeballs",
+        ));
+    }
+    if let Some(e) = &eyeballs
+        && eyes_shut(mesh, e)
+    {
+        return Err(err(
+            TransferErrorKind::EyesClosed,
+            "the mesh's eyes are closed: no opening shows in front of one of its eyeballs, and the model needs the \
+             character's open neutral pose to animate its lids from; export the mesh with its eyes open",
         ));
     }
     if let Some(l) = landmarks {

@@ -83,16 +83,8 @@ pub(crate) fn corners_from_eyeballs(
     eyeballs: &[EyeballFit; 2],
 ) -> Option<([u32; 4], Option<LidMargins>)> {
     let p = &mesh.positions_mm;
-    let size_of = component_sizes(p.len(), &mesh.triangles);
-    let large = (p.len() / 5).min(2000);
-    let mut eyeball = vec![false; p.len()];
-    for e in eyeballs {
-        let part = mesh.parts.get(e.part)?;
-        for v in part.first_vertex..part.first_vertex + part.n_vertices {
-            eyeball[v as usize] = true;
-        }
-    }
-    let skin = |v: u32| !eyeball[v as usize] && size_of[v as usize] >= large;
+    let is_skin = skin_around(mesh, eyeballs)?;
+    let skin = |v: u32| is_skin[v as usize];
     let mut out = [0u32; 4];
     let mut margins = LidMargins::default();
     for (k, e) in eyeballs.iter().enumerate() {
@@ -128,6 +120,39 @@ pub(crate) fn corners_from_eyeballs(
     }
     let enough = margins.lists().iter().all(|(_, _, list)| list.len() >= MIN_FOUND_MARGIN_VERTICES);
     Some((out, enough.then_some(margins)))
+}
+
+/// Per vertex, whether it is skin that can hide an eyeball: of the mesh's large components, not an eyeball.
+/// `None` when an eyeball names a part the mesh does not have.
+fn skin_around(mesh: &TargetMesh, eyeballs: &[EyeballFit; 2]) -> Option<Vec<bool>> {
+    let n = mesh.positions_mm.len();
+    let size_of = component_sizes(n, &mesh.triangles);
+    let large = (n / 5).min(2000);
+    let mut skin: Vec<bool> = size_of.iter().map(|&s| s >= large).collect();
+    for e in eyeballs {
+        let part = mesh.parts.get(e.part)?;
+        for v in part.first_vertex..part.first_vertex + part.n_vertices {
+            skin[v as usize] = false;
+        }
+    }
+    Some(skin)
+}
+
+/// A fissure less open than this (mm) half-way between its corners is shut: lids that press on the globe leave
+/// a band of a few tenths of a millimetre where the globe's and the lids' depths meet.
+const MIN_OPEN_MM: f32 = 1.5;
+
+/// Whether a mesh with eyeball parts has its eyes shut in its rest pose: in front of one of its eyeballs no
+/// fissure shows (see [`corners_from_eyeballs`]), or it is less than [`MIN_OPEN_MM`] high half-way between its
+/// corners.
+pub(crate) fn eyes_shut(mesh: &TargetMesh, eyeballs: &[EyeballFit; 2]) -> bool {
+    let Some(is_skin) = skin_around(mesh, eyeballs) else { return false };
+    let skin = |v: u32| is_skin[v as usize];
+    eyeballs.iter().any(|e| {
+        let view = FrontView::of(mesh, e, &skin);
+        let cell_mm = (view.grid.max.y - view.grid.min.y) / view.grid.height as f32;
+        view.fissure().is_none_or(|f| (f.rows_in((f.c0 + f.c1) / 2).len() as f32) * cell_mm < MIN_OPEN_MM)
+    })
 }
 
 /// One eyeball and the skin around it seen from the front (looking down -z): the front-most depth (z) per

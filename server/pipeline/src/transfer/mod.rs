@@ -99,6 +99,8 @@ pub enum TransferErrorKind {
     EyeRegionNotFound,
     /// The mesh has eyeballs and nothing else: no skin in front of the eyes to animate.
     NoSkin,
+    /// The mesh's eyes are shut in its rest pose: the model needs an open neutral pose.
+    EyesClosed,
     /// The mesh does not reach the subject's eye region after alignment, or registration failed.
     RegistrationFailed,
     /// Stopped on request.
