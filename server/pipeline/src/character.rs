@@ -53,7 +53,7 @@ use gazeskin_shared::model::Lid;
 use gazeskin_shared::texture::TextureInfo;
 
 use crate::capture::actor::VirtualActor;
-use crate::geometry::{face_normal_sums, gauss, smoothstep};
+use crate::geometry::{face_normal_sums, gauss, polygon_contains, smoothstep};
 use crate::mesh::{Part, TargetMesh, Units};
 use crate::transfer::{EyeCorners, LandmarkSpec, Landmarks, LidMargins};
 
@@ -416,15 +416,7 @@ impl Fissure {
 
     /// Point-in-polygon (even-odd) in the frontal plane.
     fn contains(&self, p: Vec2) -> bool {
-        let n = self.points.len();
-        let mut inside = false;
-        for i in 0..n {
-            let (a, b) = (self.xy(i), self.xy(i + 1));
-            if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
-                inside = !inside;
-            }
-        }
-        inside
+        polygon_contains(self.points.len(), |i| self.xy(i), p)
     }
 
     fn distance(&self, p: Vec2) -> f32 {

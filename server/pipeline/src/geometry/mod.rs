@@ -6,7 +6,7 @@ pub mod raster;
 pub mod similarity;
 pub mod topology;
 
-use glam::Vec3;
+use glam::{Vec2, Vec3};
 
 pub use normals::face_normal_sums;
 pub use raster::{CellGrid, PlaneTriangle};
@@ -17,6 +17,18 @@ pub use topology::{boundary_loops, component_sizes, connected_components};
 pub fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
     let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
+}
+
+/// Whether `p` lies inside the closed polygon of `n` corners `corner(0)..corner(n - 1)` (even-odd rule).
+pub fn polygon_contains(n: usize, corner: impl Fn(usize) -> Vec2, p: Vec2) -> bool {
+    let mut inside = false;
+    for i in 0..n {
+        let (a, b) = (corner(i), corner((i + 1) % n));
+        if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
+            inside = !inside;
+        }
+    }
+    inside
 }
 
 /// An unnormalized Gaussian: `exp(-x^2 / (2 sigma^2))`.

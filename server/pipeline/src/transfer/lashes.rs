@@ -16,6 +16,7 @@ use super::analysis::MeshAnalysis;
 use super::bind::MarginPoint;
 use super::landmarks::LidMargins;
 use super::region::Region;
+use crate::geometry::polygon_contains;
 
 /// Most vertices of one lash piece (ICT-FaceKit's cards have 114).
 const MAX_PIECE_VERTICES: usize = 2000;
@@ -47,17 +48,8 @@ impl Fissure {
         Fissure { upper: up, lower: lo, outline }
     }
 
-    /// Even-odd point in polygon.
     fn contains(&self, p: Vec2) -> bool {
-        let n = self.outline.len();
-        let mut inside = false;
-        for i in 0..n {
-            let (a, b) = (self.outline[i], self.outline[(i + 1) % n]);
-            if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
-                inside = !inside;
-            }
-        }
-        inside
+        polygon_contains(self.outline.len(), |i| self.outline[i], p)
     }
 
     /// Distance from `p` to the outline.

@@ -36,9 +36,10 @@ pub fn closure_figures(
 ) -> Result<ClosureFigures, gazeskin_shared::FormatError> {
     let mesh = PoseMesh::new(target, maps)?;
     let pose: ClosedPose = closed_poses()[0];
+    let g_closed = pose.gaze(subject);
     let (mut rest, mut closed, mut normals) = (Vec::new(), Vec::new(), Vec::new());
     mesh.pose_into(maps, &pose.open_gaze(subject), &mut rest, &mut normals);
-    mesh.pose_into(maps, &pose.gaze(subject), &mut closed, &mut normals);
+    mesh.pose_into(maps, &g_closed, &mut closed, &mut normals);
     let visible_globe_fraction = Eye::BOTH
         .iter()
         .filter_map(|&eye| {
@@ -47,7 +48,7 @@ pub fn closure_figures(
         })
         .collect();
     let lid_gap_mm = margins.and_then(|m| {
-        let u = gazeskin_shared::ReducedEvaluator::new(&target.reduced).positions(&pose.gaze(subject));
+        let u = gazeskin_shared::ReducedEvaluator::new(&target.reduced).positions(&g_closed);
         let lists = m.lists();
         let keep = |l: &[u32]| -> Vec<u32> { l.iter().copied().filter(|&v| bound[v as usize]).collect() };
         Eye::BOTH
