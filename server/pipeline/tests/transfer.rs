@@ -33,8 +33,12 @@ fn config() -> TransferConfig {
 }
 
 fn run(rel: &str, landmarks: Option<&str>) -> TransferOutput {
-    let bytes = mesh_bytes(rel);
-    let mesh = import_mesh(&bytes, None, &ImportLimits::default()).unwrap();
+    run_bytes(rel, &mesh_bytes(rel), landmarks)
+}
+
+/// [`run`] on the bytes of a mesh (`rel` names it).
+fn run_bytes(rel: &str, bytes: &[u8], landmarks: Option<&str>) -> TransferOutput {
+    let mesh = import_mesh(bytes, None, &ImportLimits::default()).unwrap();
     let lm = landmarks.map(|j| Landmarks::parse(j.as_bytes(), mesh.positions_mm.len()).unwrap());
     let out = transfer(
         &TransferRequest {
@@ -138,6 +142,31 @@ fn ict_head_with_landmarks() {
     assert!(r.n_folding_before > 0 && r.n_folding == 0, "{r:?}");
     // The corners the alignment used are the landmarks' vertices.
     assert_eq!(r.eye_corner_vertices, ICT_CORNERS.to_vec());
+}
+
+#[test]
+fn ict_without_its_eyeball_parts_keeps_visible_globes() {
+    // ICT's faces without parts 7 and 8 (its eyeballs, polygons 21496-24691): its face folds into the eye
+    // sockets, so no fissure and no margins are found, and its lids do not close yet (BENCHMARKS.md, "Lid
+    // closure"). Its generated globes stay where the alignment puts them: seated behind all the skin in
+    // front of them, socket included, they were hidden at rest.
+    let text = String::from_utf8(mesh_bytes("ict-facekit/generic_neutral_mesh.obj")).unwrap();
+    let mut face = 0usize;
+    let without: String = text
+        .lines()
+        .filter(|l| {
+            if !l.starts_with("f ") {
+                return true;
+            }
+            face += 1;
+            !(21497..=24692).contains(&face)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let out = run_bytes("ICT without eyeballs", without.as_bytes(), Some(ICT_LANDMARKS));
+    let r = &out.target.report;
+    assert_eq!(r.globes, "subject");
+    assert_eq!(r.closure_visible_globe_fraction.len(), 2, "both globes show at rest: {r:?}");
 }
 
 #[test]

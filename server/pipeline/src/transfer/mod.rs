@@ -309,9 +309,11 @@ fn globes_of(
     margins: Option<&LidMargins>,
 ) -> ([gazeskin_shared::model::EyeGeometry; 2], &'static str) {
     let (mut eyes, globes) = motion::target_globes(subject, analysis, alignment);
-    if analysis.eyeballs.is_some() {
+    // Without lid margins nothing tells the skin in front of the globe from the socket behind it (ICT's face
+    // without its eyeballs folds into its sockets): seated behind all of it, the globes vanished.
+    let (Some(m), Some(c), None) = (margins, alignment.corner_vertices, &analysis.eyeballs) else {
         return (eyes, globes);
-    }
+    };
     // Skin in front of a generated globe: the region's skin, less the triangles across a fissure.
     let mut in_front = vec![false; aligned.len()];
     let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
@@ -320,13 +322,10 @@ fn globes_of(
             in_front[v as usize] = region.is_skin(analysis, v as usize);
         }
     }
-    let rims: [Vec<u32>; 2] = match (margins, alignment.corner_vertices) {
-        (Some(m), Some(c)) => [
-            [c[0], c[1]].iter().chain(&m.left_upper).chain(&m.left_lower).copied().collect(),
-            [c[2], c[3]].iter().chain(&m.right_upper).chain(&m.right_lower).copied().collect(),
-        ],
-        _ => [Vec::new(), Vec::new()],
-    };
+    let rims: [Vec<u32>; 2] = [
+        [c[0], c[1]].iter().chain(&m.left_upper).chain(&m.left_lower).copied().collect(),
+        [c[2], c[3]].iter().chain(&m.right_upper).chain(&m.right_lower).copied().collect(),
+    ];
     let moved = motion::seat_globes(&mut eyes, aligned, &in_front, [&rims[0], &rims[1]]);
     tracing::debug!(?moved, "generated globes seated behind the skin");
     (eyes, globes)

@@ -48,7 +48,8 @@ const SEAT_CLEARANCE_MM: f32 = 0.5;
 /// Largest factor by which [`seat_globes`] scales a generated globe to fill its fissure.
 const MAX_GLOBE_SCALE: f32 = 1.25;
 
-/// Seats generated globes (the subject's, for a mesh without eyeballs) in the target's fissures: each grows
+/// Seats generated globes (the subject's, for a mesh without eyeballs whose lid margins are known) in the
+/// target's fissures: each grows
 /// (by at most [`MAX_GLOBE_SCALE`]) until its silhouette covers its fissure's rim (`rims`: the corner and
 /// margin vertices of each eye, left first) with [`SEAT_CLEARANCE_MM`] to spare, so no gap opens between globe
 /// and corner, then moves back along -Z until every skin vertex in front of its silhouette (`skin`; the lid
