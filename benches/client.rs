@@ -297,13 +297,13 @@ fn main() {
     });
     let uniforms_ns = time_runs(&mut |i| {
         let input = FrameInput { gaze: &gazes[i % 64], deformation: true, view };
-        std::hint::black_box(frame_uniforms(&scene.mesh, domains, has_albedo, &input));
+        std::hint::black_box(frame_uniforms((&scene.mesh, &scene.maps), domains, has_albedo, &input));
     });
     let both_ns = time_runs(&mut |i| {
         controls.fixation_mm = fixations[i % 64];
         let g = controls.gaze(&eyes, &subject.aperture, NECK_PIVOT_MM);
         let input = FrameInput { gaze: &g, deformation: true, view };
-        std::hint::black_box(frame_uniforms(&scene.mesh, domains, has_albedo, &input));
+        std::hint::black_box(frame_uniforms((&scene.mesh, &scene.maps), domains, has_albedo, &input));
     });
 
     let mut headless = match Headless::new() {

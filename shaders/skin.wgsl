@@ -33,6 +33,9 @@ const FLAG_DEFORMATION: u32 = 1u;
 const FLAG_ALBEDO: u32 = 2u;
 // Unlit flat colours per part instead of lighting (`gazeskin-client render --shading roles`).
 const FLAG_ROLES: u32 = 4u;
+// One sample per pixel: the lash material cuts its strands out at half coverage (with MSAA it hands the
+// coverage to alpha-to-coverage instead).
+const FLAG_CUTOUT: u32 = 8u;
 
 struct Frame {
     view_proj: mat4x4<f32>,
@@ -56,10 +59,18 @@ struct Frame {
     flags: u32,
     // The limbus's angle from the optical axis (radians), for the procedural eye.
     limbus_angle_radians: f32,
-    pad0: u32,
+    // Pupil diameter (mm).
+    pupil_mm: f32,
     pad1: u32,
     // xy: width and height (texels) of the capture targets; zw: unused.
     capture_size: vec4<f32>,
+    // Per eye: the lid lines' longitude spans (upper min, max, lower min, max; radians; zero where unknown).
+    lid_span: array<vec4<f32>, 2>,
+    // The lid lines' latitudes (radians): eight per lid in two vec4, eye-major, upper lid first
+    // (gazeskin_shared::lid_lines).
+    lid_lat: array<vec4<f32>, 8>,
+    // Per globe: sclera radius, cornea radius, limbus radius, the corneal sphere's centre along +Z (mm).
+    globe_shape: array<vec4<f32>, 2>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -190,9 +201,10 @@ fn pose(v: VertexIn) -> Posed {
     }
     let u = posed_u(v);
     if role == ROLE_LASH {
+        // Rides on its anchor and turns about the globe's centre as the anchor does.
         let now = lifted(v, u, c, r, g);
         let rest = lifted(v, v.u.zw, c, mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0)), g);
-        return Posed(v.position + (now - rest), v.normal);
+        return Posed(now + transport(rest - c, now - c, v.position - rest), transport(rest - c, now - c, v.normal));
     }
     if role == ROLE_EXTRAPOLATED {
         let s = over_globe(v, u, c, r, g);
@@ -257,9 +269,7 @@ struct SurfaceOut {
     @location(0) world: vec3<f32>,
     @location(1) normal: vec3<f32>,
     @location(2) uv: vec2<f32>,
-    // Globe-frame direction of the vertex at rest (for procedural eyes).
-    @location(3) globe_dir: vec3<f32>,
-    @location(4) @interpolate(flat) role: u32,
+    @location(3) @interpolate(flat) role: u32,
 };
 
 @vertex
@@ -270,23 +280,180 @@ fn vs_main(v: VertexIn) -> SurfaceOut {
     out.world = p.position;
     out.normal = p.normal;
     out.uv = v.uv;
-    out.globe_dir = normalize(v.position - frame.globe_center[v.ids.y].xyz);
     out.role = v.ids.x;
     return out;
 }
 
-// A procedural eye for targets without an albedo (sclera, iris, pupil around the optical axis +Z).
-fn eye_color(d: vec3<f32>) -> vec3<f32> {
-    let angle = acos(clamp(d.z, -1.0, 1.0));
+// ---- Materials ----------------------------------------------------------------------------------------------
+
+const TAU: f32 = 6.2831853;
+// Refractive index of the cornea and aqueous humour (Gullstrand's schematic eye: 1.376 and 1.336; one index
+// for both here).
+const CORNEA_IOR: f32 = 1.376;
+// Depth of the iris plane behind the limbus plane (mm): with the corneal apex 2.6 mm above the limbus plane,
+// an anterior chamber of about 3 mm.
+const IRIS_BEHIND_LIMBUS_MM: f32 = 0.45;
+
+fn hash2(p: vec2<f32>) -> f32 {
+    return fract(sin(dot(p, vec2<f32>(127.1, 311.7))) * 43758.5453);
+}
+
+// Value noise in [0, 1], smooth between integer lattice points.
+fn value_noise(p: vec2<f32>) -> f32 {
+    let i = floor(p);
+    let f = fract(p);
+    let w = f * f * (3.0 - 2.0 * f);
+    let a = hash2(i);
+    let b = hash2(i + vec2<f32>(1.0, 0.0));
+    let c = hash2(i + vec2<f32>(0.0, 1.0));
+    let d = hash2(i + vec2<f32>(1.0, 1.0));
+    return mix(mix(a, b, w.x), mix(c, d, w.x), w.y);
+}
+
+// Iris albedo at radius `rho` (over the limbus radius) and angle `phi` with a pupil of radius `pupil` (over
+// the limbus radius): radial fibres, crypts in the ciliary zone, a wavy collarette around an amber pupillary
+// zone, a dark limbal ring and pupillary ruff. The pattern stretches with the pupil as a real iris does.
+fn iris_albedo(rho: f32, phi: f32, pupil: f32) -> vec3<f32> {
+    let r = clamp((rho - pupil) / max(1.0 - pupil, 1e-3), 0.0, 1.0);
+    // Periodic in phi: the lattice wraps after an integer number of cells.
+    let a = (phi / TAU + 0.5);
+    let fibres = 0.6 * value_noise(vec2<f32>(a * 160.0, r * 2.5)) + 0.4 * value_noise(vec2<f32>(a * 410.0, r * 5.0 + 7.0));
+    let crypt_field = value_noise(vec2<f32>(a * 36.0, r * 5.0 + 3.1));
+    let crypts = 0.6 * smoothstep(0.72, 0.88, crypt_field) * smoothstep(0.28, 0.4, r) * (1.0 - smoothstep(0.72, 0.86, r));
+    let wave = 0.3 + 0.035 * sin(phi * 11.0) + 0.03 * (value_noise(vec2<f32>(a * 24.0, 0.5)) - 0.5);
+    let collarette = exp(-pow((r - wave) / 0.045, 2.0));
+    var c = mix(vec3<f32>(0.16, 0.27, 0.37), vec3<f32>(0.36, 0.48, 0.55), fibres);
+    let pupillary = mix(c, vec3<f32>(0.30, 0.24, 0.13), 0.6) * (0.75 + 0.5 * fibres);
+    c = mix(pupillary, c, smoothstep(wave - 0.06, wave + 0.12, r));
+    c = c + collarette * vec3<f32>(0.04, 0.035, 0.02);
+    c = c * (1.0 - 0.6 * crypts);
+    c = c * mix(1.0, 0.22, smoothstep(0.8, 1.0, r));
+    c = c * mix(0.4, 1.0, smoothstep(0.0, 0.07, r));
+    return select(c, vec3<f32>(0.008, 0.008, 0.01), rho < pupil);
+}
+
+// Sclera albedo in globe-frame direction `d`: off-white, pinker and veined toward the corners.
+fn sclera_albedo(d: vec3<f32>) -> vec3<f32> {
+    let theta = acos(clamp(d.z, -1.0, 1.0));
+    let phi = atan2(d.y, d.x);
     let limbus = frame.limbus_angle_radians;
-    let pupil = limbus * 0.42;
-    let sclera = vec3<f32>(0.82, 0.78, 0.74);
-    let fibres = 0.5 + 0.5 * sin(atan2(d.y, d.x) * 40.0);
-    let iris = mix(vec3<f32>(0.10, 0.16, 0.24), vec3<f32>(0.28, 0.38, 0.46), fibres * (angle / limbus));
-    let ring = smoothstep(limbus * 0.92, limbus, angle);
-    var col = mix(iris, vec3<f32>(0.05, 0.06, 0.07), ring);
-    col = select(col, vec3<f32>(0.01, 0.01, 0.012), angle < pupil);
-    return select(col, sclera, angle > limbus);
+    let horizontal = abs(d.x) / max(sqrt(d.x * d.x + d.y * d.y), 1e-3);
+    let toward_corner = smoothstep(limbus + 0.1, limbus + 0.9, theta) * (0.35 + 0.65 * horizontal);
+    let base = mix(vec3<f32>(0.70, 0.67, 0.63), vec3<f32>(0.68, 0.48, 0.44), 0.55 * toward_corner);
+    let a = phi / TAU + 0.5;
+    let field = value_noise(vec2<f32>(a * 14.0, theta * 9.0)) + 0.5 * value_noise(vec2<f32>(a * 38.0, theta * 22.0));
+    let vein = 1.0 - smoothstep(0.0, 0.05, abs(field / 1.5 - 0.5));
+    return mix(base, vec3<f32>(0.62, 0.16, 0.13), 0.55 * vein * toward_corner);
+}
+
+fn schlick(f0: f32, cos_theta: f32) -> f32 {
+    return f0 + (1.0 - f0) * pow(1.0 - clamp(cos_theta, 0.0, 1.0), 5.0);
+}
+
+// Diffuse light at normal `n` with wrap `wrap` (light bleeding past the terminator), ambient included.
+fn diffuse(n: vec3<f32>, wrap: f32) -> f32 {
+    let key = normalize(frame.key_light.xyz);
+    let fill = normalize(frame.fill_light.xyz);
+    let k = max((dot(n, key) + wrap) / (1.0 + wrap), 0.0) * frame.key_light.w;
+    let f = max((dot(n, fill) + wrap) / (1.0 + wrap), 0.0) * frame.fill_light.w;
+    return 0.12 + k + f;
+}
+
+// Blinn-Phong highlight of the key light at normal `n` seen along `view`.
+fn highlight(n: vec3<f32>, view: vec3<f32>, shininess: f32) -> f32 {
+    let h = normalize(normalize(frame.key_light.xyz) + view);
+    return pow(max(dot(n, h), 0.0), shininess) * frame.key_light.w;
+}
+
+fn lid_sample(row: u32, j: u32) -> f32 {
+    let v = frame.lid_lat[row + j / 4u];
+    return v[j % 4u];
+}
+
+// Latitude (x) of lid `side` (0 upper, 1 lower) of eye `g` at longitude `lon`, clamped to the lid's ends;
+// y is 1 where the lid is known, else 0 (gazeskin_shared::lid_lines).
+fn lid_latitude(g: u32, side: u32, lon: f32) -> vec2<f32> {
+    let span = frame.lid_span[g];
+    let lo = select(span.x, span.z, side == 1u);
+    let hi = select(span.y, span.w, side == 1u);
+    if hi <= lo {
+        return vec2<f32>(0.0, 0.0);
+    }
+    let f = clamp((lon - lo) / (hi - lo), 0.0, 1.0) * 7.0;
+    let j = min(u32(floor(f)), 6u);
+    let row = 4u * g + 2u * side;
+    return vec2<f32>(mix(lid_sample(row, j), lid_sample(row, j + 1u), f - f32(j)), 1.0);
+}
+
+struct LidLight {
+    // What the lids leave of the diffuse light (their shadow on the globe).
+    shade: f32,
+    // 1 on the tear meniscus along the lower lid, 0 elsewhere.
+    wet: f32,
+};
+
+// The lids' shadow and tear line at globe-frame direction `d` of eye `g`: darker under the upper lid (the
+// lashes and lid shade the top of the eye), a little over the lower lid and toward the corners.
+fn lid_light(g: u32, d: vec3<f32>) -> LidLight {
+    let lon = atan2(d.x, d.z);
+    let lat = asin(clamp(d.y, -1.0, 1.0));
+    let upper = lid_latitude(g, 0u, lon);
+    let lower = lid_latitude(g, 1u, lon);
+    var shade = 1.0;
+    var wet = 0.0;
+    if upper.y > 0.5 {
+        shade = shade * (1.0 - 0.6 * (1.0 - smoothstep(0.0, 0.3, upper.x - lat)));
+    }
+    if lower.y > 0.5 {
+        let above = lat - lower.x;
+        shade = shade * (1.0 - 0.3 * (1.0 - smoothstep(0.0, 0.12, above)));
+        wet = (1.0 - smoothstep(0.015, 0.05, above)) * smoothstep(-0.03, 0.0, above);
+    }
+    let span = frame.lid_span[g];
+    if span.y > span.x {
+        let to_end = min(lon - span.x, span.y - lon);
+        shade = shade * mix(0.7, 1.0, smoothstep(0.0, 0.2, to_end));
+    }
+    return LidLight(shade, wet);
+}
+
+// The eye at a point of globe `g` (world position and normal): the cornea as a transparent layer over the
+// iris, refracting the view ray (so the iris shifts with the view) with a wet highlight and a Fresnel
+// reflection of the sky; the sclera outside the limbus, veined and wet; blended across the limbus.
+fn eye_shade(g: u32, world: vec3<f32>, n_world: vec3<f32>, view: vec3<f32>) -> vec3<f32> {
+    let r = rotation(g);
+    let to_globe = transpose(r);
+    let q = to_globe * (world - frame.globe_center[g].xyz);
+    let v = to_globe * view;
+    let shape = frame.globe_shape[g];
+    let d = normalize(q);
+    let theta = acos(clamp(d.z, -1.0, 1.0));
+    // Cornea: refract into the anterior chamber, meet the iris plane.
+    let nc = normalize(q - vec3<f32>(0.0, 0.0, shape.w));
+    let t = refract(-v, nc, 1.0 / CORNEA_IOR);
+    let limbus_z = sqrt(max(shape.x * shape.x - shape.z * shape.z, 0.0));
+    let z_iris = limbus_z - IRIS_BEHIND_LIMBUS_MM;
+    let travel = (z_iris - q.z) / min(t.z, -1e-3);
+    let hit = q + t * max(travel, 0.0);
+    let rho = length(hit.xy) / shape.z;
+    let pupil = clamp(0.5 * frame.pupil_mm / shape.z, 0.05, 0.9);
+    let iris = iris_albedo(min(rho, 1.0), atan2(hit.y, hit.x), pupil);
+    // The iris is lit through the cornea: light on a plane facing +Z of the globe, dimmed toward its rim.
+    let lids = lid_light(g, d);
+    let iris_lit = iris * diffuse(r * vec3<f32>(0.0, 0.0, 1.0), 0.2) * (1.0 - 0.5 * smoothstep(0.9, 1.05, rho)) * lids.shade;
+    let n_cornea = normalize(r * nc);
+    let fresnel = schlick(0.025, dot(n_cornea, view));
+    let sky = vec3<f32>(0.10, 0.11, 0.13);
+    let cornea = iris_lit * (1.0 - fresnel) + sky * fresnel + vec3<f32>(1.6 * highlight(n_cornea, view, 900.0));
+    // Sclera.
+    let n = normalize(n_world);
+    let sclera = sclera_albedo(d) * diffuse(n, 0.1) * lids.shade
+        + vec3<f32>(0.35 * schlick(0.025, dot(n, view)) + 0.25 * highlight(n, view, 180.0));
+    let limbus = frame.limbus_angle_radians;
+    let eye = mix(cornea, sclera, smoothstep(limbus - 0.02, limbus + 0.03, theta));
+    // The meniscus is a concave strip of tear fluid: a bright line from a normal tilted up and out.
+    let meniscus = normalize(n + r * vec3<f32>(0.0, 0.6, 0.3));
+    return eye * (1.0 - 0.3 * lids.wet) + lids.wet * vec3<f32>(0.04 + 1.2 * highlight(meniscus, view, 60.0));
 }
 
 // The flat colour of a part in the roles render: skin red, globes and what rides on them green, lashes blue,
@@ -304,40 +471,87 @@ fn role_color(role: u32) -> vec3<f32> {
     return vec3<f32>(1.0, 1.0, 1.0);
 }
 
-@fragment
-fn fs_main(in: SurfaceOut) -> @location(0) vec4<f32> {
-    if has_flag(FLAG_ROLES) {
-        return vec4<f32>(role_color(in.role), 1.0);
-    }
-    let n = normalize(in.normal);
-    let view = normalize(frame.eye_pos.xyz - in.world);
-    let globe = is_globe(in.role);
-    let has_albedo = has_flag(FLAG_ALBEDO);
+// Skin at a point: the albedo (or a plain skin tone), wrapped diffuse (a stand-in until the SSS pass), a
+// broad weak highlight. Seen from behind (the inside of a lid, the socket past the globe) it is moist pink
+// conjunctiva instead of unlit darkness.
+fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> vec3<f32> {
     var base = vec3<f32>(0.72, 0.52, 0.43);
-    if has_albedo {
+    if has_flag(FLAG_ALBEDO) {
         // Mesh UVs follow the OBJ convention (v up); texture rows start at the top.
         base = textureSample(albedo, albedo_sampler, vec2<f32>(in.uv.x, 1.0 - in.uv.y)).rgb;
     }
-    if globe && !has_albedo {
-        base = eye_color(in.globe_dir);
+    var n = normalize(in.normal);
+    if !front {
+        n = -n;
+        return vec3<f32>(0.40, 0.13, 0.12) * diffuse(n, 0.5) + vec3<f32>(0.25 * highlight(n, view, 120.0));
     }
-    if in.role == ROLE_LASH && !has_albedo {
-        base = vec3<f32>(0.035, 0.028, 0.024);
+    return base * diffuse(n, 0.35) + vec3<f32>(0.06 * highlight(n, view, 24.0));
+}
+
+@fragment
+fn fs_main(in: SurfaceOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+    // Sampled before any branch (texture derivatives need uniform control flow).
+    let view = normalize(frame.eye_pos.xyz - in.world);
+    let skin = skin_shade(in, front, view);
+    if has_flag(FLAG_ROLES) {
+        return vec4<f32>(role_color(in.role), 1.0);
     }
-    let key = normalize(frame.key_light.xyz);
-    let fill = normalize(frame.fill_light.xyz);
-    // Wrapped diffuse on skin (light bleeding past the terminator, a cheap stand-in until the SSS pass).
-    let wrap = select(0.35, 0.0, globe);
-    let diffuse_key = max((dot(n, key) + wrap) / (1.0 + wrap), 0.0) * frame.key_light.w;
-    let diffuse_fill = max((dot(n, fill) + wrap) / (1.0 + wrap), 0.0) * frame.fill_light.w;
-    let ambient = 0.12;
-    // Blinn-Phong: broad and weak on skin, tight and bright on the wet cornea and sclera.
-    let half_key = normalize(key + view);
-    let shininess = select(24.0, 400.0, globe);
-    let strength = select(0.06, 0.9, globe);
-    let spec = pow(max(dot(n, half_key), 0.0), shininess) * strength * frame.key_light.w;
-    let color = base * (ambient + diffuse_key + diffuse_fill) + vec3<f32>(spec);
-    return vec4<f32>(color, 1.0);
+    if is_globe(in.role) {
+        let g = select(1u, 0u, in.role == ROLE_LEFT_GLOBE);
+        return vec4<f32>(eye_shade(g, in.world, in.normal, view), 1.0);
+    }
+    return vec4<f32>(skin, 1.0);
+}
+
+// Coverage of lash strands at card coordinates `card` (x: strands along the margin, one unit apart; y: 0 at
+// the root, 1 at the card's tip), `px` the card's x change per pixel: each strand leans and sways by its own
+// hash, tapers toward a tip at its own length, and covers no more of a pixel than its width does.
+fn lash_coverage(card: vec2<f32>, px: f32) -> f32 {
+    let t = card.y;
+    let i0 = floor(card.x);
+    var cover = 0.0;
+    for (var k = -1; k <= 1; k = k + 1) {
+        let i = i0 + f32(k);
+        let h = vec3<f32>(hash2(vec2<f32>(i, 1.0)), hash2(vec2<f32>(i, 2.0)), hash2(vec2<f32>(i, 3.0)));
+        let tip = 0.62 + 0.38 * h.x;
+        // Strands gather toward their clump's centre (every fourth strand) as they leave the root.
+        let clump = floor(i / 4.0) * 4.0 + 2.0;
+        let own = i + 0.5 + (h.y - 0.5) * 0.6;
+        let centre = mix(own, clump, 0.45 * smoothstep(0.1, 0.8, t)) + (h.z - 0.5) * 1.2 * t * t;
+        let half = mix(0.3, 0.05, clamp(t / tip, 0.0, 1.0));
+        let dist = abs(card.x - centre);
+        let edge = clamp((half - dist) / px + 0.5, 0.0, 1.0) * min(1.0, 2.0 * half / px);
+        let along = 1.0 - smoothstep(tip - 0.1, tip, t);
+        cover = max(cover, edge * along);
+    }
+    return cover;
+}
+
+// Eyelashes: dark strands with a hair highlight along them (Kajiya-Kay), coverage as alpha.
+// With one sample per pixel (FLAG_CUTOUT, and the roles render) a pixel keeps the strand where its coverage
+// beats a fixed per-pixel threshold (ordered dithering), so thin strands keep their share of pixels.
+@fragment
+fn fs_lash(in: SurfaceOut) -> @location(0) vec4<f32> {
+    // Derivatives first, in uniform control flow.
+    let px = max(fwidth(in.uv.x), 1e-4);
+    let along = dpdx(in.world) * dpdy(in.uv.x) - dpdy(in.world) * dpdx(in.uv.x);
+    let cover = lash_coverage(in.uv, px);
+    if has_flag(FLAG_ROLES) || has_flag(FLAG_CUTOUT) {
+        if cover <= hash2(floor(in.clip.xy)) {
+            discard;
+        }
+    }
+    if has_flag(FLAG_ROLES) {
+        return vec4<f32>(role_color(in.role), 1.0);
+    }
+    let view = normalize(frame.eye_pos.xyz - in.world);
+    let tangent = normalize(along + vec3<f32>(0.0, 1e-6, 0.0));
+    let h = normalize(normalize(frame.key_light.xyz) + view);
+    let th = dot(tangent, h);
+    let sheen = pow(sqrt(max(1.0 - th * th, 0.0)), 300.0) * frame.key_light.w;
+    let base = vec3<f32>(0.018, 0.014, 0.012);
+    let color = base * diffuse(normalize(in.normal), 0.6) + vec3<f32>(0.05 * sheen);
+    return vec4<f32>(color, cover);
 }
 
 struct CaptureOut {

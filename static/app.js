@@ -129,6 +129,8 @@ function setupControls(app, canvas) {
   $("head-yaw").addEventListener("input", head);
   $("head-pitch").addEventListener("input", head);
   $("deformation").addEventListener("change", () => app.set_deformation($("deformation").checked));
+  $("lashes").addEventListener("change", () => app.set_lashes($("lashes").checked));
+  $("pupil").addEventListener("input", () => app.set_pupil_mm(num("pupil")));
   state.pointerTo = (x, y) => { pointer = { x, y }; fixation(); };
   fixation();
 }
@@ -289,6 +291,13 @@ async function main() {
   // Test hooks: copy the canvas right after a frame is drawn (same task, so WebGL2 and WebGPU canvases both
   // still hold it) and compare two copies inside and outside the eye region.
   state.snap = (name) => new Promise((resolve) => { pendingSnap = { name, resolve }; });
+  // Pixels of a snap whose colour is exactly (r, g, b): the roles render's parts.
+  state.countColor = (name, r, g, b) => {
+    const x = snaps.get(name);
+    let n = 0;
+    for (let k = 0; k < x.length; k += 4) if (x[k] === r && x[k + 1] === g && x[k + 2] === b) n++;
+    return n;
+  };
   state.compare = (a, b) => {
     const [x, y] = [snaps.get(a), snaps.get(b)];
     const w = canvas.width, h = canvas.height;

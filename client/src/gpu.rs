@@ -10,6 +10,9 @@ pub const FLAG_DEFORMATION: u32 = 1;
 pub const FLAG_ALBEDO: u32 = 2;
 /// [`GpuFrame::flags`] bit: unlit flat colours per part ([`crate::roles`]); `FLAG_ROLES` in `skin.wgsl`.
 pub const FLAG_ROLES: u32 = 4;
+/// [`GpuFrame::flags`] bit: one sample per pixel, so the lash material cuts its strands out at half
+/// coverage instead of handing coverage to the multisampling; `FLAG_CUTOUT` in `skin.wgsl`.
+pub const FLAG_CUTOUT: u32 = 8;
 
 /// One vertex as `skin.wgsl`'s `VertexIn` reads it (keep in sync with `skin.wgsl`).
 #[repr(C)]
@@ -61,12 +64,19 @@ pub struct GpuFrame {
     pub flags: u32,
     /// The limbus's angle from the optical axis (radians), for the procedural eye.
     pub limbus_angle_radians: f32,
+    /// Pupil diameter (mm).
+    pub pupil_mm: f32,
     /// Padding to the next 16-byte member.
-    pub pad0: u32,
-    /// Padding.
     pub pad1: u32,
     /// Capture target width and height (texels), unused, unused.
     pub capture_size: [f32; 4],
+    /// Per eye: the lid lines' longitude spans (upper min, max, lower min, max; radians; zero where unknown).
+    pub lid_span: [[f32; 4]; 2],
+    /// The lid lines' latitudes (radians), eight per lid in two vec4, eye-major, upper lid first.
+    pub lid_lat: [[f32; 4]; 8],
+    /// Per globe (left, right): sclera radius, cornea radius, limbus radius, the corneal sphere's centre
+    /// along +Z (mm; [`gazeskin_shared::GlobeShape`]).
+    pub globe_shape: [[f32; 4]; 2],
 }
 
 /// The vertex buffer layout matching [`GpuVertex`] and `skin.wgsl`'s locations 0 to 9.
@@ -202,6 +212,7 @@ mod tests {
         assert_eq!(u32_consts(&module, "ROLE_"), rust_roles, "skin.wgsl's ROLE_* against VertexRole");
         let rust_flags = BTreeMap::from([
             ("FLAG_ALBEDO".to_string(), FLAG_ALBEDO),
+            ("FLAG_CUTOUT".to_string(), FLAG_CUTOUT),
             ("FLAG_DEFORMATION".to_string(), FLAG_DEFORMATION),
             ("FLAG_ROLES".to_string(), FLAG_ROLES),
         ]);
@@ -260,9 +271,12 @@ mod tests {
             globe_domain,
             flags,
             limbus_angle_radians,
-            pad0,
+            pupil_mm,
             pad1,
             capture_size,
+            lid_span,
+            lid_lat,
+            globe_shape,
         });
         let wgsl: Vec<_> = members
             .iter()

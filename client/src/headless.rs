@@ -4,7 +4,7 @@
 
 use glam::Vec3;
 
-use crate::renderer::{CAPTURE_FORMAT, DEPTH_FORMAT, FrameInput, Renderer, SceneAssets, capture_size};
+use crate::renderer::{CAPTURE_FORMAT, FrameInput, Renderer, SceneAssets, capture_size};
 
 /// Colour format of offscreen frames (sRGB, as the browser's canvas).
 pub const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
@@ -154,14 +154,8 @@ impl Headless {
     pub fn render(&mut self, input: &FrameInput<'_>, width: u32, height: u32) -> Result<Vec<u8>, HeadlessError> {
         self.renderer.update(input);
         let color = self.target(width, height, COLOR_FORMAT, "color");
-        let depth = self.target(width, height, DEPTH_FORMAT, "depth");
-        let device = self.renderer.device();
-        let mut encoder = device.create_command_encoder(&Default::default());
-        self.renderer.draw(
-            &mut encoder,
-            &color.create_view(&Default::default()),
-            &depth.create_view(&Default::default()),
-        );
+        let mut encoder = self.renderer.device().create_command_encoder(&Default::default());
+        self.renderer.draw(&mut encoder, &color.create_view(&Default::default()), (width, height));
         Ok(self.read_back(encoder, &[&color], 4)?.remove(0))
     }
 
@@ -175,13 +169,12 @@ impl Headless {
         n: usize,
     ) -> Result<Vec<std::time::Duration>, HeadlessError> {
         let color = self.target(width, height, COLOR_FORMAT, "color").create_view(&Default::default());
-        let depth = self.target(width, height, DEPTH_FORMAT, "depth").create_view(&Default::default());
         let mut times = Vec::with_capacity(n);
         for _ in 0..n {
             let t0 = std::time::Instant::now();
             self.renderer.update(input);
             let mut encoder = self.renderer.device().create_command_encoder(&Default::default());
-            self.renderer.draw(&mut encoder, &color, &depth);
+            self.renderer.draw(&mut encoder, &color, (width, height));
             self.renderer.queue().submit([encoder.finish()]);
             wait(self.renderer.device())?;
             times.push(t0.elapsed());

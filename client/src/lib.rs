@@ -2,6 +2,7 @@
 //! in the browser (WebGPU where the browser has it, WebGL2 otherwise).
 //!
 //! - [`renderer`]: the one renderer (pipelines, uploads, per-frame uniforms, the surface and capture passes);
+//! - [`passes`]: the surface pass's pipelines (lit surface, lashes; 1 or 4 samples) and render targets;
 //! - [`gpu`]: the vertex and uniform layouts shared with `shaders/skin.wgsl`;
 //! - [`controls`]: the user's controls (fixation, closing, action units, head) turned into g;
 //! - [`drive`]: the animation drivers (interactive, cut-scene, eye tracker, Live Link, saliency);
@@ -20,6 +21,7 @@ pub mod drive;
 pub mod gpu;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;
+pub mod passes;
 pub mod renderer;
 pub mod roles;
 #[cfg(not(target_arch = "wasm32"))]

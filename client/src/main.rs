@@ -10,7 +10,8 @@ use gazeskin_client::assets::decode_target_files;
 use gazeskin_client::controls::Controls;
 use gazeskin_client::drive::Drive;
 use gazeskin_client::headless::Headless;
-use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, Shading, View};
+use gazeskin_client::passes::MSAA_SAMPLES;
+use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, Parts, SceneAssets, Shading, View};
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
 use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
@@ -71,11 +72,53 @@ impl From<SourceArgs> for Source {
     }
 }
 
+/// On or off.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Switch {
+    On,
+    Off,
+}
+
+// How the eyes and edges look, as both commands take it.
+#[derive(Args, Clone, Copy)]
+struct LookArgs {
+    /// Eyelashes (the mesh's own, else grown on its lid margins).
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    lashes: Switch,
+    /// Pupil diameter (mm, 2 to 8); default: set by the scene's light.
+    #[arg(long)]
+    pupil_mm: Option<f32>,
+    /// Anti-aliasing of lit frames: 4x MSAA, or off (one sample per pixel).
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    msaa: Switch,
+}
+
+impl LookArgs {
+    /// Checks the values.
+    fn check(self) -> Result<LookArgs> {
+        if let Some(d) = self.pupil_mm
+            && !(2.0..=8.0).contains(&d)
+        {
+            bail!("--pupil-mm {d}: a pupil is 2 to 8 mm across");
+        }
+        Ok(self)
+    }
+
+    /// Sets them on the renderer.
+    fn apply(self, renderer: &mut gazeskin_client::renderer::Renderer) {
+        renderer.set_parts(Parts { lashes: self.lashes == Switch::On, ..Parts::default() });
+        renderer.set_pupil_mm(self.pupil_mm);
+        renderer.set_lit_samples(if self.msaa == Switch::On { MSAA_SAMPLES } else { 1 });
+    }
+}
+
 // The arguments of `sheet`.
 #[derive(Args)]
 struct SheetArgs {
     #[command(flatten)]
     source: SourceArgs,
+    #[command(flatten)]
+    look: LookArgs,
     /// Width of one cell.
     #[arg(long, default_value_t = 640)]
     cell_width: u32,
@@ -95,6 +138,8 @@ struct SheetArgs {
 struct RenderArgs {
     #[command(flatten)]
     source: SourceArgs,
+    #[command(flatten)]
+    look: LookArgs,
     /// Horizontal gaze (degrees, positive to the character's left).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     horizontal_deg: f32,
@@ -196,6 +241,7 @@ struct RenderConfig {
     vertical_deg: f32,
     deformation: bool,
     shading: Shading,
+    look: LookArgs,
     width: u32,
     height: u32,
     output: PathBuf,
@@ -278,6 +324,7 @@ impl RenderConfig {
             vertical_deg: args.vertical_deg,
             deformation: !args.no_deformation,
             shading: args.shading.into(),
+            look: args.look.check()?,
             width: args.width,
             height: args.height,
             output: args.output,
@@ -412,6 +459,7 @@ fn render(config: &RenderConfig) -> Result<()> {
     let centres = scene.mesh.globe_centers_mm;
     let mut headless = headless_with(scene)?;
     headless.renderer().set_shading(config.shading);
+    config.look.apply(headless.renderer());
     match &config.job {
         Job::Driver(job) => render_driver(&mut headless, config, job, centres, &aperture),
         Job::Still => {
@@ -428,9 +476,11 @@ fn sheet(args: SheetArgs) -> Result<()> {
     if args.cell_width < 16 || args.cell_height < 16 || args.cell_width > 4096 || args.cell_height > 4096 {
         bail!("--cell-width and --cell-height must be between 16 and 4096 pixels");
     }
+    let look = args.look.check()?;
     let (aperture, scene) = download(&args.source.into())?;
     let eyes = target_eyes(&scene);
     let mut headless = headless_with(scene)?;
+    look.apply(headless.renderer());
     let scene = SheetScene { eyes: &eyes, aperture: &aperture };
     let sheet = render_sheet(&mut headless, &scene, (args.cell_width, args.cell_height), args.shading.into())?;
     let png = gazeskin_client::headless::encode_png(sheet.width, sheet.height, &sheet.rgba)?;

@@ -2,17 +2,18 @@
 //! textures, albedo), then per frame computes `e = W g` on the CPU, writes the uniform block and draws.
 
 use gazeskin_shared::Gaze;
+use gazeskin_shared::lid_lines::{LidLine, lid_lines};
 use gazeskin_shared::pose::{GridMap, PoseMaps, PoseMesh};
+use gazeskin_shared::target::VertexRole;
 use glam::{Mat4, Quat, Vec3};
 use wgpu::util::DeviceExt;
 
-use crate::gpu::{FLAG_ALBEDO, FLAG_DEFORMATION, FLAG_ROLES, GpuFrame, vertex_layout, vertices};
+use crate::gpu::{FLAG_ALBEDO, FLAG_CUTOUT, FLAG_DEFORMATION, FLAG_ROLES, GpuFrame, vertex_layout, vertices};
+pub use crate::passes::DEPTH_FORMAT;
+use crate::passes::{MSAA_SAMPLES, Material, Pipelines, Targets};
 
 /// The WGSL source of the surface and capture passes.
 pub const SKIN_WGSL: &str = include_str!("../../shaders/skin.wgsl");
-
-/// Depth buffer format of the surface pass.
-pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
 /// Format of the capture targets (posed positions and normals, one texel per vertex).
 pub const CAPTURE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
@@ -117,6 +118,37 @@ impl Shading {
     }
 }
 
+/// Which parts the surface pass draws (all by default; the benchmarks time the eyes by leaving them out).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Parts {
+    /// The eyeballs (their own or generated globes).
+    pub globes: bool,
+    /// The eyelashes (the mesh's own lash parts, else the ones grown on its lid margins).
+    pub lashes: bool,
+}
+
+impl Default for Parts {
+    fn default() -> Self {
+        Parts { globes: true, lashes: true }
+    }
+}
+
+/// Pupil diameter (mm) that the scene's light sets when the user sets none: Moon and Spencer's formula
+/// `D = 4.9 - 3 tanh(0.4 log10 L)` (Moon and Spencer 1944, as reviewed by Watson and Yellott 2012), with the key light's intensity 1 taken as 40 cd/m^2 of
+/// adapting luminance (an indoor scene), clamped to the 2 to 8 mm a pupil spans.
+pub fn pupil_for_light_mm(key_intensity: f32) -> f32 {
+    let luminance = (40.0 * key_intensity).max(1e-4);
+    (4.9 - 3.0 * (0.4 * luminance.log10()).tanh()).clamp(2.0, 8.0)
+}
+
+/// Index ranges of an uploaded mesh's parts in its index buffer.
+#[derive(Clone, Debug)]
+struct Ranges {
+    skin: std::ops::Range<u32>,
+    globes: std::ops::Range<u32>,
+    lashes: std::ops::Range<u32>,
+}
+
 /// A decoded target ready for upload: its pose inputs, maps and optional albedo (RGBA8, sRGB).
 #[derive(Clone, Debug)]
 pub struct SceneAssets {
@@ -131,10 +163,12 @@ pub struct SceneAssets {
 struct Uploaded {
     vertex_buffer: wgpu::Buffer,
     index_buffer: wgpu::Buffer,
-    n_indices: u32,
+    ranges: Ranges,
     n_vertices: u32,
     bind_group: wgpu::BindGroup,
     mesh: PoseMesh,
+    /// The maps on the CPU too: the lid lines of each frame are posed here.
+    maps: PoseMaps,
     has_albedo: bool,
     domains: [[f32; 4]; 3],
 }
@@ -144,17 +178,20 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     layout: wgpu::BindGroupLayout,
-    surface_pipeline: wgpu::RenderPipeline,
+    pipelines: Pipelines,
     /// Made on the first capture: a device that cannot render [`CAPTURE_FORMAT`] (WebGL2, GL without float
     /// colour buffers) still draws frames.
     capture_pipeline: std::cell::OnceCell<wgpu::RenderPipeline>,
-    shader: wgpu::ShaderModule,
-    pipeline_layout: wgpu::PipelineLayout,
+    color_format: wgpu::TextureFormat,
+    targets: Option<Targets>,
     uniforms: wgpu::Buffer,
     sampler: wgpu::Sampler,
     scene: Option<Uploaded>,
     frame: GpuFrame,
     shading: Shading,
+    lit_samples: u32,
+    parts: Parts,
+    pupil_mm: Option<f32>,
 }
 
 fn data_texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
@@ -211,33 +248,6 @@ impl Renderer {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let surface_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("surface"),
-            layout: Some(&pipeline_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(vertex_layout())],
-            },
-            primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[Some(color_format.into())],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame"),
             size: std::mem::size_of::<GpuFrame>() as u64,
@@ -257,15 +267,18 @@ impl Renderer {
             device,
             queue,
             layout,
-            surface_pipeline,
+            pipelines: Pipelines::new(shader, pipeline_layout, color_format),
             capture_pipeline: std::cell::OnceCell::new(),
-            shader,
-            pipeline_layout,
+            color_format,
+            targets: None,
             uniforms,
             sampler,
             scene: None,
             frame: GpuFrame::default(),
             shading: Shading::Lit,
+            lit_samples: MSAA_SAMPLES,
+            parts: Parts::default(),
+            pupil_mm: None,
         }
     }
 
@@ -282,6 +295,30 @@ impl Renderer {
     /// How the next frames are shaded (from the next [`Renderer::update`]).
     pub fn set_shading(&mut self, shading: Shading) {
         self.shading = shading;
+    }
+
+    /// Samples per pixel of lit frames: [`MSAA_SAMPLES`] (the default) or 1 (no anti-aliasing). The roles
+    /// render always takes one, so its flat colours stay exact.
+    pub fn set_lit_samples(&mut self, samples: u32) {
+        self.lit_samples = if samples > 1 { MSAA_SAMPLES } else { 1 };
+    }
+
+    /// Which parts the next frames draw.
+    pub fn set_parts(&mut self, parts: Parts) {
+        self.parts = parts;
+    }
+
+    /// The pupil's diameter (mm, clamped to 2 to 8), or `None` to let the scene's light set it
+    /// ([`pupil_for_light_mm`]); from the next [`Renderer::update`].
+    pub fn set_pupil_mm(&mut self, diameter_mm: Option<f32>) {
+        self.pupil_mm = diameter_mm.filter(|d| d.is_finite()).map(|d| d.clamp(2.0, 8.0));
+    }
+
+    fn samples(&self) -> u32 {
+        match self.shading {
+            Shading::Lit => self.lit_samples,
+            Shading::Roles => 1,
+        }
     }
 
     /// The uploaded pose mesh, if any.
@@ -318,9 +355,10 @@ impl Renderer {
             contents: bytemuck::cast_slice(&verts),
             usage: wgpu::BufferUsages::VERTEX,
         });
+        let (indices, ranges) = part_indices(&mesh);
         let index_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("indices"),
-            contents: bytemuck::cast_slice(&mesh.triangles),
+            contents: bytemuck::cast_slice(&indices),
             usage: wgpu::BufferUsages::INDEX,
         });
         let depth = self.data_texture("skull depth", &maps.skull_depth);
@@ -365,10 +403,11 @@ impl Renderer {
         self.scene = Some(Uploaded {
             vertex_buffer,
             index_buffer,
-            n_indices: mesh.triangles.len() as u32,
+            ranges,
             n_vertices: mesh.n_vertices() as u32,
             bind_group,
             mesh,
+            maps,
             has_albedo,
             domains,
         });
@@ -378,9 +417,15 @@ impl Renderer {
     /// nothing before a target is uploaded.
     pub fn update(&mut self, input: &FrameInput<'_>) {
         let Some(scene) = &self.scene else { return };
-        self.frame = frame_uniforms(&scene.mesh, scene.domains, scene.has_albedo, input);
+        self.frame = frame_uniforms((&scene.mesh, &scene.maps), scene.domains, scene.has_albedo, input);
         if self.shading == Shading::Roles {
             self.frame.flags |= FLAG_ROLES;
+        }
+        if self.samples() == 1 {
+            self.frame.flags |= FLAG_CUTOUT;
+        }
+        if let Some(d) = self.pupil_mm {
+            self.frame.pupil_mm = d;
         }
         self.frame.capture_size = capture_size(scene.n_vertices);
         self.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&self.frame));
@@ -391,22 +436,20 @@ impl Renderer {
         &self.frame
     }
 
-    /// Records the surface pass into `color` (cleared to the background) with depth buffer `depth`.
-    pub fn draw(&self, encoder: &mut wgpu::CommandEncoder, color: &wgpu::TextureView, depth: &wgpu::TextureView) {
+    /// Records the surface pass into `color` (`size` pixels, cleared to the background): through 4x MSAA
+    /// resolved into `color` for lit frames, directly for the roles render.
+    pub fn draw(&mut self, encoder: &mut wgpu::CommandEncoder, color: &wgpu::TextureView, size: (u32, u32)) {
+        let samples = self.samples();
+        if !self.targets.as_ref().is_some_and(|t| t.fits(size, samples)) {
+            self.targets = Some(Targets::new(&self.device, size, samples, self.color_format));
+        }
+        let Some(targets) = &self.targets else { return };
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("surface"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: color,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(self.shading.background()),
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
+            color_attachments: &[Some(targets.color_attachment(color, self.shading.background()))],
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: depth,
-                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                view: targets.depth(),
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
                 stencil_ops: None,
             }),
             timestamp_writes: None,
@@ -414,20 +457,27 @@ impl Renderer {
             multiview_mask: None,
         });
         let Some(scene) = &self.scene else { return };
-        pass.set_pipeline(&self.surface_pipeline);
         pass.set_bind_group(0, &scene.bind_group, &[]);
         pass.set_vertex_buffer(0, scene.vertex_buffer.slice(..));
         pass.set_index_buffer(scene.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
-        pass.draw_indexed(0..scene.n_indices, 0, 0..1);
+        pass.set_pipeline(self.pipelines.get(&self.device, Material::Surface, samples));
+        pass.draw_indexed(scene.ranges.skin.clone(), 0, 0..1);
+        if self.parts.globes {
+            pass.draw_indexed(scene.ranges.globes.clone(), 0, 0..1);
+        }
+        if self.parts.lashes && !scene.ranges.lashes.is_empty() {
+            pass.set_pipeline(self.pipelines.get(&self.device, Material::Lash, samples));
+            pass.draw_indexed(scene.ranges.lashes.clone(), 0, 0..1);
+        }
     }
 
     fn capture_pipeline(&self) -> &wgpu::RenderPipeline {
         self.capture_pipeline.get_or_init(|| {
             self.device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some("capture"),
-                layout: Some(&self.pipeline_layout),
+                layout: Some(self.pipelines.layout()),
                 vertex: wgpu::VertexState {
-                    module: &self.shader,
+                    module: self.pipelines.shader(),
                     entry_point: Some("vs_capture"),
                     compilation_options: Default::default(),
                     buffers: &[Some(vertex_layout())],
@@ -436,7 +486,7 @@ impl Renderer {
                 depth_stencil: None,
                 multisample: Default::default(),
                 fragment: Some(wgpu::FragmentState {
-                    module: &self.shader,
+                    module: self.pipelines.shader(),
                     entry_point: Some("fs_capture"),
                     compilation_options: Default::default(),
                     targets: &[Some(CAPTURE_FORMAT.into()), Some(CAPTURE_FORMAT.into())],
@@ -482,6 +532,38 @@ impl Renderer {
     }
 }
 
+/// The lid lines as the uniform block holds them: per eye the longitude spans (upper min, max, lower min,
+/// max; all zero where the lid is unknown), and the latitudes, two vec4 per lid, eye-major.
+fn lid_line_uniforms(lines: &[[LidLine; 2]; 2]) -> ([[f32; 4]; 2], [[f32; 4]; 8]) {
+    let mut span = [[0.0; 4]; 2];
+    let mut lat = [[0.0; 4]; 8];
+    for (eye, lids) in lines.iter().enumerate() {
+        for (side, line) in lids.iter().enumerate().filter(|(_, l)| l.known) {
+            span[eye][2 * side] = line.lon_min;
+            span[eye][2 * side + 1] = line.lon_max;
+            let row = 4 * eye + 2 * side;
+            lat[row].copy_from_slice(&line.lat[..4]);
+            lat[row + 1].copy_from_slice(&line.lat[4..]);
+        }
+    }
+    (span, lat)
+}
+
+/// The index buffer of a pose mesh, its parts one after the other: skin (and anything else that is neither
+/// globe nor lash), globes, lashes.
+fn part_indices(mesh: &PoseMesh) -> (Vec<u32>, Ranges) {
+    let is_globe =
+        |t: &[u32]| t.iter().all(|&v| matches!(mesh.roles[v as usize], VertexRole::LeftGlobe | VertexRole::RightGlobe));
+    let (globes, skin): (Vec<&[u32]>, Vec<&[u32]>) = mesh.triangles.chunks_exact(3).partition(|t| is_globe(t));
+    let mut indices: Vec<u32> = skin.concat();
+    let n_skin = indices.len() as u32;
+    indices.extend(globes.concat());
+    let n_globes = indices.len() as u32;
+    indices.extend(&mesh.lash_triangles);
+    let ranges = Ranges { skin: 0..n_skin, globes: n_skin..n_globes, lashes: n_globes..indices.len() as u32 };
+    (indices, ranges)
+}
+
 /// Width and height (texels) of the capture targets for `n_vertices` vertices: 256 wide (1 KiB rows of
 /// rgba32float, a multiple of the 256-byte copy alignment).
 pub fn capture_size(n_vertices: u32) -> [f32; 4] {
@@ -492,10 +574,18 @@ pub fn capture_size(n_vertices: u32) -> [f32; 4] {
 /// Key light: upper left in front of the face; fill: lower right, dimmer (directions in the world frame).
 const KEY_LIGHT: Vec3 = Vec3::new(-0.45, 0.55, 0.7);
 const FILL_LIGHT: Vec3 = Vec3::new(0.6, -0.1, 0.8);
+/// Intensity of the key light (the fill's is 0.35).
+const KEY_INTENSITY: f32 = 1.0;
 
 /// The uniform block of a frame: the per-frame CPU work of the client.
-pub fn frame_uniforms(mesh: &PoseMesh, domains: [[f32; 4]; 3], has_albedo: bool, input: &FrameInput<'_>) -> GpuFrame {
+pub fn frame_uniforms(
+    (mesh, maps): (&PoseMesh, &PoseMaps),
+    domains: [[f32; 4]; 3],
+    has_albedo: bool,
+    input: &FrameInput<'_>,
+) -> GpuFrame {
     let pose = mesh.frame(input.gaze);
+    let (lid_span, lid_lat) = lid_line_uniforms(&lid_lines(mesh, maps, &pose));
     let model_inv = input.view.model().inverse();
     let to_head = |d: Vec3| model_inv.transform_vector3(d).normalize();
     let rot = |q: Quat| Mat4::from_quat(q).to_cols_array_2d();
@@ -507,15 +597,20 @@ pub fn frame_uniforms(mesh: &PoseMesh, domains: [[f32; 4]; 3], has_albedo: bool,
         globe_center: [center(mesh.globe_centers_mm[0]), center(mesh.globe_centers_mm[1])],
         e: [[pose.e[0], pose.e[1], pose.e[2], pose.e[3]], [pose.e[4], pose.e[5], pose.e[6], pose.e[7]]],
         eye_pos: model_inv.transform_point3(input.view.camera_position_mm()).extend(1.0).to_array(),
-        key_light: to_head(KEY_LIGHT).extend(1.0).to_array(),
+        key_light: to_head(KEY_LIGHT).extend(KEY_INTENSITY).to_array(),
         fill_light: to_head(FILL_LIGHT).extend(0.35).to_array(),
         depth_domain: domains[0],
         normal_domain: domains[1],
         globe_domain: domains[2],
         flags: (if input.deformation { FLAG_DEFORMATION } else { 0 }) | (if has_albedo { FLAG_ALBEDO } else { 0 }),
         limbus_angle_radians: mesh.globe_shapes[0].limbus_angle_radians(),
-        pad0: 0,
+        pupil_mm: pupil_for_light_mm(KEY_INTENSITY),
         pad1: 0,
         capture_size: [0.0; 4],
+        lid_span,
+        lid_lat,
+        globe_shape: mesh
+            .globe_shapes
+            .map(|g| [g.sclera_radius_mm, g.cornea_radius_mm, g.limbus_radius_mm, g.cornea_center_offset_mm()]),
     }
 }

@@ -11,7 +11,7 @@ use wasm_bindgen::prelude::*;
 use crate::assets::decode_target_files;
 use crate::controls::{self, Controls};
 use crate::drive::Drive;
-use crate::renderer::{DEPTH_FORMAT, FrameInput, Renderer, View};
+use crate::renderer::{FrameInput, Parts, Renderer, Shading, View};
 
 fn js_err(e: impl std::fmt::Display) -> JsValue {
     JsValue::from_str(&e.to_string())
@@ -24,7 +24,6 @@ pub struct App {
     config: wgpu::SurfaceConfiguration,
     view_format: wgpu::TextureFormat,
     renderer: Renderer,
-    depth: wgpu::TextureView,
     backend: String,
     controls: Controls,
     deformation: bool,
@@ -36,21 +35,6 @@ pub struct App {
     drive_start_ms: Option<f64>,
     now_ms: f64,
     gaze: gazeskin_shared::Gaze,
-}
-
-fn depth_view(device: &wgpu::Device, width: u32, height: u32) -> wgpu::TextureView {
-    device
-        .create_texture(&wgpu::TextureDescriptor {
-            label: Some("depth"),
-            size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: DEPTH_FORMAT,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-            view_formats: &[],
-        })
-        .create_view(&Default::default())
 }
 
 #[wasm_bindgen]
@@ -97,7 +81,6 @@ impl App {
             color_space: wgpu::SurfaceColorSpace::Auto,
         };
         surface.configure(&device, &config);
-        let depth = depth_view(&device, width, height);
         let renderer = Renderer::new(device, queue, view_format);
         let eye = EyeGeometry {
             center_mm: [0.0; 3],
@@ -109,7 +92,6 @@ impl App {
             config,
             view_format,
             renderer,
-            depth,
             backend,
             controls: Controls::default(),
             deformation: true,
@@ -212,13 +194,27 @@ impl App {
         self.deformation = on;
     }
 
+    /// Eyelashes on or off.
+    pub fn set_lashes(&mut self, on: bool) {
+        self.renderer.set_parts(Parts { lashes: on, ..Parts::default() });
+    }
+
+    /// The pupil's diameter (mm, 2 to 8); anything outside (0, say) lets the scene's light set it.
+    pub fn set_pupil_mm(&mut self, diameter_mm: f32) {
+        self.renderer.set_pupil_mm((2.0..=8.0).contains(&diameter_mm).then_some(diameter_mm));
+    }
+
+    /// "roles" draws flat colours per part (skin red, globes green, lashes blue), anything else lit frames.
+    pub fn set_shading(&mut self, name: &str) {
+        self.renderer.set_shading(if name == "roles" { Shading::Roles } else { Shading::Lit });
+    }
+
     /// Resizes the drawing buffer.
     pub fn resize(&mut self, width: u32, height: u32) {
         let (width, height) = (width.max(1), height.max(1));
         self.config.width = width;
         self.config.height = height;
         self.surface.configure(self.renderer.device(), &self.config);
-        self.depth = depth_view(self.renderer.device(), width, height);
         self.view.aspect = width as f32 / height as f32;
     }
 
@@ -355,7 +351,7 @@ impl App {
             .texture
             .create_view(&wgpu::TextureViewDescriptor { format: Some(self.view_format), ..Default::default() });
         let mut encoder = self.renderer.device().create_command_encoder(&Default::default());
-        self.renderer.draw(&mut encoder, &view, &self.depth);
+        self.renderer.draw(&mut encoder, &view, (self.config.width, self.config.height));
         self.renderer.queue().submit([encoder.finish()]);
         self.renderer.queue().present(frame);
         Ok(())

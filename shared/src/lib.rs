@@ -10,6 +10,8 @@
 //! - [`model`] and [`format`]: the subject model and its MessagePack document;
 //! - [`eval`]: the CPU reference evaluator (reduced and full paths, aperture model);
 //! - [`anim`]: animation drivers (blinks, saccades, pursuit, VOR, keyframes, tracker and ARKit recordings);
+//! - [`lashes`]: eyelash cards grown on a target's lid margins, and the lash material's card coordinates;
+//! - [`lid_lines`]: where the lid margins cross each globe at a pose (the eye material's lid shadow and tear line);
 //! - [`pose`]: a target's 3D pose at g, the CPU reference of the vertex shader;
 //! - [`texture`]: what the baked textures hold and how their texels map to physical values;
 //! - [`saliency`]: Itti-Koch-Niebur saliency of frames, winner-take-all fixation targets, saliency metrics;
@@ -25,6 +27,8 @@ pub mod fick;
 pub mod format;
 pub mod gaze;
 pub mod globe;
+pub mod lashes;
+pub mod lid_lines;
 pub mod lift;
 pub mod matrix;
 pub mod model;

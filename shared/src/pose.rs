@@ -15,6 +15,10 @@
 //!      of cutting into it. Extrapolated vertices (lid margins, canthi) keep the radial offset o of the
 //!      transfer: their radius is `mix(|q|, r_g + o_i, b_i)` with the blend weight b, so they hug the moving
 //!      globe next to the lids and fade to the skull lift toward the still head;
+//! - lash (eyelashes, a mesh's own or grown on its margins by `crate::lashes`): rides on its anchor, a
+//!   covered lid-margin vertex whose inputs it carries: the anchor's point is lifted at rest and now, and the
+//!   lash vertex keeps its offset from it turned by the smallest rotation about the globe's centre that takes
+//!   the one to the other (normals turn with it);
 //! - normals: covered skin transports the rest normal by the rotation that takes the skull normal at rest
 //!   `N(u~_rest)` to the one at `N(u~)`; extrapolated vertices transport it by the rotation of their radial
 //!   direction over the globe (parallel transport of the margin).
@@ -30,8 +34,9 @@ use crate::error::{FormatError, FormatErrorKind};
 use crate::fick::fick_to_quat;
 use crate::gaze::{Eye, GAZE_LEN, Gaze};
 use crate::globe::GlobeShape;
+use crate::lashes;
 use crate::matrix::Matrix;
-use crate::target::{TargetModel, VertexRole};
+use crate::target::{LidMarginLists, TargetModel, VertexRole};
 use crate::texture::{TextureInfo, TextureKind};
 
 /// Most principal components a pose supports (the shader packs U~ into four vec4 attributes).
@@ -177,8 +182,11 @@ pub struct PoseMesh {
     pub normals: Vec<Vec3>,
     /// Texture coordinates (zero when the mesh has none).
     pub uvs: Vec<Vec2>,
-    /// Triangles, three indices each.
+    /// Triangles, three indices each (the lashes' are in `lash_triangles`).
     pub triangles: Vec<u32>,
+    /// Triangles of the eyelashes, drawn with the lash material: lashes grown on the lid margins
+    /// (`crate::lashes`), else, for a target whose margins are unknown, its own lash parts.
+    pub lash_triangles: Vec<u32>,
     /// `u~0` per vertex.
     pub u0: Vec<Vec2>,
     /// `u~` at the rest pose per vertex (where the skull normal is transported from).
@@ -203,6 +211,8 @@ pub struct PoseMesh {
     pub globe_centers_mm: [Vec3; 2],
     /// Globe shapes, left and right.
     pub globe_shapes: [GlobeShape; 2],
+    /// The target's lid margins (covered vertices, inner corner first).
+    pub lid_margins: LidMarginLists,
     /// True when the globes were generated here because the target mesh has no eyeballs of its own.
     pub generated_globes: bool,
 }
@@ -243,6 +253,7 @@ impl PoseMesh {
             normals: (0..n).map(|i| v3(&m.normals, i)).collect(),
             uvs: (0..n).map(|i| if m.uvs.is_empty() { Vec2::ZERO } else { v2(&m.uvs, i) }).collect(),
             triangles: m.triangles.clone(),
+            lash_triangles: Vec::new(),
             u0: (0..n).map(|i| v2(&target.reduced.u0, i)).collect(),
             rest_u: (0..n).map(|i| v2(&target.rest_u, i)).collect(),
             basis: (0..n)
@@ -264,6 +275,7 @@ impl PoseMesh {
             camera: target.camera,
             globe_centers_mm: centers,
             globe_shapes: shapes,
+            lid_margins: target.lid_margins.clone(),
             generated_globes: false,
         };
         let ex = &target.extrapolation;
@@ -300,6 +312,22 @@ impl PoseMesh {
             mesh.clearance_mm[v] = mesh.clearance_mm[a];
             mesh.globe[v] = mesh.globe[a];
         }
+        // Lashes are grown on the lid margins where they are known; a mesh's own lash cards are then posed but
+        // not drawn (without their texture the strands on them cannot be recovered). Without margins the own
+        // cards are drawn with the lash material on coordinates across the face.
+        let is_lash = |t: &[u32]| t.iter().all(|&v| mesh.roles[v as usize] == VertexRole::Lash);
+        let (lash, rest): (Vec<[u32; 3]>, Vec<[u32; 3]>) =
+            mesh.triangles.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).partition(|t| is_lash(t));
+        mesh.triangles = rest.concat();
+        if lashes::can_grow(&target.lid_margins) {
+            mesh.lash_triangles = lashes::grow(&mut mesh, &target.lid_margins);
+        } else {
+            let own = &target.lashes;
+            for (&v, uv) in own.vertices.iter().zip(lashes::own_card_coordinates(&mesh, &own.vertices, &own.anchors)) {
+                mesh.uvs[v as usize] = uv;
+            }
+            mesh.lash_triangles = lash.concat();
+        }
         if !mesh.roles.iter().any(|r| matches!(r, VertexRole::LeftGlobe | VertexRole::RightGlobe)) {
             for g in 0..2 {
                 mesh.append_globe(g);
@@ -317,6 +345,21 @@ impl PoseMesh {
     /// Number of principal components k.
     pub fn n_components(&self) -> usize {
         self.w.n_rows()
+    }
+
+    /// Appends a lash vertex at rest position `p` riding on vertex `anchor` (whose pose inputs it copies).
+    pub(crate) fn push_riding(&mut self, anchor: usize, p: Vec3, normal: Vec3, uv: Vec2) {
+        self.positions.push(p);
+        self.normals.push(normal);
+        self.uvs.push(uv);
+        self.u0.push(self.u0[anchor]);
+        self.rest_u.push(self.rest_u[anchor]);
+        self.basis.push(self.basis[anchor]);
+        self.roles.push(VertexRole::Lash);
+        self.depth_offset_mm.push(self.depth_offset_mm[anchor]);
+        self.clearance_mm.push(self.clearance_mm[anchor]);
+        self.blend.push(1.0);
+        self.globe.push(self.globe[anchor]);
     }
 
     fn append_globe(&mut self, g: usize) {
@@ -374,11 +417,12 @@ impl PoseMesh {
             VertexRole::Still => (p0, n0),
             VertexRole::LeftGlobe | VertexRole::RightGlobe => (c + r * (p0 - c), r * n0),
             VertexRole::Lash => {
-                // Rides on its anchor (whose inputs it carries): the anchor's pose now minus its pose at rest;
-                // the rest normal is kept.
+                // Rides on its anchor (whose inputs it carries): moves with the anchor's pose and turns about the
+                // globe's centre as the anchor does, so the lashes of a closing lid tip down with it.
                 let now = self.lifted(maps, i, self.u(frame, i), (c, r));
                 let rest = self.lifted(maps, i, self.rest_u[i], (c, Mat3::IDENTITY));
-                (p0 + (now - rest), n0)
+                let turn = |v: Vec3| transport(rest - c, now - c, v);
+                (now + turn(p0 - rest), turn(n0))
             }
             role => {
                 let u = self.u(frame, i);
@@ -576,8 +620,12 @@ mod tests {
         let (lash_now, lash_normal) = mesh.vertex(&maps, &frame, l);
         let moved = anchor_now - anchor_rest;
         assert!(moved.length() > 0.1, "the anchor must move for the test to mean anything: {moved}");
-        assert!((lash_now - mesh.positions[l] - moved).length() < 1e-4);
-        assert_eq!(lash_normal, mesh.normals[l]);
+        // The offset from the anchor turns about the globe's centre as the anchor does; so does the normal.
+        let c = mesh.globe_centers_mm[mesh.globe[a] as usize];
+        let turn = |v: Vec3| transport(anchor_rest - c, anchor_now - c, v);
+        assert!(lash_now.distance(anchor_now + turn(mesh.positions[l] - anchor_rest)) < 1e-4);
+        assert!(lash_normal.distance(turn(mesh.normals[l])) < 1e-5);
+        assert!((lash_now - anchor_now).length() - (mesh.positions[l] - anchor_rest).length() < 1e-3);
         // A lash on a vertex that is not covered, or a lash role without an anchor, is refused.
         let mut bad = target.clone();
         bad.lashes.anchors = vec![lash];

@@ -13,7 +13,9 @@ use crate::model::{
     SkinMotionModel, SubjectModel, TriMesh,
 };
 use crate::pose::{GridMap, PoseMaps, globe_radius};
-use crate::target::{Extrapolation, SparseRows, TargetModel, TargetRestMesh, TransferReport, VertexRole};
+use crate::target::{
+    Extrapolation, LidMarginLists, SparseRows, TargetModel, TargetRestMesh, TransferReport, VertexRole,
+};
 
 /// A value in [-1, 1) from a 64-bit hash of `(seed, i)` (splitmix64).
 pub fn hash_unit(seed: u64, i: u64) -> f32 {
@@ -115,6 +117,7 @@ pub fn target(n_side: usize, n_components: usize) -> (TargetModel, PoseMaps) {
     mesh.add_eyeball_parts(&camera, &centers, globe);
     let reduced = target_reduced_model(&mesh.rest_u, &mesh.roles, n_components);
     let n = mesh.roles.len();
+    let lid_margins = mesh.margins(&camera, &centers);
     let eye = EyeGeometry { center_mm: [0.0; 3], globe, closed_plane_y_mm: 0.0 };
     let target = TargetModel {
         name: "synthetic".into(),
@@ -137,6 +140,7 @@ pub fn target(n_side: usize, n_components: usize) -> (TargetModel, PoseMaps) {
         binding: SparseRows { row_start: vec![0; n + 1], cols: Vec::new(), weights: Vec::new() },
         extrapolation: mesh.extrapolation,
         lashes: Default::default(),
+        lid_margins,
         eyes: centers.map(|c| EyeGeometry { center_mm: c.to_array(), ..eye }),
         report: TransferReport::default(),
     };
@@ -269,6 +273,35 @@ impl TargetMeshBuilder {
                 self.triangles.extend([a, a + 1, a + s + 1, a, a + s + 1, a + s]);
             }
         }
+    }
+
+    /// Lid margins on the skin grid: per eye, in each grid column within 10 of the globe's projection, the
+    /// covered vertex nearest above (upper lid) and below (lower lid) the extrapolated disc, inner first.
+    fn margins(&self, camera: &ModelingCamera, centers: &[Vec3; 2]) -> LidMarginLists {
+        let mut lids: [Vec<u32>; 4] = Default::default();
+        for (g, c) in centers.iter().enumerate() {
+            let cu = camera.project(*c).0;
+            for (side, sign) in [(0, 1.0f32), (1, -1.0)] {
+                let mut best: Vec<(i32, f32, u32)> = Vec::new();
+                for (v, role) in self.roles.iter().enumerate() {
+                    let u = Vec2::new(self.rest_u[2 * v], self.rest_u[2 * v + 1]) - cu;
+                    let height = u.y * sign;
+                    if *role != VertexRole::Covered as u8 || u.x.abs() > 10.0 || height < 9.0 {
+                        continue;
+                    }
+                    let column = u.x.round() as i32;
+                    match best.iter_mut().find(|b| b.0 == column) {
+                        Some(b) if b.1 > height => *b = (column, height, v as u32),
+                        Some(_) => {}
+                        None => best.push((column, height, v as u32)),
+                    }
+                }
+                // Inner corner first: nearest the midline.
+                best.sort_by(|a, b| (cu.x + a.0 as f32).abs().total_cmp(&(cu.x + b.0 as f32).abs()));
+                lids[2 * g + side] = best.into_iter().map(|b| b.2).collect();
+            }
+        }
+        LidMarginLists { lids }
     }
 
     /// The eyeball parts: a ring of eight points on each globe around its corneal apex, fanned.

@@ -46,8 +46,8 @@ pub enum VertexRole {
     LeftGlobe = 3,
     /// Part of the right eyeball.
     RightGlobe = 4,
-    /// Eyelashes: translates with a lid-margin vertex (its anchor in [`TargetModel::lashes`]) as that vertex's
-    /// pose moves from rest.
+    /// Eyelashes: ride on a lid-margin vertex (its anchor in [`TargetModel::lashes`]): move with that vertex's
+    /// pose and turn about the globe's centre as it does (`crate::pose`).
     Lash = 5,
 }
 
@@ -58,6 +58,14 @@ pub struct LashBinding {
     pub vertices: Vec<u32>,
     /// Per lash vertex, its anchor: a covered vertex.
     pub anchors: Vec<u32>,
+}
+
+/// The target's lid margins, each ordered from the inner (medial) to the outer corner: covered vertices the
+/// client grows eyelashes on (`crate::lashes`). Empty lists where the transfer knew no margins.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LidMarginLists {
+    /// Vertex lists in [`crate::Lid::ALL`] order: left upper, left lower, right upper, right lower.
+    pub lids: [Vec<u32>; 4],
 }
 
 /// The target's rest mesh in the subject's head frame (mm).
@@ -224,6 +232,9 @@ pub struct TargetModel {
     /// The lash vertices and the lid-margin vertices they ride on (empty for a mesh without lashes).
     #[serde(default)]
     pub lashes: LashBinding,
+    /// The lid margins (empty in documents written before they were stored, and where none were known).
+    #[serde(default)]
+    pub lid_margins: LidMarginLists,
     /// The target's globes (from its own eyeballs when it has them).
     pub eyes: [EyeGeometry; 2],
     /// Quality of the registration.
@@ -329,7 +340,8 @@ impl TargetModel {
         if self.roles.iter().any(|&r| r > VertexRole::Lash as u8) {
             return Err(bad(OutOfRange, "roles: unknown role".into()));
         }
-        self.validate_lashes()
+        self.validate_lashes()?;
+        self.validate_lid_margins()
     }
 
     /// Every lash vertex listed once with a covered anchor, and no other vertex with the lash role.
@@ -352,6 +364,18 @@ impl TargetModel {
         }
         if self.roles.iter().filter(|&&r| r == lash).count() != l.vertices.len() {
             return Err(bad(FormatErrorKind::Shape, "lashes: a lash vertex has no anchor".into()));
+        }
+        Ok(())
+    }
+
+    fn validate_lid_margins(&self) -> Result<(), FormatError> {
+        let covered = VertexRole::Covered as u8;
+        let ok = self.lid_margins.lids.iter().flatten().all(|&v| self.roles.get(v as usize) == Some(&covered));
+        if !ok {
+            return Err(bad(
+                FormatErrorKind::OutOfRange,
+                "lid_margins: a vertex is out of range or not covered".into(),
+            ));
         }
         Ok(())
     }

@@ -91,6 +91,26 @@ try {
   const d = await page.evaluate(() => window.gazeskin.compare("centre", "left"));
   check(d.inside > 300, `looking left changes ${d.inside} pixels in the eye region`);
   check(d.outside <= Math.max(20, d.inside * 0.01), `and ${d.outside} outside it (eye region ${JSON.stringify(d.region)})`);
+  // The lash pass draws: blue lash pixels in the roles render, none with the lashes off; the lit frame
+  // changes near the eyes when they go.
+  await page.evaluate(() => window.gazeskin.app.set_shading("roles"));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("roles"));
+  await page.evaluate(() => window.gazeskin.app.set_lashes(false));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("roles-no-lashes"));
+  const lashPx = await page.evaluate(() => [window.gazeskin.countColor("roles", 0, 0, 255), window.gazeskin.countColor("roles-no-lashes", 0, 0, 255)]);
+  check(lashPx[0] > 200 && lashPx[1] === 0, `the roles render shows ${lashPx[0]} lash pixels, ${lashPx[1]} with the lashes off`);
+  await page.evaluate(() => window.gazeskin.app.set_shading("lit"));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("lit-no-lashes"));
+  await page.evaluate(() => window.gazeskin.app.set_lashes(true));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("lit-lashes"));
+  await shot("lashes");
+  const lashDiff = await page.evaluate(() => window.gazeskin.compare("lit-no-lashes", "lit-lashes"));
+  check(lashDiff.inside > 200 && lashDiff.outside <= Math.max(20, lashDiff.inside * 0.01),
+    `the lashes change ${lashDiff.inside} lit pixels in the eye region and ${lashDiff.outside} outside it`);
   check(consoleErrors.length === 0, `no console errors (${consoleErrors.join(" | ")})`);
 
   // The server goes away; the page keeps animating offline.

@@ -41,7 +41,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec2, Vec3};
 
 use gazeskin_shared::model::{ReducedModel, SubjectModel};
-use gazeskin_shared::target::{TargetModel, TargetRestMesh, TransferReport, VertexRole};
+use gazeskin_shared::target::{LidMarginLists, TargetModel, TargetRestMesh, TransferReport, VertexRole};
 
 pub use align::{AlignedMesh, Alignment, check_alignable};
 pub use analysis::MeshAnalysis;
@@ -271,6 +271,7 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         binding: binding.b,
         extrapolation,
         lashes,
+        lid_margins: lid_margin_lists(margins, &binding.roles, &aligned.positions),
         eyes,
         report,
     };
@@ -282,6 +283,17 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     (target.report.closure_visible_globe_fraction, target.report.closure_lid_gap_mm) =
         (closure.visible_globe_fraction, closure.lid_gap_mm);
     Ok(TransferOutput { target, textures: maps.textures, registered: region.active, pose_maps: maps.pose_maps })
+}
+
+/// The covered vertices of each lid margin, inner corner (nearest the midline) first, for the client's lashes.
+fn lid_margin_lists(margins: Option<&LidMargins>, roles: &[VertexRole], positions: &[Vec3]) -> LidMarginLists {
+    let mut lists = LidMarginLists::default();
+    let Some(m) = margins else { return lists };
+    for ((_, _, list), out) in m.lists().into_iter().zip(&mut lists.lids) {
+        *out = list.iter().copied().filter(|&v| roles.get(v as usize) == Some(&VertexRole::Covered)).collect();
+        out.sort_by(|&a, &b| positions[a as usize].x.abs().total_cmp(&positions[b as usize].x.abs()));
+    }
+    lists
 }
 
 /// The target's own skull map (from its visible skin) and globe maps, and the depth offsets of its vertices.
