@@ -180,6 +180,52 @@ fn encode_png(img: &image::DynamicImage) -> Vec<u8> {
     png
 }
 
+/// What the eyes and the anti-aliasing cost a frame, by frame-time deltas: the same frame drawn with every
+/// part, without the lashes, without globes and lashes, and without MSAA, in alternating blocks.
+fn eye_pass_rows(h: &mut Headless, input: &FrameInput<'_>) {
+    use gazeskin_client::passes::MSAA_SAMPLES;
+    use gazeskin_client::renderer::Parts;
+    let configs = [
+        ("everything (skin, globes, lashes; 4x MSAA)", Parts::default(), MSAA_SAMPLES),
+        ("no lashes", Parts { lashes: false, ..Parts::default() }, MSAA_SAMPLES),
+        ("skin only (no globes, no lashes)", Parts { globes: false, lashes: false }, MSAA_SAMPLES),
+        ("everything, 1 sample per pixel", Parts::default(), 1),
+    ];
+    let mut times = vec![Vec::new(); configs.len()];
+    for round in 0..7 {
+        for (k, (_, parts, samples)) in configs.iter().enumerate() {
+            let r = h.renderer();
+            r.set_parts(*parts);
+            r.set_lit_samples(*samples);
+            let t = h.frame_times(input, 1280, 720, 10).expect("frames");
+            if round > 0 {
+                times[k].extend(t.iter().map(|d| d.as_secs_f64() * 1e3));
+            }
+        }
+    }
+    h.renderer().set_parts(Parts::default());
+    h.renderer().set_lit_samples(MSAA_SAMPLES);
+    println!();
+    println!("### The eyes' passes (frame-time deltas, 1280 x 720, {}; alternating blocks of 10)", h.adapter_name());
+    println!();
+    println!("| frame | frames timed | median ms |");
+    println!("| --- | ---: | ---: |");
+    let m: Vec<f64> = times.iter().map(|t| median(t)).collect();
+    for ((label, ..), (t, m)) in configs.iter().zip(times.iter().zip(&m)) {
+        println!("| {label} | {} | {m:.2} |", t.len());
+    }
+    println!();
+    println!("| cost | median delta ms | target |");
+    println!("| --- | ---: | --- |");
+    println!(
+        "| the eyes together (globes + lashes) | {:.2} | under 0.3 ms on a GPU; paper: whole animation 0.127 ms |",
+        m[0] - m[2]
+    );
+    println!("| lashes | {:.2} | |", m[0] - m[1]);
+    println!("| globes (eye material) | {:.2} | |", m[1] - m[2]);
+    println!("| 4x MSAA | {:.2} | |", m[0] - m[3]);
+}
+
 fn main() {
     ensure_runtime_dir();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -417,6 +463,7 @@ fn main() {
             "animation overhead here (median animated - median static): {overhead:.2} ms; paper: {:.3} ms",
             PAPER_ANIMATED_MS - PAPER_STATIC_MS
         );
+        eye_pass_rows(h, &FrameInput { gaze: &gaze, deformation: true, view });
     } else {
         println!("skipped: no adapter");
     }

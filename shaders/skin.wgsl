@@ -11,8 +11,10 @@
 //   (rgba8unorm-srgb). Data textures are read with textureLoad and filtered by hand (`bilinear`), the same
 //   arithmetic as the CPU reference `gazeskin_shared::pose`, so positions agree to float rounding.
 // - Colour: lighting in linear RGB; the render target is an sRGB format (or an sRGB view), which encodes.
-// - Passes: `vs_main`/`fs_main` draw the lit surface; `vs_capture`/`fs_capture` write each vertex's posed
-//   position and normal into two rgba32float targets, one texel per vertex (parity tests, readback).
+// - Passes: `vs_main`/`fs_main` draw the lit surface (skin and the eye material), `vs_main`/`fs_lash` the
+//   lashes (coverage as alpha: alpha-to-coverage under 4x MSAA, a dithered cut-out with FLAG_CUTOUT);
+//   `vs_capture`/`fs_capture` write each vertex's posed position and normal into two rgba32float targets, one
+//   texel per vertex (parity tests, readback).
 //   Subsurface scattering and wrinkle maps are later passes that read the surface pass's outputs.
 // - Named values shared with Rust (client/src/gpu.rs tests check that they agree): the `ROLE_*` consts are
 //   `gazeskin_shared::target::VertexRole`'s values, the `FLAG_*` bits are `gpu::FLAG_*`.

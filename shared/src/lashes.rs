@@ -39,23 +39,23 @@ pub struct LashStyle {
 impl LashStyle {
     /// Upper lid: 90 to 160 lashes 8 to 12 mm long, in two to three rows (Thibaut et al. 2010).
     pub const UPPER: LashStyle = LashStyle {
-        length_mm: 9.5,
+        length_mm: 8.5,
         corner_fraction: 0.35,
         peak_at: 0.6,
-        root_angle_deg: 0.0,
-        curl_deg: 65.0,
+        root_angle_deg: -5.0,
+        curl_deg: 45.0,
         strand_spacing_mm: 0.42,
         layers: 2,
     };
 
     /// Lower lid: 75 to 80 lashes 6 to 8 mm long (Thibaut et al. 2010), in one row, turning down; drawn
-    /// shorter (4.5 mm at most): at full length they hid the lower lid in frontal renders.
+    /// shorter (3.8 mm at most): at full length they hid the lower lid in frontal renders.
     pub const LOWER: LashStyle = LashStyle {
-        length_mm: 4.5,
+        length_mm: 3.8,
         corner_fraction: 0.3,
         peak_at: 0.6,
-        root_angle_deg: 18.0,
-        curl_deg: 25.0,
+        root_angle_deg: 15.0,
+        curl_deg: 20.0,
         strand_spacing_mm: 0.75,
         layers: 1,
     };
@@ -136,7 +136,7 @@ fn card(mesh: &mut PoseMesh, (list, frames): (&[u32], &[MarginFrame]), style: &L
     let total = frames.last().map_or(0.0, |f| f.s_mm).max(1e-3);
     let rows = CARD_ROWS;
     // A second layer stands a little behind the first, steeper and shorter, its strands between the first's.
-    let (lift_deg, shorten, shift) = (12.0 * layer as f32, 1.0 - 0.2 * layer as f32, 0.5 * layer as f32);
+    let (lift_deg, shorten, shift) = (10.0 * layer as f32, 1.0 - 0.2 * layer as f32, 0.5 * layer as f32);
     for (&anchor, f) in list.iter().zip(frames) {
         let fraction = f.s_mm / total;
         let length = style.length_at(fraction) * shorten;
@@ -248,9 +248,9 @@ mod tests {
             "the anchor did not move ({} mm): the test shows nothing",
             rest.distance(now)
         );
-        for k in n..=n + CARD_ROWS as usize {
-            let expected = now + transport(rest - c, now - c, mesh.positions[k] - rest);
-            assert!(p[k].distance(expected) < 1e-3, "vertex {k}: {} against {expected}", p[k]);
+        for (k, (posed, at_rest)) in p.iter().zip(&mesh.positions).enumerate().skip(n).take(CARD_ROWS as usize + 1) {
+            let expected = now + transport(rest - c, now - c, *at_rest - rest);
+            assert!(posed.distance(expected) < 1e-3, "vertex {k}: {posed} against {expected}");
         }
     }
 
