@@ -192,6 +192,22 @@ fn the_default_heads_lids_stay_on_the_face_when_they_close() {
 }
 
 #[test]
+fn the_target_lists_its_lid_margins_inner_corner_first_for_the_lashes() {
+    let target = &transferred().target;
+    for (lid, list) in target.lid_margins.lids.iter().enumerate() {
+        assert!(list.len() >= 10, "lid {lid}: {} margin vertices", list.len());
+        assert!(list.iter().all(|&v| target.roles[v as usize] == VertexRole::Covered as u8), "lid {lid}");
+        let x = |v: u32| target.mesh.positions_mm[3 * v as usize].abs();
+        assert!(list.windows(2).all(|w| x(w[0]) <= x(w[1])), "lid {lid} is not ordered from the inner corner");
+    }
+    // Lashes grow on all four lids of the pose inputs the client builds.
+    let mesh = gazeskin_shared::pose::PoseMesh::new(target, &transferred().pose_maps).unwrap();
+    let grown = mesh.lash_triangles.len() / 3;
+    let columns: usize = target.lid_margins.lids.iter().enumerate().map(|(l, m)| (m.len() - 1) * (2 - l % 2)).sum();
+    assert_eq!(grown, columns * gazeskin_shared::lashes::CARD_ROWS as usize * 2, "lash triangles");
+}
+
+#[test]
 fn the_closure_figures_tell_closing_lids_from_still_ones() {
     let out = transferred();
     let r = &out.target.report;
