@@ -11,7 +11,7 @@
 //   (rgba8unorm-srgb). Data textures are read with textureLoad and filtered by hand (`bilinear`), the same
 //   arithmetic as the CPU reference `gazeskin_shared::pose`, so positions agree to float rounding.
 // - Colour: lighting in linear RGB; the render target is an sRGB format (or an sRGB view), which encodes.
-// - Passes: `vs_main`/`fs_main` draw the lit surface (skin and the eye material), `vs_main`/`fs_lash` the
+// - Passes: `vs_main`/`fs_main` draw the lit skin, `vs_main`/`fs_eye` the globes, `vs_main`/`fs_lash` the
 //   lashes (coverage as alpha: alpha-to-coverage under 4x MSAA, a dithered cut-out with FLAG_CUTOUT);
 //   `vs_capture`/`fs_capture` write each vertex's posed position and normal into two rgba32float targets, one
 //   texel per vertex (parity tests, readback).
@@ -201,21 +201,22 @@ fn pose(v: VertexIn) -> Posed {
     if role == ROLE_STILL || !has_flag(FLAG_DEFORMATION) {
         return Posed(v.position, v.normal);
     }
+    // One lift at u~ serves every moving role (software rasterizers run every branch of a shader).
     let u = posed_u(v);
-    if role == ROLE_LASH {
-        // Rides on its anchor and turns about the globe's centre as the anchor does.
-        let now = lifted(v, u, c, r, g);
-        let rest = lifted(v, v.u.zw, c, mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0)), g);
-        return Posed(now + transport(rest - c, now - c, v.position - rest), transport(rest - c, now - c, v.normal));
-    }
+    let s = over_globe(v, u, c, r, g);
     if role == ROLE_EXTRAPOLATED {
-        let s = over_globe(v, u, c, r, g);
         let b = v.params.z;
         let rr = s.radius + (s.r_g + v.params.y - s.radius) * b;
         let rest_dir = normalize(v.position - c);
         return Posed(c + r * (s.d * rr), transport(rest_dir, r * s.d, v.normal));
     }
-    return Posed(lifted(v, u, c, r, g), transport(sample_normal(v.u.zw), sample_normal(u), v.normal));
+    let now = pushed_out(v, s, c, r);
+    if role == ROLE_LASH {
+        // Rides on its anchor and turns about the globe's centre as the anchor does.
+        let rest = lifted(v, v.u.zw, c, mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0)), g);
+        return Posed(now + transport(rest - c, now - c, v.position - rest), transport(rest - c, now - c, v.normal));
+    }
+    return Posed(now, transport(sample_normal(v.u.zw), sample_normal(u), v.normal));
 }
 
 // u~ = u~0 + U~ e.
@@ -258,7 +259,11 @@ fn over_globe(v: VertexIn, u: vec2<f32>, c: vec3<f32>, r: mat3x3<f32>, g: u32) -
 
 // A covered vertex at u: lifted, pushed out over the globe to its clearance (PoseMesh::lifted).
 fn lifted(v: VertexIn, u: vec2<f32>, c: vec3<f32>, r: mat3x3<f32>, g: u32) -> vec3<f32> {
-    let s = over_globe(v, u, c, r, g);
+    return pushed_out(v, over_globe(v, u, c, r, g), c, r);
+}
+
+// A lifted point pushed out over the globe to the vertex's clearance.
+fn pushed_out(v: VertexIn, s: OverGlobe, c: vec3<f32>, r: mat3x3<f32>) -> vec3<f32> {
     let reach = s.r_g + v.params.y;
     if s.radius < reach {
         return c + r * (s.d * reach);
@@ -322,10 +327,10 @@ fn iris_albedo(rho: f32, phi: f32, pupil: f32) -> vec3<f32> {
     let fibres = 0.6 * value_noise(vec2<f32>(a * 160.0, r * 2.5)) + 0.4 * value_noise(vec2<f32>(a * 410.0, r * 5.0 + 7.0));
     let crypt_field = value_noise(vec2<f32>(a * 36.0, r * 5.0 + 3.1));
     let crypts = 0.6 * smoothstep(0.72, 0.88, crypt_field) * smoothstep(0.28, 0.4, r) * (1.0 - smoothstep(0.72, 0.86, r));
-    let wave = 0.3 + 0.035 * sin(phi * 11.0) + 0.03 * (value_noise(vec2<f32>(a * 24.0, 0.5)) - 0.5);
+    let wave = 0.26 + 0.03 * sin(phi * 11.0) + 0.03 * (value_noise(vec2<f32>(a * 24.0, 0.5)) - 0.5);
     let collarette = exp(-pow((r - wave) / 0.045, 2.0));
     var c = mix(vec3<f32>(0.16, 0.27, 0.37), vec3<f32>(0.36, 0.48, 0.55), fibres);
-    let pupillary = mix(c, vec3<f32>(0.30, 0.24, 0.13), 0.6) * (0.75 + 0.5 * fibres);
+    let pupillary = mix(c, vec3<f32>(0.22, 0.16, 0.08), 0.5) * (0.7 + 0.5 * fibres);
     c = mix(pupillary, c, smoothstep(wave - 0.06, wave + 0.12, r));
     c = c + collarette * vec3<f32>(0.04, 0.035, 0.02);
     c = c * (1.0 - 0.6 * crypts);
@@ -404,7 +409,7 @@ fn lid_light(g: u32, d: vec3<f32>) -> LidLight {
     var shade = 1.0;
     var wet = 0.0;
     if upper.y > 0.5 {
-        shade = shade * (1.0 - 0.6 * (1.0 - smoothstep(0.0, 0.3, upper.x - lat)));
+        shade = shade * (1.0 - 0.45 * (1.0 - smoothstep(0.0, 0.22, upper.x - lat)));
     }
     if lower.y > 0.5 {
         let above = lat - lower.x;
@@ -414,7 +419,7 @@ fn lid_light(g: u32, d: vec3<f32>) -> LidLight {
     let span = frame.lid_span[g];
     if span.y > span.x {
         let to_end = min(lon - span.x, span.y - lon);
-        shade = shade * mix(0.7, 1.0, smoothstep(0.0, 0.2, to_end));
+        shade = shade * mix(0.8, 1.0, smoothstep(0.0, 0.15, to_end));
     }
     return LidLight(shade, wet);
 }
@@ -450,7 +455,7 @@ fn eye_shade(g: u32, world: vec3<f32>, n_world: vec3<f32>, view: vec3<f32>) -> v
     // Sclera.
     let n = normalize(n_world);
     let sclera = sclera_albedo(d) * diffuse(n, 0.1) * lids.shade
-        + vec3<f32>(0.35 * schlick(0.025, dot(n, view)) + 0.25 * highlight(n, view, 180.0));
+        + vec3<f32>(0.12 * schlick(0.025, dot(n, view)) + 0.25 * highlight(n, view, 180.0));
     let limbus = frame.limbus_angle_radians;
     let eye = mix(cornea, sclera, smoothstep(limbus - 0.02, limbus + 0.03, theta));
     // The meniscus is a concave strip of tear fluid: a bright line from a normal tilted up and out.
@@ -490,19 +495,24 @@ fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> vec3<f32> {
     return base * diffuse(n, 0.35) + vec3<f32>(0.06 * highlight(n, view, 24.0));
 }
 
+// Skin and everything else that is neither globe nor lash.
 @fragment
 fn fs_main(in: SurfaceOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
-    // Sampled before any branch (texture derivatives need uniform control flow).
-    let view = normalize(frame.eye_pos.xyz - in.world);
-    let skin = skin_shade(in, front, view);
     if has_flag(FLAG_ROLES) {
         return vec4<f32>(role_color(in.role), 1.0);
     }
-    if is_globe(in.role) {
-        let g = select(1u, 0u, in.role == ROLE_LEFT_GLOBE);
-        return vec4<f32>(eye_shade(g, in.world, in.normal, view), 1.0);
+    return vec4<f32>(skin_shade(in, front, normalize(frame.eye_pos.xyz - in.world)), 1.0);
+}
+
+// The globes: a pass of their own, so skin fragments never carry the eye material (software rasterizers run
+// both sides of a branch).
+@fragment
+fn fs_eye(in: SurfaceOut) -> @location(0) vec4<f32> {
+    if has_flag(FLAG_ROLES) {
+        return vec4<f32>(role_color(in.role), 1.0);
     }
-    return vec4<f32>(skin, 1.0);
+    let g = select(1u, 0u, in.role == ROLE_LEFT_GLOBE);
+    return vec4<f32>(eye_shade(g, in.world, in.normal, normalize(frame.eye_pos.xyz - in.world)), 1.0);
 }
 
 // Coverage of lash strands at card coordinates `card` (x: strands along the margin, one unit apart; y: 0 at

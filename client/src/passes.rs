@@ -1,5 +1,5 @@
-//! The render pipelines of the surface pass and the render targets they draw into: the lit surface (skin
-//! and eyes) and the lash material, each at one sample per pixel (the roles render) or with 4x MSAA (lit
+//! The render pipelines of the surface pass and the render targets they draw into: the skin, the eye and the
+//! lash materials, each at one sample per pixel (the roles render) or with 4x MSAA (lit
 //! frames), made on first use; the multisampled colour and the depth buffer, remade when the size changes.
 
 use std::cell::OnceCell;
@@ -16,8 +16,10 @@ pub const MSAA_SAMPLES: u32 = 4;
 /// What a pipeline draws.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Material {
-    /// Skin and eyes (`fs_main`), opaque.
+    /// Skin (`fs_main`), opaque.
     Surface,
+    /// The globes (`fs_eye`: cornea, iris, sclera), opaque.
+    Eye,
     /// Eyelashes (`fs_lash`): strands as coverage (alpha-to-coverage with MSAA, a cut-out without).
     Lash,
 }
@@ -27,7 +29,7 @@ pub struct Pipelines {
     shader: wgpu::ShaderModule,
     layout: wgpu::PipelineLayout,
     color_format: wgpu::TextureFormat,
-    made: [[OnceCell<wgpu::RenderPipeline>; 2]; 2],
+    made: [[OnceCell<wgpu::RenderPipeline>; 2]; 3],
 }
 
 impl Pipelines {
@@ -48,7 +50,7 @@ impl Pipelines {
 
     /// The pipeline of `material` at `samples` per pixel (1 or [`MSAA_SAMPLES`]).
     pub fn get(&self, device: &wgpu::Device, material: Material, samples: u32) -> &wgpu::RenderPipeline {
-        let m = usize::from(material == Material::Lash);
+        let m = material as usize;
         let s = usize::from(samples > 1);
         self.made[m][s].get_or_init(|| self.make(device, material, samples))
     }
@@ -56,6 +58,7 @@ impl Pipelines {
     fn make(&self, device: &wgpu::Device, material: Material, samples: u32) -> wgpu::RenderPipeline {
         let (label, entry) = match material {
             Material::Surface => ("surface", "fs_main"),
+            Material::Eye => ("eyes", "fs_eye"),
             Material::Lash => ("lashes", "fs_lash"),
         };
         device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -89,7 +92,7 @@ impl Pipelines {
                     format: self.color_format,
                     blend: None,
                     write_mask: match material {
-                        Material::Surface => wgpu::ColorWrites::ALL,
+                        Material::Surface | Material::Eye => wgpu::ColorWrites::ALL,
                         Material::Lash => wgpu::ColorWrites::COLOR,
                     },
                 })],

@@ -449,7 +449,7 @@ impl Renderer {
             color_attachments: &[Some(targets.color_attachment(color, self.shading.background()))],
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                 view: targets.depth(),
-                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
                 stencil_ops: None,
             }),
             timestamp_writes: None,
@@ -460,15 +460,19 @@ impl Renderer {
         pass.set_bind_group(0, &scene.bind_group, &[]);
         pass.set_vertex_buffer(0, scene.vertex_buffer.slice(..));
         pass.set_index_buffer(scene.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
+        // Lashes before the globes (coverage per sample does not depend on the order), so the pass ends with a
+        // pipeline that writes alpha: wgpu's GL backend leaves the lash pipeline's colour mask set for the
+        // resolve and the blit to a WebGL2 canvas, which then kept alpha 0 and read back blank.
         pass.set_pipeline(self.pipelines.get(&self.device, Material::Surface, samples));
         pass.draw_indexed(scene.ranges.skin.clone(), 0, 0..1);
-        if self.parts.globes {
-            pass.draw_indexed(scene.ranges.globes.clone(), 0, 0..1);
-        }
         if self.parts.lashes && !scene.ranges.lashes.is_empty() {
             pass.set_pipeline(self.pipelines.get(&self.device, Material::Lash, samples));
             pass.draw_indexed(scene.ranges.lashes.clone(), 0, 0..1);
         }
+        let globes = if self.parts.globes { scene.ranges.globes.clone() } else { 0..0 };
+        // With no globes drawn, an empty draw still restores the full colour mask.
+        pass.set_pipeline(self.pipelines.get(&self.device, Material::Eye, samples));
+        pass.draw_indexed(globes, 0, 0..1);
     }
 
     fn capture_pipeline(&self) -> &wgpu::RenderPipeline {

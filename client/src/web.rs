@@ -25,6 +25,7 @@ pub struct App {
     view_format: wgpu::TextureFormat,
     renderer: Renderer,
     backend: String,
+    adapter_name: String,
     controls: Controls,
     deformation: bool,
     aperture: Option<ApertureModel>,
@@ -56,7 +57,12 @@ impl App {
             .request_adapter(&wgpu::RequestAdapterOptions { compatible_surface: Some(&surface), ..Default::default() })
             .await
             .map_err(|e| js_err(format!("no WebGPU or WebGL2 adapter: {e}")))?;
-        let backend = format!("{:?}", adapter.get_info().backend);
+        let info = adapter.get_info();
+        let backend = format!("{:?}", info.backend);
+        // Software adapters (SwiftShader, llvmpipe) draw 4x MSAA at a fraction of the frame rate: one sample
+        // there, with the lashes dithered.
+        let software = info.device_type == wgpu::DeviceType::Cpu
+            || ["swiftshader", "llvmpipe", "lavapipe", "software"].iter().any(|s| info.name.to_lowercase().contains(s));
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("gazeskin"),
@@ -81,7 +87,10 @@ impl App {
             color_space: wgpu::SurfaceColorSpace::Auto,
         };
         surface.configure(&device, &config);
-        let renderer = Renderer::new(device, queue, view_format);
+        let mut renderer = Renderer::new(device, queue, view_format);
+        if software {
+            renderer.set_lit_samples(1);
+        }
         let eye = EyeGeometry {
             center_mm: [0.0; 3],
             globe: gazeskin_shared::globe::GlobeShape::ADULT,
@@ -93,6 +102,7 @@ impl App {
             view_format,
             renderer,
             backend,
+            adapter_name: format!("{}{}", info.name, if software { " (1 sample per pixel)" } else { "" }),
             controls: Controls::default(),
             deformation: true,
             aperture: None,
@@ -108,6 +118,11 @@ impl App {
     /// The graphics backend in use ("BrowserWebGpu" or "Gl").
     pub fn backend(&self) -> String {
         self.backend.clone()
+    }
+
+    /// The adapter's name, and "(1 sample per pixel)" where it is a software adapter drawn without MSAA.
+    pub fn adapter_name(&self) -> String {
+        self.adapter_name.clone()
     }
 
     /// Loads a subject model, a target of it and the target's files: `infos_json` is the `textures` array of

@@ -140,8 +140,8 @@ fn card(mesh: &mut PoseMesh, (list, frames): (&[u32], &[MarginFrame]), style: &L
     for (&anchor, f) in list.iter().zip(frames) {
         let fraction = f.s_mm / total;
         let length = style.length_at(fraction) * shorten;
-        // Lashes of the outer third sweep outward a little.
-        let sweep = 0.25 * (fraction - 0.4).max(0.0);
+        // The lashes fan out: the inner ones lean toward the nose, the outer ones outward.
+        let sweep = 0.45 * (fraction - 0.45);
         let mut x = f.root - f.away * (0.25 * layer as f32);
         for j in 0..=rows {
             let t = j as f32 / rows as f32;

@@ -67,6 +67,7 @@ try {
   check(backend === "webgpu" ? st.backend === "BrowserWebGpu" : st.backend === "Gl", `runs on the requested backend (${st.backend})`);
   await framesAfter(10);
   await shot("loaded");
+  console.log(`info: frame time ${await page.evaluate(() => document.getElementById("frame-time").textContent)} ms on ${await page.evaluate(() => window.gazeskin.app.adapter_name())}`);
   const wasm = await page.evaluate(() => performance.getEntriesByType("resource")
     .filter((e) => e.name.endsWith(".wasm")).map((e) => ({ encoded: e.encodedBodySize, decoded: e.decodedBodySize })));
   check(wasm.length === 1 && wasm[0].encoded < wasm[0].decoded / 2,

@@ -113,9 +113,12 @@ fn ict_head_with_landmarks() {
     assert_eq!(r.n_lash_vertices, 1368);
     let margin: std::collections::HashSet<u32> = r.lid_margin_vertices.iter().copied().collect();
     assert!(lashes.anchors.iter().all(|a| margin.contains(a)), "every lash rides on a bound margin vertex");
-    // At closure 3.3 % and 1.5 % of its globes' visible area stay visible (the issue asks for under 1 %:
-    // its fold repair still draws the margins in, BENCHMARKS.md, "Lid closure").
-    assert!(r.closure_visible_globe_fraction.iter().all(|&f| f < 0.05), "{r:?}");
+    // At closure 5.5 % and 2.8 % of its globes' visible area stay visible, lids alone (the issue asks for under
+    // 1 %: its fold repair still draws the margins in, BENCHMARKS.md, "Lid closure"). Until the lashes got
+    // their own pass the figure counted ICT's lash cards as opaque cover and read 3.3 % and 1.5 %; the lids
+    // are the same (the lid gap below still reads 1.48 mm).
+    assert!(r.closure_visible_globe_fraction.iter().all(|&f| f < 0.06), "{r:?}");
+    assert!(r.closure_lid_gap_mm.is_some_and(|g| g < 1.6), "{r:?}");
     // ICT models iris and cornea as a second sphere inside each sclera (its materials M_IrisLeft, vertices
     // 22221-23020, and M_IrisRight, 23791-24590): they rotate with the globes. Its lacrimal fluid (24591-24998)
     // lies along the lids and stays with them.
