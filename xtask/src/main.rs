@@ -150,7 +150,12 @@ fn e2e() -> Result<(u64, u64), String> {
         c.args(["build", "--release", "--bin", "gazeskin"]);
         run("build the server for the browser test", c)?;
     }
+    // A first start, as on a fresh machine: the server builds the default subject and head into an empty
+    // data directory (a directory left by an older build would serve its older documents).
     let data = root().join("target/e2e-data");
+    if data.exists() {
+        std::fs::remove_dir_all(&data).map_err(|e| format!("cannot empty {}: {e}", data.display()))?;
+    }
     let artifacts = root().join("target/e2e-artifacts");
     let (mut passed, mut failed) = (0, 0);
     for backend in ["webgl2", "webgpu"] {
