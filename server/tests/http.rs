@@ -635,6 +635,52 @@ async fn a_character_mesh_is_transferred_over_multipart_and_bad_meshes_are_refus
     let resp = c.post(&url).header(header::CONTENT_TYPE, "application/json").body("{}").send().await.unwrap();
     check_error(resp, StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", "application/json").await;
     assert_eq!(files_under(&server.data.0), before, "rejected uploads store nothing");
+    // Two uploads of one id at the same moment: one job, one 409; the first target stays as it was.
+    let twin = |_| {
+        let form = reqwest::multipart::Form::new()
+            .part("mesh", reqwest::multipart::Part::bytes(obj.clone()).file_name("face.obj"))
+            .part("landmarks", reqwest::multipart::Part::text(landmarks))
+            .text("id", "mp-twin");
+        c.post(&url).multipart(form).send()
+    };
+    let statuses = futures_util::future::join_all((0..2).map(twin)).await;
+    let mut statuses: Vec<StatusCode> = statuses.into_iter().map(|r| r.unwrap().status()).collect();
+    statuses.sort();
+    assert_eq!(statuses, [StatusCode::ACCEPTED, StatusCode::CONFLICT]);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn uploads_of_one_id_at_the_same_moment_start_one_job() {
+    let server = TestServer::start("same-id", |c| {
+        c.default_subject = false;
+        c.limits.max_concurrent_jobs = 8;
+    })
+    .await;
+    let c = client();
+    let bytes = small_capture_bytes(3);
+    let send = || {
+        c.post(server.url("/api/subjects?id=twin")).header(header::CONTENT_TYPE, msgpack()).body(bytes.clone()).send()
+    };
+    let responses = futures_util::future::join_all((0..6).map(|_| send())).await;
+    let mut accepted = Vec::new();
+    for r in responses {
+        let r = r.unwrap();
+        match r.status() {
+            StatusCode::ACCEPTED => accepted.push(r.json::<serde_json::Value>().await.unwrap()),
+            StatusCode::CONFLICT => {
+                check_error(r, StatusCode::CONFLICT, "conflict", "twin").await;
+            }
+            s => panic!("unexpected {s}"),
+        }
+    }
+    assert_eq!(accepted.len(), 1, "{accepted:?}");
+    let done = wait_job(&server, accepted[0]["job"]["id"].as_str().unwrap(), Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    let created = c.get(server.url("/api/subjects/twin")).send().await.unwrap().text().await.unwrap();
+    // Once stored, the id stays taken, and the record is the one the job wrote.
+    check_error(send().await.unwrap(), StatusCode::CONFLICT, "conflict", "twin").await;
+    assert_eq!(c.get(server.url("/api/subjects/twin")).send().await.unwrap().text().await.unwrap(), created);
     server.stop().await;
 }
 

@@ -153,6 +153,7 @@ impl From<crate::store::StorageError> for AppError {
                 message: e.message,
                 hint: "names and hashes come from GET /api/subjects/{id}".into(),
             },
+            StorageErrorKind::Exists => AppError::Conflict { message: e.message },
             _ => AppError::Internal(e.message),
         }
     }
@@ -164,6 +165,9 @@ impl From<crate::jobs::JobError> for AppError {
         match e {
             JobError::Busy { retry_after_s } => AppError::Busy { retry_after_s },
             JobError::ShuttingDown => AppError::ShuttingDown,
+            JobError::Conflict { resource } => {
+                AppError::Conflict { message: format!("{resource:?} is being built by another job") }
+            }
             JobError::Storage(e) => e.into(),
         }
     }

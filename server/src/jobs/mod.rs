@@ -33,6 +33,12 @@ pub enum JobError {
     /// The server is shutting down and starts no job.
     #[error("the server is shutting down")]
     ShuttingDown,
+    /// Another job that produces the same subject or target is queued or running.
+    #[error("{resource:?} is being built by another job")]
+    Conflict {
+        /// The subject or target id.
+        resource: String,
+    },
     /// Reading or writing the job's record failed.
     #[error(transparent)]
     Storage(#[from] StorageError),
@@ -224,7 +230,7 @@ impl JobManager {
                 ctx.with_progress(|progress| build_subject(&repo, &id, &name, &capture, &build, progress))
                     .map(|_| ())
                     .map_err(|e| match e.kind() {
-                        BuildErrorKind::BadCapture => JobFailure::client(e.to_string()),
+                        BuildErrorKind::BadCapture | BuildErrorKind::Exists => JobFailure::client(e.to_string()),
                         BuildErrorKind::Cancelled => JobFailure::cancelled(),
                         _ => JobFailure::internal(e.to_string()),
                     })
@@ -251,10 +257,13 @@ impl JobManager {
             created_unix_ms: now,
             updated_unix_ms: now,
         };
-        self.repo.put_job(&record)?;
         let (tx, _) = watch::channel(record.clone());
         let handle = Arc::new(JobHandle { tx, cancel: Arc::new(AtomicBool::new(false)) });
-        lock(&self.jobs).insert(record.id.clone(), handle.clone());
+        self.reserve(&record, &handle)?;
+        if let Err(e) = self.repo.put_job(&record) {
+            lock(&self.jobs).remove(&record.id);
+            return Err(e.into());
+        }
         let me = self.clone();
         let task = tokio::task::spawn_blocking(move || me.run(handle, permit, work));
         lock(&self.running).push(tokio::spawn(async move {
@@ -263,6 +272,21 @@ impl JobManager {
             }
         }));
         Ok(record)
+    }
+
+    /// Registers the job unless another live job produces the same resource: the check and the insert hold
+    /// one lock, so of two requests for one id at the same moment exactly one starts.
+    fn reserve(&self, record: &JobRecord, handle: &Arc<JobHandle>) -> Result<(), JobError> {
+        let mut jobs = lock(&self.jobs);
+        let taken = jobs.values().any(|h| {
+            let r = h.tx.borrow();
+            r.subject_id == record.subject_id && !r.state.is_terminal()
+        });
+        if taken {
+            return Err(JobError::Conflict { resource: record.subject_id.clone().unwrap_or_default() });
+        }
+        jobs.insert(record.id.clone(), handle.clone());
+        Ok(())
     }
 
     fn run(&self, handle: Arc<JobHandle>, _permit: OwnedSemaphorePermit, work: JobWork) {
@@ -332,5 +356,47 @@ impl JobManager {
     /// Most jobs that run at once.
     pub fn max_jobs(&self) -> usize {
         self.max_jobs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::LocalDirStore;
+
+    fn ended(jobs: &JobManager, id: &str) -> bool {
+        jobs.get(id).unwrap().is_some_and(|r| r.state.is_terminal())
+    }
+
+    #[tokio::test]
+    async fn a_second_job_for_a_resource_in_progress_is_a_conflict() {
+        let dir = std::env::temp_dir().join(format!("gazeskin-jobs-{}", std::process::id()));
+        let store = Arc::new(LocalDirStore::open(&dir).unwrap());
+        let (repo, _) = Repository::open(store).unwrap();
+        let jobs = Arc::new(JobManager::new(Arc::new(repo), BuildConfig::default(), 4));
+        let (release, wait) = std::sync::mpsc::channel::<()>();
+        let first = jobs
+            .start(
+                "test",
+                "twin".into(),
+                Box::new(move |_| {
+                    let _ = wait.recv();
+                    Ok(())
+                }),
+            )
+            .unwrap();
+        let again = jobs.start("test", "twin".into(), Box::new(|_| Ok(())));
+        assert!(matches!(again, Err(JobError::Conflict { ref resource }) if resource == "twin"), "{again:?}");
+        let other = jobs.start("test", "other".into(), Box::new(|_| Ok(()))).unwrap();
+        release.send(()).unwrap();
+        let t0 = std::time::Instant::now();
+        while !(ended(&jobs, &first.id) && ended(&jobs, &other.id)) {
+            assert!(t0.elapsed() < Duration::from_secs(10), "the jobs did not end");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        // Once the first has ended the id may start a job again (whether it exists is the store's to say).
+        assert!(jobs.start("test", "twin".into(), Box::new(|_| Ok(()))).is_ok());
+        jobs.shutdown(Duration::from_secs(5)).await;
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -15,7 +15,7 @@ use gazeskin_pipeline::capture::CaptureSet;
 use gazeskin_pipeline::fit::{FitConfig, FitError, FitErrorKind, fit_with_progress};
 use gazeskin_pipeline::progress::{Cancelled, Progress};
 
-use crate::store::{ArtifactRef, Repository, StorageError, SubjectRecord, now_unix_ms};
+use crate::store::{ArtifactRef, Repository, StorageError, StorageErrorKind, SubjectRecord, now_unix_ms};
 
 /// Media type of a model document.
 pub const MODEL_MEDIA_TYPE: &str = "application/vnd.gazeskin.model+msgpack";
@@ -84,6 +84,8 @@ pub enum BuildErrorKind {
     BadCapture,
     /// Stopped by a cancel request or by shutdown.
     Cancelled,
+    /// Another upload with the same id was stored first; the client's to resolve.
+    Exists,
     /// Storage or baking failed; the server's fault.
     Internal,
 }
@@ -118,6 +120,7 @@ impl BuildError {
         match self {
             BuildError::Fit(_) => BuildErrorKind::BadCapture,
             BuildError::Cancelled => BuildErrorKind::Cancelled,
+            BuildError::Storage(e) if e.kind == StorageErrorKind::Exists => BuildErrorKind::Exists,
             _ => BuildErrorKind::Internal,
         }
     }

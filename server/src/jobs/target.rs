@@ -15,7 +15,9 @@ use gazeskin_pipeline::transfer::{
 };
 
 use super::JobFailure;
-use crate::store::{ArtifactRef, BlobRef, Encoding, Repository, StorageError, TargetMeta, TargetRecord, now_unix_ms};
+use crate::store::{
+    ArtifactRef, BlobRef, Encoding, Repository, StorageError, StorageErrorKind, TargetMeta, TargetRecord, now_unix_ms,
+};
 
 /// Artifact name of the target document.
 pub const TARGET_MODEL: &str = "target.gzt";
@@ -101,6 +103,7 @@ impl From<TargetBuildError> for JobFailure {
             {
                 JobFailure::client(t.message)
             }
+            TargetBuildError::Storage(e) if e.kind == StorageErrorKind::Exists => JobFailure::client(e.message),
             other => JobFailure::internal(other.to_string()),
         }
     }

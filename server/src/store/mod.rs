@@ -27,7 +27,7 @@ use sha2::{Digest, Sha256};
 
 pub mod fsutil;
 
-use fsutil::write_atomic;
+use fsutil::{write_atomic, write_new};
 
 /// Longest key, in bytes (all key characters are ASCII).
 const MAX_KEY_LEN: usize = 200;
@@ -62,6 +62,8 @@ pub enum StorageErrorKind {
     MissingBlob,
     /// A fault injected by a test through [`Repository::with_fault`].
     Injected,
+    /// A record with this id exists already (records are created once and never replaced).
+    Exists,
 }
 
 /// A storage error: a kind to match on and a lower-case message with context and a hint.
@@ -378,11 +380,11 @@ impl ObjectStore for LocalDirStore {
 
     fn put_if_absent(&self, key: &Key, bytes: &[u8]) -> Result<bool, StorageError> {
         let _guard = self.lock(key);
-        if self.len(key)?.is_some() {
-            return Ok(false);
+        let path = self.path(key);
+        if let Some(parent) = path.parent() {
+            create_dirs_durably(parent)?;
         }
-        self.write(key, bytes)?;
-        Ok(true)
+        write_new(&path, bytes).map_err(|e| StorageError::io("writing", &path, &e))
     }
 
     fn get(&self, key: &Key) -> Result<Option<Vec<u8>>, StorageError> {
@@ -894,7 +896,8 @@ impl Repository {
     }
 
     /// Commits a subject: checks its id and that every blob (and variant) it names is stored with the right
-    /// size, then writes `subjects/<id>.json` atomically, replacing an earlier record of the same id.
+    /// size, then creates `subjects/<id>.json` atomically; a record of the same id is never replaced (the
+    /// commit fails with [`StorageErrorKind::Exists`]).
     /// Nothing is written when a check fails.
     pub fn commit_subject(&self, record: &SubjectRecord) -> Result<(), StorageError> {
         self.commit_record(SUBJECTS_PREFIX, &record.id, &record.artifacts, record)
@@ -967,7 +970,16 @@ impl Repository {
             StorageError::new(StorageErrorKind::Corrupt, format!("error serialising record '{id}': {e}"))
         })?;
         self.check_fault(FaultPoint::AfterBlobsBeforeMetadata)?;
-        self.store.put(&Self::record_key(prefix, id)?, &bytes)
+        // Created once: of two jobs that got the same id past every earlier check (two replicas, say), the
+        // second fails here and replaces nothing.
+        if !self.store.put_if_absent(&Self::record_key(prefix, id)?, &bytes)? {
+            let what = prefix.trim_end_matches("s/");
+            return Err(StorageError::new(
+                StorageErrorKind::Exists,
+                format!("{what} {id:?} exists: another upload with this id was stored first; choose another id"),
+            ));
+        }
+        Ok(())
     }
 
     /// Every committed subject, sorted by creation time, then id. Records that cannot be read are skipped
@@ -1341,6 +1353,22 @@ mod tests {
         check_err(stage.commit_subject(&record_of("s-failed", blob)), StorageErrorKind::Injected, "injected");
         assert_eq!(files_in(&dir, "blobs"), before);
         assert_eq!(faulty.subject("s-failed").unwrap(), None);
+    }
+
+    #[test]
+    fn a_record_is_created_once_and_a_second_commit_of_its_id_replaces_nothing() {
+        let dir = TempDir::new("create-once");
+        let (repo, _) = open(&dir);
+        let first = subject(&repo, "s-once", 1, &compressible());
+        repo.commit_subject(&first).unwrap();
+        let second = subject(&repo, "s-once", 2, &incompressible(1500));
+        check_err(repo.commit_subject(&second), StorageErrorKind::Exists, "choose another id");
+        assert_eq!(repo.subject("s-once").unwrap().as_ref(), Some(&first));
+        // The loser's blobs were never named by a record: the next start removes them.
+        drop(repo);
+        let (repo, report) = open(&dir);
+        assert_eq!(report.orphan_blobs_removed, 1);
+        assert_eq!(repo.subject("s-once").unwrap().as_ref(), Some(&first));
     }
 
     #[test]
