@@ -404,7 +404,7 @@ fn main() {
         );
     };
     row("`Controls::gaze` (fixation -> g)", &gaze_ns, iters);
-    row("`frame_uniforms` (e = W g, globes, camera)", &uniforms_ns, iters);
+    row("`frame_uniforms` (e = W g, globes, lid lines, camera)", &uniforms_ns, iters);
     row("`Controls::gaze` + `frame_uniforms`", &both_ns, iters);
     match &update_ns {
         Some((v, n)) => {

@@ -40,11 +40,22 @@ pub fn lid_lines(mesh: &PoseMesh, maps: &PoseMaps, frame: &PoseFrame) -> [[LidLi
         let c = mesh.globe_centers_mm[eye];
         let r = Mat3::from_quat(frame.globe_rotation[eye]);
         let mut points: Vec<(f32, f32)> =
-            list.iter().map(|&v| lon_lat(mesh.vertex(maps, frame, v as usize).0, c, r)).collect();
+            spread(list).map(|v| lon_lat(mesh.vertex(maps, frame, v as usize).0, c, r)).collect();
         points.sort_by(|a, b| a.0.total_cmp(&b.0));
         out[eye][side] = sampled(&points);
     }
     out
+}
+
+/// Most margin vertices a lid line poses per frame: spread evenly along the margin, ends included (a line
+/// of [`LID_LINE_SAMPLES`] samples needs no more, and posing every vertex of a dense margin cost the frame
+/// 54 us).
+pub const LID_LINE_VERTICES: usize = 16;
+
+/// Up to [`LID_LINE_VERTICES`] of `list`, evenly spread, the first and last included.
+fn spread(list: &[u32]) -> impl Iterator<Item = u32> + '_ {
+    let n = list.len().min(LID_LINE_VERTICES);
+    (0..n).map(move |k| list[if n > 1 { k * (list.len() - 1) / (n - 1) } else { 0 }])
 }
 
 /// A line through `points` (sorted by longitude) sampled evenly, linearly between them.
@@ -88,6 +99,16 @@ mod tests {
                 .unwrap();
             assert!((upper.lon_min - first.0).abs() < 1e-6 && (upper.lat[0] - first.1).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_dense_margin_is_thinned_evenly_keeping_its_ends() {
+        let list: Vec<u32> = (100..141).collect();
+        let kept: Vec<u32> = spread(&list).collect();
+        assert_eq!(kept.len(), LID_LINE_VERTICES);
+        assert_eq!((kept[0], kept[kept.len() - 1]), (100, 140));
+        assert!(kept.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] <= 3), "{kept:?}");
+        assert_eq!(spread(&list[..5]).collect::<Vec<_>>(), list[..5]);
     }
 
     #[test]
