@@ -478,9 +478,12 @@ fn role_color(role: u32) -> vec3<f32> {
     return vec3<f32>(1.0, 1.0, 1.0);
 }
 
+// How far from a globe's sclera (mm) a back face is still the moist inside of a lid.
+const CONJUNCTIVA_REACH_MM: f32 = 2.0;
+
 // Skin at a point: the albedo (or a plain skin tone), wrapped diffuse (a stand-in until the SSS pass), a
-// broad weak highlight. Seen from behind (the inside of a lid, the socket past the globe) it is moist pink
-// conjunctiva instead of unlit darkness.
+// broad weak highlight. Seen from behind within CONJUNCTIVA_REACH_MM of a globe (the inside of a lid, the
+// socket past the globe) it is moist pink conjunctiva instead of unlit darkness.
 fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> vec3<f32> {
     var base = vec3<f32>(0.72, 0.52, 0.43);
     if has_flag(FLAG_ALBEDO) {
@@ -490,7 +493,13 @@ fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> vec3<f32> {
     var n = normalize(in.normal);
     if !front {
         n = -n;
-        return vec3<f32>(0.40, 0.13, 0.12) * diffuse(n, 0.5) + vec3<f32>(0.25 * highlight(n, view, 120.0));
+        // Conjunctiva only where a lid lies on its globe; other back faces (a card standing off the face, the
+        // inside of the head) are skin lit from their other side.
+        let off_left = distance(in.world, frame.globe_center[0].xyz) - frame.globe_shape[0].x;
+        let off_right = distance(in.world, frame.globe_center[1].xyz) - frame.globe_shape[1].x;
+        if min(off_left, off_right) < CONJUNCTIVA_REACH_MM {
+            return vec3<f32>(0.40, 0.13, 0.12) * diffuse(n, 0.5) + vec3<f32>(0.25 * highlight(n, view, 120.0));
+        }
     }
     return base * diffuse(n, 0.35) + vec3<f32>(0.06 * highlight(n, view, 24.0));
 }

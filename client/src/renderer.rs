@@ -123,7 +123,7 @@ impl Shading {
 pub struct Parts {
     /// The eyeballs (their own or generated globes).
     pub globes: bool,
-    /// The eyelashes (the mesh's own lash parts, else the ones grown on its lid margins).
+    /// The eyelashes (grown on the lid margins, else the mesh's own lash parts).
     pub lashes: bool,
 }
 
@@ -134,8 +134,9 @@ impl Default for Parts {
 }
 
 /// Pupil diameter (mm) that the scene's light sets when the user sets none: Moon and Spencer's formula
-/// `D = 4.9 - 3 tanh(0.4 log10 L)` (Moon and Spencer 1944, as reviewed by Watson and Yellott 2012), with the key light's intensity 1 taken as 40 cd/m^2 of
-/// adapting luminance (an indoor scene), clamped to the 2 to 8 mm a pupil spans.
+/// `D = 4.9 - 3 tanh(0.4 log10 L)` (Moon and Spencer 1944, as reviewed by Watson and Yellott 2012), with the
+/// key light's intensity 1 taken as 40 cd/m^2 of adapting luminance (an indoor scene), clamped to the 2 to
+/// 8 mm a pupil spans.
 pub fn pupil_for_light_mm(key_intensity: f32) -> f32 {
     let luminance = (40.0 * key_intensity).max(1e-4);
     (4.9 - 3.0 * (0.4 * luminance.log10()).tanh()).clamp(2.0, 8.0)
