@@ -27,11 +27,7 @@ fn choose_encoding(headers: &HeaderMap, blob: &BlobRef) -> Encoding {
         accept.split(',').any(|part| {
             let mut it = part.split(';');
             let coding = it.next().unwrap_or("").trim();
-            let q_zero = it.any(|p| {
-                let p = p.trim();
-                p == "q=0" || p == "q=0.0" || p == "q=0.00" || p == "q=0.000"
-            });
-            coding.eq_ignore_ascii_case(name) && !q_zero
+            coding.eq_ignore_ascii_case(name) && !refused(it)
         })
     };
     for enc in [Encoding::Brotli, Encoding::Gzip] {
@@ -40,6 +36,16 @@ fn choose_encoding(headers: &HeaderMap, blob: &BlobRef) -> Encoding {
         }
     }
     Encoding::Identity
+}
+
+/// True when the parameters of an Accept-Encoding element give it weight 0 (RFC 9110 12.4.2: the `q`
+/// parameter's name is case-insensitive, and `0`, `0.` and `0.000` are all zero). A weight that is not a
+/// number in (0, 1] also refuses: the identity encoding is always a safe answer.
+fn refused<'a>(mut params: impl Iterator<Item = &'a str>) -> bool {
+    params.any(|p| {
+        let Some((name, value)) = p.split_once('=') else { return false };
+        name.trim().eq_ignore_ascii_case("q") && !value.trim().parse::<f32>().is_ok_and(|q| q > 0.0 && q <= 1.0)
+    })
 }
 
 /// The strong ETag of one representation of a blob.

@@ -231,11 +231,46 @@ pub fn app(state: AppState) -> Router {
                 .allow_methods([Method::GET, Method::HEAD])
                 .expose_headers([header::ETAG, header::CONTENT_LENGTH, header::CONTENT_RANGE]),
         )
-        .layer(TraceLayer::new_for_http().make_span_with(|req: &Request| {
-            let route = req.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string()).unwrap_or_default();
-            tracing::info_span!("request", method = %req.method(), route = %route, uri = %req.uri().path())
-        }))
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(|req: &Request| {
+                    let route =
+                        req.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string()).unwrap_or_default();
+                    let uri = loggable_path(req.uri().path());
+                    tracing::info_span!("request", method = %req.method(), route = %route, uri = %uri)
+                })
+                .on_failure(log_failure),
+        )
         .layer(middleware::from_fn(log_requests))
+}
+
+/// Longest path (bytes) a log line carries; longer ones are cut, with their length: a client must not be
+/// able to write megabytes into the log with one request.
+const MAX_LOGGED_PATH_BYTES: usize = 200;
+
+/// `path`, cut to [`MAX_LOGGED_PATH_BYTES`] on a character boundary with its full length appended.
+fn loggable_path(path: &str) -> std::borrow::Cow<'_, str> {
+    if path.len() <= MAX_LOGGED_PATH_BYTES {
+        return std::borrow::Cow::Borrowed(path);
+    }
+    let mut end = MAX_LOGGED_PATH_BYTES;
+    while !path.is_char_boundary(end) {
+        end -= 1;
+    }
+    std::borrow::Cow::Owned(format!("{}... ({} bytes)", &path[..end], path.len()))
+}
+
+/// The trace layer's failure log: ERROR for server errors, except the expected refusals (503: a job slot,
+/// the upload budget or a connection slot is taken; shutting down), which are logged at DEBUG.
+fn log_failure(class: tower_http::classify::ServerErrorsFailureClass, latency: Duration, _span: &tracing::Span) {
+    use tower_http::classify::ServerErrorsFailureClass;
+    let latency_ms = latency.as_millis() as u64;
+    match class {
+        ServerErrorsFailureClass::StatusCode(s) if s == StatusCode::SERVICE_UNAVAILABLE => {
+            tracing::debug!(latency_ms, "refused: no capacity (503)");
+        }
+        other => tracing::error!(classification = %other, latency_ms, "response failed"),
+    }
 }
 
 /// Longest path segment (bytes, decoded) a static file can have: longer ones cannot name a file (NAME_MAX is
@@ -262,7 +297,7 @@ async fn refuse_unservable_paths(req: Request, next: Next) -> Response {
 async fn log_requests(req: Request, next: Next) -> Response {
     let start = Instant::now();
     let method = req.method().clone();
-    let path = req.uri().path().to_string();
+    let path = loggable_path(req.uri().path()).into_owned();
     let route = req.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string());
     let resp = next.run(req).await;
     let route = route.or_else(|| resp.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string()));
