@@ -27,38 +27,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run the model server (REST API and the browser client), with the built-in default subject.
-    Serve {
-        /// Address to listen on.
-        #[arg(long, env = "GAZESKIN_ADDR", default_value = "127.0.0.1:8080")]
-        addr: std::net::SocketAddr,
-        /// Data directory (subjects, artifacts, jobs); created when missing.
-        #[arg(long, env = "GAZESKIN_DATA_DIR", default_value = "data")]
-        data_dir: PathBuf,
-        /// Directory of the browser client's files served at `/`.
-        #[arg(long, env = "GAZESKIN_STATIC_DIR")]
-        static_dir: Option<PathBuf>,
-        /// Build jobs that may run at once.
-        #[arg(long, default_value_t = 2)]
-        max_jobs: usize,
-        /// Resolution of the baked skull and normal maps (texels per side).
-        #[arg(long, default_value_t = 1024)]
-        texture_resolution: u32,
-        /// Largest upload in MiB: a capture set, or a character mesh with its landmarks.
-        #[arg(long, default_value_t = 64)]
-        max_upload_mib: usize,
-        /// Most vertices of an uploaded character mesh.
-        #[arg(long, default_value_t = 500_000)]
-        max_mesh_vertices: usize,
-        /// Most faces of an uploaded character mesh.
-        #[arg(long, default_value_t = 1_000_000)]
-        max_mesh_faces: usize,
-        /// Do not build the default subject from the virtual actor.
-        #[arg(long)]
-        no_default_subject: bool,
-        /// Do not bind the default head (target `head`) to the default subject.
-        #[arg(long)]
-        no_default_head: bool,
-    },
+    Serve(ServeArgs),
     /// Record a capture session of the virtual actor and write it as a capture set.
     Capture {
         /// Output file: `.json` writes JSON, anything else MessagePack.
@@ -105,40 +74,64 @@ enum Command {
     },
 }
 
+/// The options of `gazeskin serve`.
+#[derive(clap::Args, Debug)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "GAZESKIN_ADDR", default_value = "127.0.0.1:8080")]
+    addr: std::net::SocketAddr,
+    /// Data directory (subjects, artifacts, jobs); created when missing.
+    #[arg(long, env = "GAZESKIN_DATA_DIR", default_value = "data")]
+    data_dir: PathBuf,
+    /// Directory of the browser client's files served at `/`.
+    #[arg(long, env = "GAZESKIN_STATIC_DIR")]
+    static_dir: Option<PathBuf>,
+    /// Build jobs that may run at once.
+    #[arg(long, default_value_t = 2)]
+    max_jobs: usize,
+    /// Resolution of the baked skull and normal maps (texels per side).
+    #[arg(long, default_value_t = 1024)]
+    texture_resolution: u32,
+    /// Largest upload in MiB: a capture set, or a character mesh with its landmarks.
+    #[arg(long, default_value_t = 64)]
+    max_upload_mib: usize,
+    /// Most vertices of an uploaded character mesh.
+    #[arg(long, default_value_t = 500_000)]
+    max_mesh_vertices: usize,
+    /// Most faces of an uploaded character mesh.
+    #[arg(long, default_value_t = 1_000_000)]
+    max_mesh_faces: usize,
+    /// Most MiB of upload bodies in flight across requests (503 with Retry-After beyond).
+    #[arg(long, default_value_t = 256)]
+    max_uploads_in_flight_mib: usize,
+    /// Most connections served at once (a few more get 503; the rest are closed).
+    #[arg(long, default_value_t = 1024)]
+    max_connections: usize,
+    /// Seconds a connection may take to send a request head; idle keep-alive connections close after it.
+    #[arg(long, default_value_t = 10)]
+    header_timeout_s: u64,
+    /// Seconds a connection with a request in progress may move no bytes before it is dropped.
+    #[arg(long, default_value_t = 60)]
+    idle_timeout_s: u64,
+    /// Do not build the default subject from the virtual actor.
+    #[arg(long)]
+    no_default_subject: bool,
+    /// Do not bind the default head (target `head`) to the default subject.
+    #[arg(long)]
+    no_default_head: bool,
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Serve {
-            addr,
-            data_dir,
-            static_dir,
-            max_jobs,
-            texture_resolution,
-            max_upload_mib,
-            max_mesh_vertices,
-            max_mesh_faces,
-            no_default_subject,
-            no_default_head,
-        } => {
+        Command::Serve(args) => {
             tracing_subscriber::fmt()
                 .with_env_filter(
                     tracing_subscriber::EnvFilter::try_from_default_env()
                         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
                 )
                 .init();
-            let mut config = ServerConfig::new();
-            config.addr = addr;
-            config.data_dir = data_dir;
-            if let Some(dir) = static_dir {
-                config.static_dir = dir;
-            }
-            config.limits.max_concurrent_jobs = max_jobs.max(1);
-            config.limits.max_capture_bytes = max_upload_mib.clamp(1, 4096) << 20;
-            config.limits.max_mesh_vertices = max_mesh_vertices.max(3);
-            config.limits.max_mesh_faces = max_mesh_faces.max(1);
-            config.build.bake.resolution = texture_resolution;
-            config.default_subject = !no_default_subject;
-            config.default_head = !no_default_head;
+            let config = serve_config(args);
             let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
             runtime.block_on(serve(config))
         }
@@ -166,6 +159,29 @@ fn main() -> Result<()> {
             print_report(&m)
         }
     }
+}
+
+/// The server's configuration from the options of `gazeskin serve`.
+fn serve_config(args: ServeArgs) -> ServerConfig {
+    let mut config = ServerConfig::new();
+    config.addr = args.addr;
+    config.data_dir = args.data_dir;
+    if let Some(dir) = args.static_dir {
+        config.static_dir = dir;
+    }
+    let limits = &mut config.limits;
+    limits.max_concurrent_jobs = args.max_jobs.max(1);
+    limits.max_capture_bytes = args.max_upload_mib.clamp(1, 4096) << 20;
+    limits.max_mesh_vertices = args.max_mesh_vertices.max(3);
+    limits.max_mesh_faces = args.max_mesh_faces.max(1);
+    limits.max_upload_bytes_in_flight = args.max_uploads_in_flight_mib.clamp(1, 1 << 20) << 20;
+    limits.max_connections = args.max_connections.max(1);
+    limits.header_read_timeout = std::time::Duration::from_secs(args.header_timeout_s.max(1));
+    limits.idle_timeout = std::time::Duration::from_secs(args.idle_timeout_s.max(1));
+    config.build.bake.resolution = args.texture_resolution;
+    config.default_subject = !args.no_default_subject;
+    config.default_head = !args.no_default_head;
+    config
 }
 
 fn parse_ridge(s: &str) -> Result<Ridge> {

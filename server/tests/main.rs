@@ -4,6 +4,7 @@
 mod cli;
 mod crash;
 mod default_head;
+mod hardening;
 mod http;
 mod readme;
 mod support;

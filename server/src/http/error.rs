@@ -51,6 +51,11 @@ pub enum AppError {
         /// Seconds after which a retry makes sense.
         retry_after_s: u64,
     },
+    /// 503: the bytes of the uploads in flight fill the server's upload budget.
+    UploadsBusy {
+        /// Seconds after which a retry makes sense.
+        retry_after_s: u64,
+    },
     /// 503 while shutting down.
     ShuttingDown,
     /// 500: logged in full, answered without details.
@@ -75,6 +80,16 @@ pub fn json_error(status: StatusCode, code: &str, message: &str, hint: &str) -> 
     let mut resp = (status, body).into_response();
     resp.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("application/json"));
     resp
+}
+
+/// 503 `busy` with Retry-After: `message` says which capacity is exhausted.
+pub fn busy_response(message: &str, retry_after_s: u64) -> Response {
+    let hint = format!("retry after {retry_after_s} s, or wait for a running job (GET /api/jobs)");
+    let mut r = json_error(StatusCode::SERVICE_UNAVAILABLE, "busy", message, &hint);
+    if let Ok(v) = HeaderValue::from_str(&retry_after_s.to_string()) {
+        r.headers_mut().insert(header::RETRY_AFTER, v);
+    }
+    r
 }
 
 impl IntoResponse for AppError {
@@ -108,17 +123,9 @@ impl IntoResponse for AppError {
                 "the request body is larger than this route accepts",
                 "capture sets may be up to the server's --max-upload-mib (64 MiB by default)",
             ),
-            AppError::Busy { retry_after_s } => {
-                let mut r = json_error(
-                    StatusCode::SERVICE_UNAVAILABLE,
-                    "busy",
-                    "every job slot is taken",
-                    &format!("retry after {retry_after_s} s, or wait for a running job (GET /api/jobs)"),
-                );
-                if let Ok(v) = HeaderValue::from_str(&retry_after_s.to_string()) {
-                    r.headers_mut().insert(header::RETRY_AFTER, v);
-                }
-                r
+            AppError::Busy { retry_after_s } => busy_response("every job slot is taken", retry_after_s),
+            AppError::UploadsBusy { retry_after_s } => {
+                busy_response("the server is receiving as many upload bytes as it takes at once", retry_after_s)
             }
             AppError::ShuttingDown => json_error(
                 StatusCode::SERVICE_UNAVAILABLE,

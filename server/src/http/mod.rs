@@ -5,9 +5,11 @@
 
 pub mod artifacts;
 pub mod cache;
+pub mod conn;
 pub mod error;
 pub mod openapi;
 pub mod targets;
+pub mod upload;
 pub mod views;
 
 use std::convert::Infallible;
@@ -17,7 +19,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::Router;
-use axum::body::Bytes;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{MatchedPath, Path, Query, Request, State};
 use axum::http::{HeaderMap, Method, StatusCode, header};
@@ -69,6 +70,18 @@ pub struct Limits {
     pub shutdown_grace: Duration,
     /// Memory for caching artifact bytes (they are immutable).
     pub blob_cache_bytes: usize,
+    /// Most bytes of upload bodies in flight across requests (staged in the data directory or being
+    /// parsed): a request that would exceed it gets 503 with Retry-After.
+    pub max_upload_bytes_in_flight: usize,
+    /// Deadline for a request head, from the moment a connection waits for one: new connections and idle
+    /// keep-alive connections alike are closed when it passes.
+    pub header_read_timeout: Duration,
+    /// A connection with a request in progress that moves no bytes for this long is dropped (longer than
+    /// the 15 s keep-alive of event streams).
+    pub idle_timeout: Duration,
+    /// Most connections served at once; beyond, a few more are answered 503 (the health check still
+    /// answers) and the rest are closed at once.
+    pub max_connections: usize,
 }
 
 impl Default for Limits {
@@ -83,6 +96,10 @@ impl Default for Limits {
             body_deadline: Duration::from_secs(20),
             shutdown_grace: Duration::from_secs(10),
             blob_cache_bytes: 256 << 20,
+            max_upload_bytes_in_flight: 256 << 20,
+            header_read_timeout: Duration::from_secs(10),
+            idle_timeout: Duration::from_secs(60),
+            max_connections: 1024,
         }
     }
 }
@@ -137,6 +154,7 @@ pub struct AppState {
     bake: gazeskin_pipeline::bake::BakeConfig,
     cache: Arc<cache::Cache>,
     jobs: Arc<JobManager>,
+    uploads: Arc<upload::Uploads>,
     limits: Limits,
     static_dir: PathBuf,
 }
@@ -146,11 +164,13 @@ impl AppState {
     pub fn new(repo: Arc<Repository>, config: &ServerConfig) -> AppState {
         let jobs = Arc::new(JobManager::new(repo.clone(), config.build.clone(), config.limits.max_concurrent_jobs));
         let cache = Arc::new(cache::Cache::new(repo.clone(), config.limits.blob_cache_bytes));
+        let uploads = Arc::new(upload::Uploads::new(&config.data_dir, config.limits.max_upload_bytes_in_flight));
         AppState {
             repo,
             bake: config.build.bake,
             cache,
             jobs,
+            uploads,
             limits: config.limits.clone(),
             static_dir: config.static_dir.clone(),
         }
@@ -159,6 +179,11 @@ impl AppState {
     /// The job manager.
     pub fn jobs(&self) -> &Arc<JobManager> {
         &self.jobs
+    }
+
+    /// The byte budget of upload bodies in flight.
+    pub fn upload_budget(&self) -> &Arc<upload::UploadBudget> {
+        self.uploads.budget()
     }
 }
 
@@ -497,24 +522,66 @@ fn checked_name(name: &str, hint: &str) -> Result<(), AppError> {
     Ok(())
 }
 
+/// The media types a capture upload may declare.
+const CAPTURE_MEDIA_TYPES: [&str; 4] =
+    ["application/msgpack", "application/x-msgpack", "application/vnd.gazeskin.capture+msgpack", "application/json"];
+
+/// The upload's media type (lower case, without parameters); 415 when it is not a capture set's.
+fn capture_media_type(headers: &HeaderMap) -> Result<String, AppError> {
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
+    let media = content_type.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    if !CAPTURE_MEDIA_TYPES.contains(&media.as_str()) {
+        return Err(AppError::UnsupportedMediaType { got: content_type });
+    }
+    Ok(media)
+}
+
+/// 409 when subject `id` exists or a job is building it.
+async fn ensure_subject_free(state: &AppState, id: &str) -> Result<(), AppError> {
+    let repo = state.repo.clone();
+    let key = id.to_string();
+    if blocking(move || Ok(repo.subject(&key)?)).await?.is_some() || state.jobs.is_building(id) {
+        return Err(AppError::Conflict { message: format!("subject {id:?} exists or is being built") });
+    }
+    Ok(())
+}
+
+/// Reads the staged capture set back and decodes it (blocking); `is_json` is what its Content-Type said.
+fn decode_staged(staged: &upload::Staged, is_json: bool) -> Result<gazeskin_pipeline::capture::CaptureSet, AppError> {
+    if staged.len() == 0 {
+        return Err(AppError::BadRequest {
+            code: "empty_body",
+            message: "the request has no body".to_string(),
+            hint: "send a capture set: curl --data-binary @subject.gzc -H 'Content-Type: application/msgpack'"
+                .to_string(),
+        });
+    }
+    let body = staged.read()?;
+    let first = body.iter().find(|b| !b.is_ascii_whitespace()).copied();
+    if is_json != (first == Some(b'{')) {
+        return Err(AppError::BadRequest {
+            code: "content_type_mismatch",
+            message: "the body does not match its Content-Type".to_string(),
+            hint: "use application/json for .json capture sets and application/msgpack for .gzc".to_string(),
+        });
+    }
+    decode_capture(&body).map_err(|e| AppError::Unprocessable {
+        code: "bad_capture",
+        message: e.message,
+        hint: "write capture sets with `gazeskin capture` or follow the format in server/pipeline/src/capture/mod.rs"
+            .to_string(),
+    })
+}
+
+/// `POST /api/subjects`: everything that can be checked without the body is checked first (media type,
+/// query, id, a free job slot); the body is then staged to disk under the upload budget and decoded.
 async fn create_subject(
     State(state): State<AppState>,
     query: Result<Query<CreateQuery>, QueryRejection>,
     headers: HeaderMap,
     body: axum::body::Body,
 ) -> Result<Response, AppError> {
-    let body = read_body(body).await?;
-    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
-    let media = content_type.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
-    let accepted = [
-        "application/msgpack",
-        "application/x-msgpack",
-        "application/vnd.gazeskin.capture+msgpack",
-        "application/json",
-    ];
-    if !accepted.contains(&media.as_str()) {
-        return Err(AppError::UnsupportedMediaType { got: content_type });
-    }
+    let media = capture_media_type(&headers)?;
     let (id, name) = checked_create_query(query)?;
     let id = match id {
         Some(id) => {
@@ -523,40 +590,16 @@ async fn create_subject(
         }
         None => new_id("s-"),
     };
+    ensure_subject_free(&state, &id).await?;
+    state.jobs.check_capacity()?;
+    let mut reservation = state.uploads.reserve(&headers)?;
+    let staged = state.uploads.stage(body.into_data_stream(), &mut reservation, body_error).await?;
     let is_json = media == "application/json";
-    let capture = blocking(move || {
-        if body.is_empty() {
-            return Err(AppError::BadRequest {
-                code: "empty_body",
-                message: "the request has no body".to_string(),
-                hint: "send a capture set: curl --data-binary @subject.gzc -H 'Content-Type: application/msgpack'"
-                    .to_string(),
-            });
-        }
-        let first = body.iter().find(|b| !b.is_ascii_whitespace()).copied();
-        if is_json != (first == Some(b'{')) {
-            return Err(AppError::BadRequest {
-                code: "content_type_mismatch",
-                message: "the body does not match its Content-Type".to_string(),
-                hint: "use application/json for .json capture sets and application/msgpack for .gzc".to_string(),
-            });
-        }
-        decode_capture(&body).map_err(|e| AppError::Unprocessable {
-            code: "bad_capture",
-            message: e.message,
-            hint:
-                "write capture sets with `gazeskin capture` or follow the format in server/pipeline/src/capture/mod.rs"
-                    .to_string(),
-        })
-    })
-    .await?;
-    let repo = state.repo.clone();
-    let key = id.clone();
-    if blocking(move || Ok(repo.subject(&key)?)).await?.is_some() || state.jobs.is_building(&id) {
-        return Err(AppError::Conflict { message: format!("subject {id:?} exists or is being built") });
-    }
+    let capture = blocking(move || decode_staged(&staged, is_json)).await?;
+    ensure_subject_free(&state, &id).await?;
     let name = name.unwrap_or_else(|| capture.subject.clone());
     let job = state.jobs.start_build(id.clone(), name, CaptureSource::Upload(Box::new(capture)))?;
+    drop(reservation);
     Ok(job_accepted(&job, "subject", &format!("/api/subjects/{id}")))
 }
 
@@ -577,24 +620,12 @@ fn job_accepted(job: &crate::store::JobRecord, product: &str, product_url: &str)
     resp
 }
 
-/// Reads a request body whole, turning the body deadline and the size limit into 408 and 413.
-async fn read_body(body: axum::body::Body) -> Result<Bytes, AppError> {
-    axum::body::to_bytes(body, usize::MAX).await.map_err(|e| {
-        let mut source: Option<&(dyn std::error::Error + 'static)> = Some(&e);
-        while let Some(err) = source {
-            if err.downcast_ref::<tower_http::timeout::TimeoutError>().is_some() {
-                return AppError::Timeout;
-            }
-            if err.downcast_ref::<http_body_util::LengthLimitError>().is_some() {
-                return AppError::PayloadTooLarge;
-            }
-            source = err.source();
-        }
-        AppError::BadRequest {
-            code: "bad_body",
-            message: format!("the request body could not be read: {e}"),
-            hint: "send the whole body in one request".to_string(),
-        }
+/// A failed read of a request body: the body deadline and the size limit become 408 and 413.
+fn body_error(e: axum::Error) -> AppError {
+    upload::deadline_or_limit(&e).unwrap_or_else(|| AppError::BadRequest {
+        code: "bad_body",
+        message: format!("the request body could not be read: {e}"),
+        hint: "send the whole body in one request".to_string(),
     })
 }
 
@@ -735,8 +766,13 @@ pub async fn serve_on(
     let grace = state.limits.shutdown_grace;
     let jobs = state.jobs.clone();
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let conn_limits = conn::ConnLimits {
+        header_read_timeout: state.limits.header_read_timeout,
+        idle_timeout: state.limits.idle_timeout,
+        max_connections: state.limits.max_connections,
+    };
     let app = app(state);
-    let server = axum::serve(listener, app).with_graceful_shutdown(async move {
+    let server = conn::serve_connections(listener, app, conn_limits, async move {
         shutdown.await;
         tracing::info!("shutting down: cancelling jobs, draining connections");
         let _ = stop_tx.send(true);
@@ -744,7 +780,7 @@ pub async fn serve_on(
     });
     let mut stop_rx = stop_rx;
     tokio::select! {
-        r = server => r.map_err(anyhow::Error::from),
+        () = server => Ok(()),
         _ = async {
             let _ = stop_rx.wait_for(|s| *s).await;
             // Connections still open after the grace (and the jobs' own grace) are dropped.

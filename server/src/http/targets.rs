@@ -4,6 +4,7 @@
 
 use std::sync::Arc;
 
+use axum::extract::multipart::MultipartError;
 use axum::extract::{Multipart, Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{Json, Response};
@@ -14,6 +15,7 @@ use gazeskin_pipeline::transfer::{LANDMARKS_HINT, Landmarks, TransferConfig, Tra
 
 use super::artifacts::{Caching, serve_blob};
 use super::error::AppError;
+use super::upload::{Reservation, Staged, Uploads, collect, deadline_or_limit};
 use super::views::TargetView;
 use super::{AppState, blocking, checked_id, checked_name, load_subject};
 use crate::jobs::JobContext;
@@ -94,76 +96,86 @@ fn unprocessable(code: &'static str, message: String, hint: &str) -> AppError {
     AppError::Unprocessable { code, message, hint: hint.to_string() }
 }
 
-/// The fields of a target upload.
+/// The fields of a target upload: the mesh staged on disk, the small fields in memory.
 #[derive(Default)]
 struct Upload {
-    mesh: Option<bytes::Bytes>,
+    mesh: Option<Staged>,
     file_name: Option<String>,
-    landmarks: Option<bytes::Bytes>,
+    landmarks: Option<Vec<u8>>,
     name: Option<String>,
     id: Option<String>,
 }
 
-/// How the multipart body of an upload failed to read.
-fn multipart_error(status: StatusCode, message: String, hint: &str) -> AppError {
-    if status == StatusCode::PAYLOAD_TOO_LARGE {
-        AppError::PayloadTooLarge
-    } else {
-        AppError::BadRequest { code: "bad_multipart", message, hint: hint.to_string() }
+/// How reading `what` of a multipart body failed: the body deadline is 408, the size limit 413 (also when
+/// they come wrapped in the multipart parser's error), anything else 400.
+fn multipart_error(e: MultipartError, what: &str, hint: &str) -> AppError {
+    if let Some(err) = deadline_or_limit(&e) {
+        return err;
+    }
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        return AppError::PayloadTooLarge;
+    }
+    AppError::BadRequest {
+        code: "bad_multipart",
+        message: format!("{what} cannot be read: {}", e.body_text()),
+        hint: hint.to_string(),
     }
 }
 
-/// Reads the multipart fields `mesh`, `landmarks`, `name` and `id`; any other field is refused.
-async fn read_upload(mut multipart: Multipart) -> Result<Upload, AppError> {
-    let mut upload = Upload::default();
-    loop {
-        let field = match multipart.next_field().await {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            Err(e) => {
-                let message = format!("the multipart body cannot be read: {}", e.body_text());
-                return Err(multipart_error(
-                    e.status(),
-                    message,
-                    "send curl -F mesh=@head.obj [-F landmarks=@landmarks.json]",
-                ));
-            }
-        };
-        let field_name = field.name().unwrap_or("").to_string();
-        let fname = field.file_name().map(str::to_string);
-        let data = field.bytes().await.map_err(|e| {
-            let message = format!("the multipart field {field_name:?} cannot be read: {}", e.body_text());
-            multipart_error(e.status(), message, "send the whole file")
-        })?;
-        let text = || String::from_utf8_lossy(&data).trim().to_string();
-        let seen = match field_name.as_str() {
-            "mesh" => upload.mesh.is_some(),
-            "landmarks" => upload.landmarks.is_some(),
-            "name" => upload.name.is_some(),
-            "id" => upload.id.is_some(),
-            _ => false,
-        };
-        if seen {
+/// 400 for a field that is not one of `mesh`, `landmarks`, `name` and `id`, or that came before.
+fn check_new_field(upload: &Upload, field_name: &str) -> Result<(), AppError> {
+    let seen = match field_name {
+        "mesh" => upload.mesh.is_some(),
+        "landmarks" => upload.landmarks.is_some(),
+        "name" => upload.name.is_some(),
+        "id" => upload.id.is_some(),
+        other => {
             return Err(AppError::BadRequest {
                 code: "bad_multipart",
-                message: format!("the multipart field {field_name:?} appears more than once"),
-                hint: "send each of mesh, landmarks, name and id at most once".to_string(),
+                message: format!("unknown multipart field {other:?}"),
+                hint: "fields are mesh (required), landmarks, name and id".to_string(),
             });
         }
+    };
+    if seen {
+        return Err(AppError::BadRequest {
+            code: "bad_multipart",
+            message: format!("the multipart field {field_name:?} appears more than once"),
+            hint: "send each of mesh, landmarks, name and id at most once".to_string(),
+        });
+    }
+    Ok(())
+}
+
+/// Reads the multipart fields `mesh` (staged to disk as it arrives), `landmarks`, `name` and `id`, every
+/// byte counted against `reservation`; any other field is refused.
+async fn read_upload(
+    mut multipart: Multipart,
+    uploads: &Uploads,
+    reservation: &mut Reservation,
+) -> Result<Upload, AppError> {
+    let mut upload = Upload::default();
+    let body_hint = "send curl -F mesh=@head.obj [-F landmarks=@landmarks.json]";
+    while let Some(field) =
+        multipart.next_field().await.map_err(|e| multipart_error(e, "the multipart body", body_hint))?
+    {
+        let field_name = field.name().unwrap_or("").to_string();
+        check_new_field(&upload, &field_name)?;
+        let what = format!("the multipart field {field_name:?}");
+        let on_error = |e| multipart_error(e, &what, "send the whole file");
         match field_name.as_str() {
             "mesh" => {
-                upload.file_name = fname;
-                upload.mesh = Some(data);
+                upload.file_name = field.file_name().map(str::to_string);
+                upload.mesh = Some(uploads.stage(field, reservation, on_error).await?);
             }
-            "landmarks" => upload.landmarks = Some(data),
-            "name" => upload.name = Some(text()),
-            "id" => upload.id = Some(text()),
-            other => {
-                return Err(AppError::BadRequest {
-                    code: "bad_multipart",
-                    message: format!("unknown multipart field {other:?}"),
-                    hint: "fields are mesh (required), landmarks, name and id".to_string(),
-                });
+            "landmarks" => upload.landmarks = Some(collect(field, reservation, on_error).await?),
+            _ => {
+                let text = String::from_utf8_lossy(&collect(field, reservation, on_error).await?).trim().to_string();
+                if field_name == "name" {
+                    upload.name = Some(text);
+                } else {
+                    upload.id = Some(text);
+                }
             }
         }
     }
@@ -228,8 +240,10 @@ pub(super) async fn create_target(
         let got = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_string();
         AppError::UnsupportedMediaType { got }
     })?;
-    let upload = read_upload(multipart).await?;
-    let Some(mesh_bytes) = upload.mesh else {
+    state.jobs.check_capacity()?;
+    let mut reservation = state.uploads.reserve(&headers)?;
+    let upload = read_upload(multipart, &state.uploads, &mut reservation).await?;
+    let Some(staged_mesh) = upload.mesh else {
         return Err(AppError::BadRequest {
             code: "missing_mesh",
             message: "the upload has no mesh field".to_string(),
@@ -258,10 +272,14 @@ pub(super) async fn create_target(
     let name = upload.name.filter(|n| !n.is_empty()).or(upload.file_name).unwrap_or_else(|| id.clone());
     let name = if checked_name(&name, "").is_ok() { name } else { id.clone() };
     let landmarks_bytes = upload.landmarks;
-    let (mesh, landmarks) =
-        blocking(move || check_upload(&mesh_bytes, format, landmarks_bytes.as_deref(), &limits)).await?;
+    let (mesh, landmarks) = blocking(move || {
+        let mesh_bytes = staged_mesh.read()?;
+        check_upload(&mesh_bytes, format, landmarks_bytes.as_deref(), &limits)
+    })
+    .await?;
     let source = TargetSource::Upload { mesh, landmarks: landmarks.map(Box::new) };
     let job = start_transfer(&state, &subject_record, id.clone(), name, source)?;
+    drop(reservation);
     Ok(super::job_accepted(&job, "target", &format!("/api/subjects/{subject}/targets/{id}")))
 }
 

@@ -238,6 +238,18 @@ impl JobManager {
         )
     }
 
+    /// Fails as [`JobManager::start`] would if no job could start now (every slot taken, or shutting down),
+    /// so that an upload is refused before its body is read. A free slot now is no promise: `start` decides.
+    pub fn check_capacity(&self) -> Result<(), JobError> {
+        if self.shutting_down.load(Ordering::SeqCst) {
+            return Err(JobError::ShuttingDown);
+        }
+        if self.permits.available_permits() == 0 {
+            return Err(JobError::Busy { retry_after_s: 5 });
+        }
+        Ok(())
+    }
+
     /// Starts a job running `work` on a blocking thread; `resource` is the subject (or target) it produces,
     /// for [`JobManager::is_building`]. Fails with 503 when every slot is taken.
     pub fn start(self: &Arc<Self>, kind: &str, resource: String, work: JobWork) -> Result<JobRecord, JobError> {
