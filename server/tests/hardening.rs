@@ -412,3 +412,29 @@ async fn refusals_are_not_logged_as_errors_and_logged_paths_are_cut() {
     assert!(longest < 1000, "a log line of {longest} bytes");
     assert!(lines.iter().any(|l| l.contains(&format!("({} bytes)", long_path.len()))), "{lines:#?}");
 }
+
+// Regression (issue 17, item 9): the errors hyper answers by itself (a request it cannot parse, a URI over
+// 64 KiB, too many headers) came with no body; they carry the JSON error format like every other error.
+#[tokio::test]
+async fn the_errors_hyper_answers_itself_have_json_bodies() {
+    let server = bare_server("bare-errors", |_| {}).await;
+    let many_headers: String = (0..200).map(|i| format!("X-H{i}: v\r\n")).collect();
+    let cases = [
+        ("GARBAGE\r\n\r\n".to_string(), 400, "bad_request"),
+        (format!("GET /{} HTTP/1.1\r\nHost: t\r\n\r\n", "a".repeat(70_000)), 414, "uri_too_long"),
+        (format!("GET / HTTP/1.1\r\nHost: t\r\n{many_headers}\r\n"), 431, "headers_too_large"),
+    ];
+    for (request, status, code) in cases {
+        let mut stream = send_head(&server, &request).await;
+        let answer = read_until_closed(&mut stream).await.answer;
+        assert_eq!(status_of(&answer), status, "{answer}");
+        let (head, body) = answer.split_once("\r\n\r\n").unwrap();
+        assert!(head.contains("content-type: application/json"), "{answer}");
+        assert!(head.contains(&format!("content-length: {}", body.len())), "{answer}");
+        let body: serde_json::Value = serde_json::from_str(body).unwrap();
+        assert_eq!(body["error"]["code"], code, "{body}");
+        assert!(!body["error"]["hint"].as_str().unwrap_or("").is_empty(), "{body}");
+    }
+    health_answers(&server).await;
+    server.stop().await;
+}

@@ -8,6 +8,8 @@
 //! its response) is dropped. At most [`ConnLimits::max_connections`] connections are served; beyond, up to
 //! [`OVERFLOW_CONNECTIONS`] more are answered 503 with Retry-After (except `GET /api/health`, which is
 //! served as usual, so health checks keep answering under a flood) and closed; the rest are closed at once.
+//! The errors hyper answers by itself (400, 414, 431) get JSON bodies like every other error
+//! (`bare_errors`).
 
 use std::io;
 use std::pin::Pin;
@@ -28,6 +30,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tower::ServiceExt;
 
+use super::bare_errors;
 use super::error::busy_response;
 
 /// Connections beyond the cap that are still read and answered (503, or the health check): enough for
@@ -115,7 +118,7 @@ fn serve_one(
 ) {
     let _ = stream.set_nodelay(true);
     let activity = Arc::new(Activity::new());
-    let io = TokioIo::new(Tracked { inner: stream, activity: activity.clone() });
+    let io = TokioIo::new(Tracked { inner: stream, activity: activity.clone(), pending: None });
     let mut builder = hyper::server::conn::http1::Builder::new();
     builder.timer(TokioTimer::new());
     let idle_timeout = limits.idle_timeout;
@@ -217,10 +220,42 @@ impl Activity {
     }
 }
 
-/// A stream that records in [`Activity`] every read and write that moves bytes.
+/// A stream that records in [`Activity`] every read and write that moves bytes, and that writes the JSON
+/// answer of [`bare_errors::rewrite`] in place of hyper's bare error heads.
 struct Tracked {
     inner: TcpStream,
     activity: Arc<Activity>,
+    /// A rewritten answer and how much of it is written: it goes out before anything else.
+    pending: Option<(Vec<u8>, usize)>,
+}
+
+impl Tracked {
+    /// Writes what is left of the pending rewritten answer.
+    fn poll_pending(&mut self, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        while let Some((answer, written)) = &mut self.pending {
+            let n = std::task::ready!(Pin::new(&mut self.inner).poll_write(cx, &answer[*written..]))?;
+            if n == 0 {
+                return Poll::Ready(Err(io::ErrorKind::WriteZero.into()));
+            }
+            self.activity.touch();
+            *written += n;
+            if *written == answer.len() {
+                self.pending = None;
+            }
+        }
+        Poll::Ready(Ok(()))
+    }
+
+    /// Takes `head` as written when it is one of hyper's bare error heads, queueing its JSON answer instead.
+    fn try_rewrite(&mut self, head: &[u8]) -> bool {
+        match bare_errors::rewrite(head) {
+            Some(answer) => {
+                self.pending = Some((answer, 0));
+                true
+            }
+            None => false,
+        }
+    }
 }
 
 impl AsyncRead for Tracked {
@@ -238,6 +273,10 @@ impl AsyncRead for Tracked {
 impl AsyncWrite for Tracked {
     fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
+        std::task::ready!(this.poll_pending(cx))?;
+        if this.try_rewrite(buf) {
+            return Poll::Ready(Ok(buf.len()));
+        }
         let polled = Pin::new(&mut this.inner).poll_write(cx, buf);
         if matches!(polled, Poll::Ready(Ok(n)) if n > 0) {
             this.activity.touch();
@@ -251,6 +290,12 @@ impl AsyncWrite for Tracked {
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
+        std::task::ready!(this.poll_pending(cx))?;
+        if let Some(first) = bufs.iter().find(|b| !b.is_empty())
+            && this.try_rewrite(first)
+        {
+            return Poll::Ready(Ok(first.len()));
+        }
         let polled = Pin::new(&mut this.inner).poll_write_vectored(cx, bufs);
         if matches!(polled, Poll::Ready(Ok(n)) if n > 0) {
             this.activity.touch();
@@ -263,10 +308,14 @@ impl AsyncWrite for Tracked {
     }
 
     fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.get_mut().inner).poll_flush(cx)
+        let this = self.get_mut();
+        std::task::ready!(this.poll_pending(cx))?;
+        Pin::new(&mut this.inner).poll_flush(cx)
     }
 
     fn poll_shutdown(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
-        Pin::new(&mut self.get_mut().inner).poll_shutdown(cx)
+        let this = self.get_mut();
+        std::task::ready!(this.poll_pending(cx))?;
+        Pin::new(&mut this.inner).poll_shutdown(cx)
     }
 }

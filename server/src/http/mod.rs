@@ -4,6 +4,7 @@
 //! OpenAPI document at `/api/openapi.json` cannot miss a route.
 
 pub mod artifacts;
+mod bare_errors;
 pub mod cache;
 pub mod conn;
 pub mod error;
