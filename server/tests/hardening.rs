@@ -154,8 +154,8 @@ async fn a_stalled_request_is_dropped_at_the_idle_timeout() {
 }
 
 // Regression (issue 17, item 2): 20,000 idle sockets exhausted the file descriptors and /api/health stopped
-// answering. Beyond the cap a few connections are answered 503 (the health check still answers) and the
-// rest are closed at once; when the flood's connections time out, the server answers as before.
+// answering. Beyond the cap a few connections are answered 503 (the health check still answers), silent
+// ones make room for new ones; when the flood's connections time out, the server answers as before.
 #[tokio::test]
 async fn beyond_the_connection_cap_connections_are_shed_and_health_answers() {
     let overflow = gazeskin_server::http::conn::OVERFLOW_CONNECTIONS;
@@ -180,17 +180,19 @@ async fn beyond_the_connection_cap_connections_are_shed_and_health_answers() {
     let mut health = send_head(&server, "GET /api/health HTTP/1.1\r\nHost: t\r\n\r\n").await;
     let answer = read_until_closed(&mut health).await.answer;
     assert_eq!(status_of(&answer), 200, "{answer}");
-    // Idle connections fill the overflow slots (once the two above have given theirs back); the next ones
-    // are closed without an answer.
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Idle connections fill the overflow places; a health check still gets through (the oldest silent
+    // connection is closed for it), and so do as many again.
     let mut flood = Vec::new();
     for _ in 0..overflow {
         flood.push(TcpStream::connect(server.addr).await.unwrap());
     }
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let mut refused = send_head(&server, "GET /api/health HTTP/1.1\r\nHost: t\r\n\r\n").await;
-    let closed = read_until_closed(&mut refused).await;
-    assert!(closed.answer.is_empty(), "{}", closed.answer);
+    for _ in 0..overflow {
+        let mut health = send_head(&server, "GET /api/health HTTP/1.1\r\nHost: t\r\n\r\n").await;
+        let answer = read_until_closed(&mut health).await.answer;
+        assert_eq!(status_of(&answer), 200, "{answer}");
+    }
+    let evicted = read_until_closed(&mut flood[0]).await;
+    assert!(evicted.answer.is_empty() && evicted.after < Duration::from_secs(1), "{:?}", evicted.after);
     // Once the flood and the held connections time out, every route answers again.
     for s in flood.iter_mut().chain(held.iter_mut()) {
         read_until_closed(s).await;

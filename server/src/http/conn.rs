@@ -7,14 +7,17 @@
 //! direction for [`ConnLimits::idle_timeout`] while a request is in progress (a client that stops reading
 //! its response) is dropped. At most [`ConnLimits::max_connections`] connections are served; beyond, up to
 //! [`OVERFLOW_CONNECTIONS`] more are answered 503 with Retry-After (except `GET /api/health`, which is
-//! served as usual, so health checks keep answering under a flood) and closed; the rest are closed at once.
+//! served as usual) and closed. When those places are all taken, the oldest overflow connection that has not
+//! sent a byte is closed to make room, so a flood of idle sockets cannot keep a health check out; only when
+//! every overflow connection is mid-request is a new one closed at once.
 //! The errors hyper answers by itself (400, 414, 431) get JSON bodies like every other error
 //! (`bare_errors`).
 
+use std::collections::VecDeque;
 use std::io;
 use std::pin::Pin;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::task::{Context, Poll};
 use std::time::{Duration, Instant};
 
@@ -27,7 +30,7 @@ use hyper_util::server::graceful::GracefulShutdown;
 use hyper_util::service::TowerToHyperService;
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, oneshot};
 use tower::ServiceExt;
 
 use super::bare_errors;
@@ -59,12 +62,35 @@ pub struct ConnLimits {
 }
 
 /// How a connection is served.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Debug)]
 enum Slot {
-    /// Within the cap: the whole application, keep-alive.
-    Regular,
-    /// Beyond the cap: one request, 503 unless it is the health check.
-    Overflow,
+    /// Within the cap, holding its place until it closes: the whole application, keep-alive.
+    Regular(OwnedSemaphorePermit),
+    /// Beyond the cap: one request, 503 unless it is the health check; closed early when the receiver fires.
+    Overflow(oneshot::Receiver<()>),
+}
+
+/// The overflow connections, oldest first, each with the switch that closes it.
+#[derive(Default)]
+struct OverflowQueue {
+    entries: VecDeque<(Arc<Activity>, oneshot::Sender<()>)>,
+}
+
+impl OverflowQueue {
+    /// A place for one more overflow connection: closed ones are forgotten, and when every place is taken the
+    /// oldest connection that has not sent a byte is closed to make room. `None` when all are mid-request.
+    fn admit(&mut self, activity: &Arc<Activity>) -> Option<oneshot::Receiver<()>> {
+        self.entries.retain(|(_, close)| !close.is_closed());
+        if self.entries.len() >= OVERFLOW_CONNECTIONS {
+            let silent = self.entries.iter().position(|(a, _)| !a.has_read())?;
+            if let Some((_, close)) = self.entries.remove(silent) {
+                let _ = close.send(());
+            }
+        }
+        let (close, closed) = oneshot::channel();
+        self.entries.push_back((activity.clone(), close));
+        Some(closed)
+    }
 }
 
 /// Accepts connections on `listener` and serves `app` on each until `shutdown` resolves; then stops
@@ -77,7 +103,7 @@ pub async fn serve_connections(
 ) {
     let graceful = GracefulShutdown::new();
     let regular = Arc::new(Semaphore::new(limits.max_connections.max(1)));
-    let overflow = Arc::new(Semaphore::new(OVERFLOW_CONNECTIONS));
+    let mut overflow = OverflowQueue::default();
     let mut log = RateLimitedLog::default();
     tokio::pin!(shutdown);
     loop {
@@ -91,44 +117,48 @@ pub async fn serve_connections(
             },
             () = &mut shutdown => break,
         };
-        let (slot, permit) = if let Ok(p) = regular.clone().try_acquire_owned() {
-            (Slot::Regular, p)
-        } else if let Ok(p) = overflow.clone().try_acquire_owned() {
-            (Slot::Overflow, p)
+        let activity = Arc::new(Activity::new());
+        let slot = if let Ok(p) = regular.clone().try_acquire_owned() {
+            Slot::Regular(p)
+        } else if let Some(closed) = overflow.admit(&activity) {
+            Slot::Overflow(closed)
         } else {
             if log.ready() {
                 tracing::warn!(max_connections = limits.max_connections, "connection cap reached; closing new ones");
             }
             continue;
         };
-        serve_one(stream, slot, permit, &app, &limits, &graceful);
+        serve_one(stream, slot, activity, &app, &limits, &graceful);
     }
     drop(listener);
     graceful.shutdown().await;
 }
 
-/// Spawns the task that serves one accepted connection; it holds `permit` until the connection closes.
+/// Spawns the task that serves one accepted connection in its `slot`.
 fn serve_one(
     stream: TcpStream,
     slot: Slot,
-    permit: OwnedSemaphorePermit,
+    activity: Arc<Activity>,
     app: &Router,
     limits: &ConnLimits,
     graceful: &GracefulShutdown,
 ) {
     let _ = stream.set_nodelay(true);
-    let activity = Arc::new(Activity::new());
     let io = TokioIo::new(Tracked { inner: stream, activity: activity.clone(), pending: None });
     let mut builder = hyper::server::conn::http1::Builder::new();
     builder.timer(TokioTimer::new());
     let idle_timeout = limits.idle_timeout;
-    let connection = match slot {
-        Slot::Regular => {
+    let (permit, evicted) = match slot {
+        Slot::Regular(permit) => (Some(permit), None),
+        Slot::Overflow(closed) => (None, Some(closed)),
+    };
+    let connection = match evicted {
+        None => {
             builder.header_read_timeout(limits.header_read_timeout).keep_alive(true);
             let service = TowerToHyperService::new(app.clone());
             futures_util::future::Either::Left(graceful.watch(builder.serve_connection(io, service)))
         }
-        Slot::Overflow => {
+        Some(_) => {
             builder.header_read_timeout(OVERFLOW_HEADER_TIMEOUT.min(limits.header_read_timeout)).keep_alive(false);
             let app = app.clone();
             let service = tower::service_fn(move |req: Request<Incoming>| overflow_answer(app.clone(), req));
@@ -138,6 +168,15 @@ fn serve_one(
     };
     tokio::spawn(async move {
         let _permit = permit;
+        let evicted = async move {
+            // A dropped switch (the accept loop has ended) is no eviction: shutdown drains gracefully.
+            if let Some(closed) = evicted
+                && closed.await.is_ok()
+            {
+                return;
+            }
+            std::future::pending::<()>().await
+        };
         tokio::select! {
             served = connection => {
                 if let Err(e) = served {
@@ -147,6 +186,7 @@ fn serve_one(
             () = activity.idle_for(idle_timeout) => {
                 tracing::debug!(?idle_timeout, "dropping a connection that moved no bytes within the idle timeout");
             }
+            () = evicted => tracing::debug!("closing a silent overflow connection to make room for a new one"),
         }
     });
 }
@@ -191,15 +231,21 @@ impl RateLimitedLog {
     }
 }
 
-/// When a connection last moved a byte, in milliseconds since it was accepted.
+/// When a connection last moved a byte, in milliseconds since it was accepted, and whether it sent any.
 struct Activity {
     start: Instant,
     last_ms: AtomicU64,
+    has_read: AtomicBool,
 }
 
 impl Activity {
     fn new() -> Activity {
-        Activity { start: Instant::now(), last_ms: AtomicU64::new(0) }
+        Activity { start: Instant::now(), last_ms: AtomicU64::new(0), has_read: AtomicBool::new(false) }
+    }
+
+    /// True once the client has sent a byte.
+    fn has_read(&self) -> bool {
+        self.has_read.load(Ordering::Relaxed)
     }
 
     fn touch(&self) {
@@ -264,6 +310,7 @@ impl AsyncRead for Tracked {
         let before = buf.filled().len();
         let polled = Pin::new(&mut this.inner).poll_read(cx, buf);
         if buf.filled().len() > before {
+            this.activity.has_read.store(true, Ordering::Relaxed);
             this.activity.touch();
         }
         polled
