@@ -353,9 +353,14 @@ struct ServeProcess {
 }
 
 impl ServeProcess {
-    fn start(data: &std::path::Path, args: &[&str]) -> ServeProcess {
+    /// Starts `gazeskin serve` with `args`, under bash's `ulimit -n max_fds` when given.
+    fn start(data: &std::path::Path, args: &[&str], max_fds: Option<u32>) -> ServeProcess {
         use std::io::BufRead;
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_gazeskin"))
+        let limit = max_fds.map_or(String::new(), |n| format!("ulimit -n {n} && "));
+        let mut child = std::process::Command::new("bash")
+            .arg("-c")
+            .arg(format!("{limit}exec \"$0\" \"$@\""))
+            .arg(env!("CARGO_BIN_EXE_gazeskin"))
             .args(["serve", "--addr", "127.0.0.1:0", "--data-dir", data.to_str().unwrap(), "--no-default-subject"])
             .args(args)
             .env("NO_COLOR", "1")
@@ -381,6 +386,15 @@ impl ServeProcess {
         format!("http://{}{}", self.addr, path)
     }
 
+    /// CPU time the process has used (user and system), from `/proc/PID/stat` in clock ticks of 10 ms.
+    fn cpu_time(&self) -> Duration {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.child.id())).unwrap();
+        // The fields after the command name (which is in parentheses): utime and stime are the 12th and 13th.
+        let fields: Vec<u64> =
+            stat.rsplit(')').next().unwrap().split_whitespace().skip(11).take(2).map(|f| f.parse().unwrap()).collect();
+        Duration::from_millis(10 * fields.iter().sum::<u64>())
+    }
+
     /// Stops the process and returns the log lines it wrote after "listening".
     fn stop(mut self) -> Vec<String> {
         let _ = self.child.kill();
@@ -395,7 +409,7 @@ impl ServeProcess {
 async fn refusals_are_not_logged_as_errors_and_logged_paths_are_cut() {
     let data = crate::support::Scratch::new("logs");
     // One job slot and a full-size bake: the second upload finds the slot taken.
-    let server = ServeProcess::start(&data.0, &["--max-jobs", "1", "--texture-resolution", "1024"]);
+    let server = ServeProcess::start(&data.0, &["--max-jobs", "1", "--texture-resolution", "1024"], None);
     let c = client();
     // A static path (API paths are logged by their route): the log line would carry it whole.
     let long_path = format!("/{}", "a".repeat(5000));
@@ -439,4 +453,35 @@ async fn the_errors_hyper_answers_itself_have_json_bodies() {
     }
     health_answers(&server).await;
     server.stop().await;
+}
+
+// Regression (issue 17, item 2): out of file descriptors, every accept fails at once. The server pauses
+// between tries instead of spinning a core on them, and answers again once descriptors are free.
+#[tokio::test]
+async fn out_of_file_descriptors_the_accept_loop_backs_off_and_recovers() {
+    let data = crate::support::Scratch::new("emfile");
+    // 64 descriptors, and a connection cap far above them: accept itself fails.
+    let server = ServeProcess::start(&data.0, &["--max-connections", "1000"], Some(64));
+    let mut idle = Vec::new();
+    for _ in 0..100 {
+        idle.push(TcpStream::connect(server.addr).await.unwrap());
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (cpu, start) = (server.cpu_time(), Instant::now());
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (used, took) = (server.cpu_time() - cpu, start.elapsed());
+    // A loop retrying at once would use a whole core for the whole wait.
+    assert!(used < took / 2, "{used:?} of CPU in {took:?} out of descriptors");
+    drop(idle);
+    let start = Instant::now();
+    loop {
+        let resp = client().get(server.url("/api/health")).timeout(Duration::from_secs(1)).send().await;
+        if resp.is_ok_and(|r| r.status() == StatusCode::OK) {
+            break;
+        }
+        assert!(start.elapsed() < CLOSE_WITHIN, "no answer once the descriptors are free");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let lines = server.stop();
+    assert!(lines.iter().any(|l| l.contains("accepting a connection failed")), "{lines:#?}");
 }
