@@ -230,13 +230,13 @@ async fn uploads_are_staged_on_disk_under_a_byte_budget_and_removed_with_their_r
     // 2 MiB: room for the small capture set alone, not beside the stalled upload.
     let budget = 2 << 20;
     assert!(capture.len() < budget);
-    let server = bare_server("budget", |l| l.max_upload_bytes_in_flight = budget).await;
+    let server = bare_server("budget", |l| {
+        l.max_upload_bytes_in_flight = budget;
+        l.max_capture_bytes = budget;
+    })
+    .await;
     // An upload that declares most of the budget and sends a first part of its body, then stalls.
-    let declared = budget - 16;
-    let head = format!(
-        "POST /api/subjects?id=stalls HTTP/1.1\r\nHost: t\r\nContent-Type: application/msgpack\r\nContent-Length: {declared}\r\n\r\n"
-    );
-    let mut stalled = send_head(&server, &head).await;
+    let mut stalled = stalled_upload(&server, budget - 16).await;
     stalled.write_all(&vec![0x80u8; 1 << 20]).await.unwrap();
     // On disk, less at most the staging's 256 KiB write buffer.
     wait_staged(&server, "the first part is staged on disk", |f| f.len() == 1 && f[0].1 >= 768 << 10).await;
@@ -260,15 +260,32 @@ async fn uploads_are_staged_on_disk_under_a_byte_budget_and_removed_with_their_r
     server.stop().await;
 }
 
+/// Starts an upload that declares `declared` bytes and sends none; returns once it is staging.
+async fn stalled_upload(server: &TestServer, declared: usize) -> TcpStream {
+    let head = format!(
+        "POST /api/subjects HTTP/1.1\r\nHost: t\r\nContent-Type: application/msgpack\r\nContent-Length: {declared}\r\n\r\n"
+    );
+    let stream = send_head(server, &head).await;
+    wait_staged(server, "the stalled upload is staging", |f| f.len() == 1).await;
+    stream
+}
+
 // A chunked body (no Content-Length) is counted as its chunks arrive: past the budget it gets 503.
 #[tokio::test]
 async fn a_chunked_upload_past_the_byte_budget_gets_503() {
-    let server = bare_server("budget-chunked", |l| l.max_upload_bytes_in_flight = 256 << 10).await;
+    let server = bare_server("budget-chunked", |l| {
+        l.max_upload_bytes_in_flight = 1 << 20;
+        l.max_capture_bytes = 1 << 20;
+    })
+    .await;
+    let stalled = stalled_upload(&server, 768 << 10).await;
     let chunks = futures_util::stream::iter((0..16).map(|_| Ok::<_, std::io::Error>(vec![0x80u8; 32 << 10])));
     let resp = post_capture(&server.url("/api/subjects"), reqwest::Body::wrap_stream(chunks)).await;
     assert_eq!(resp.status(), StatusCode::SERVICE_UNAVAILABLE);
     assert!(resp.headers().contains_key(header::RETRY_AFTER));
-    wait_staged(&server, "the refused upload's file is removed", |f| f.is_empty()).await;
+    wait_staged(&server, "the refused upload's file is removed", |f| f.len() == 1).await;
+    drop(stalled);
+    wait_staged(&server, "the stalled upload's file is removed", |f| f.is_empty()).await;
     server.stop().await;
 }
 

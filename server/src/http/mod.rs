@@ -10,7 +10,7 @@ pub mod conn;
 pub mod error;
 pub mod openapi;
 pub mod targets;
-pub mod upload;
+mod upload;
 pub mod views;
 
 use std::convert::Infallible;
@@ -72,7 +72,7 @@ pub struct Limits {
     /// Memory for caching artifact bytes (they are immutable).
     pub blob_cache_bytes: usize,
     /// Most bytes of upload bodies in flight across requests (staged in the data directory or being
-    /// parsed): a request that would exceed it gets 503 with Retry-After.
+    /// parsed; at least `max_capture_bytes`): a request that would exceed it gets 503 with Retry-After.
     pub max_upload_bytes_in_flight: usize,
     /// Deadline for a request head, from the moment a connection waits for one: new connections and idle
     /// keep-alive connections alike are closed when it passes.
@@ -165,7 +165,12 @@ impl AppState {
     pub fn new(repo: Arc<Repository>, config: &ServerConfig) -> AppState {
         let jobs = Arc::new(JobManager::new(repo.clone(), config.build.clone(), config.limits.max_concurrent_jobs));
         let cache = Arc::new(cache::Cache::new(repo.clone(), config.limits.blob_cache_bytes));
-        let uploads = Arc::new(upload::Uploads::new(&config.data_dir, config.limits.max_upload_bytes_in_flight));
+        let limits = &config.limits;
+        let uploads = Arc::new(upload::Uploads::new(
+            &config.data_dir,
+            limits.max_upload_bytes_in_flight,
+            limits.max_capture_bytes,
+        ));
         AppState {
             repo,
             bake: config.build.bake,
@@ -180,11 +185,6 @@ impl AppState {
     /// The job manager.
     pub fn jobs(&self) -> &Arc<JobManager> {
         &self.jobs
-    }
-
-    /// The byte budget of upload bodies in flight.
-    pub fn upload_budget(&self) -> &Arc<upload::UploadBudget> {
-        self.uploads.budget()
     }
 }
 
@@ -600,6 +600,7 @@ async fn create_subject(
     ensure_subject_free(&state, &id).await?;
     let name = name.unwrap_or_else(|| capture.subject.clone());
     let job = state.jobs.start_build(id.clone(), name, CaptureSource::Upload(Box::new(capture)))?;
+    // The budget counts the body's bytes until they are parsed and handed to the job.
     drop(reservation);
     Ok(job_accepted(&job, "subject", &format!("/api/subjects/{id}")))
 }

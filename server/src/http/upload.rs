@@ -32,20 +32,15 @@ const STAGING_DIR: &str = "uploads";
 
 /// The byte budget of upload bodies in flight across requests.
 #[derive(Debug)]
-pub struct UploadBudget {
+pub(crate) struct UploadBudget {
     limit: usize,
     used: AtomicUsize,
 }
 
 impl UploadBudget {
     /// A budget of `limit_bytes`.
-    pub fn new(limit_bytes: usize) -> Arc<UploadBudget> {
+    fn new(limit_bytes: usize) -> Arc<UploadBudget> {
         Arc::new(UploadBudget { limit: limit_bytes, used: AtomicUsize::new(0) })
-    }
-
-    /// Bytes reserved by requests now.
-    pub fn in_flight_bytes(&self) -> usize {
-        self.used.load(Ordering::SeqCst)
     }
 
     /// Takes `n` bytes of the budget when they fit.
@@ -93,14 +88,10 @@ pub(crate) struct Uploads {
 }
 
 impl Uploads {
-    /// Staging under `data_dir` with a budget of `limit_bytes`.
-    pub(crate) fn new(data_dir: &Path, limit_bytes: usize) -> Uploads {
-        Uploads { dir: data_dir.join(STAGING_DIR), budget: UploadBudget::new(limit_bytes) }
-    }
-
-    /// The budget, for tests and health figures.
-    pub(crate) fn budget(&self) -> &Arc<UploadBudget> {
-        &self.budget
+    /// Staging under `data_dir` with a budget of `limit_bytes`, but at least `max_upload_bytes` (a budget
+    /// smaller than one upload would refuse the largest uploads forever).
+    pub(crate) fn new(data_dir: &Path, limit_bytes: usize, max_upload_bytes: usize) -> Uploads {
+        Uploads { dir: data_dir.join(STAGING_DIR), budget: UploadBudget::new(limit_bytes.max(max_upload_bytes)) }
     }
 
     /// Reserves the request's declared Content-Length (nothing when it declares none: chunks reserve as they
@@ -111,10 +102,10 @@ impl Uploads {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.trim().parse::<usize>().ok())
             .unwrap_or(0);
-        let mut r = Reservation { budget: self.budget.clone(), reserved: 0, used: 0 };
-        r.consume(declared)?;
-        r.used = 0;
-        Ok(r)
+        if !self.budget.try_take(declared) {
+            return Err(AppError::UploadsBusy { retry_after_s: RETRY_AFTER_S });
+        }
+        Ok(Reservation { budget: self.budget.clone(), reserved: declared, used: 0 })
     }
 
     /// Streams `chunks` into a new staged file, counting them against `reservation`; `on_error` turns a
