@@ -196,7 +196,8 @@ async fn overflow_answer(app: Router, req: Request<Incoming>) -> Result<Response
     if req.uri().path() == "/api/health" {
         return app.oneshot(req.map(axum::body::Body::new)).await;
     }
-    Ok(busy_response("the server has too many open connections", 1).into_response())
+    let also = ", on a new connection; keep-alive clients should close idle connections";
+    Ok(busy_response("the server has too many open connections", also, 1).into_response())
 }
 
 /// Logs the accept error and, unless it is a handshake the peer gave up on, pauses before the next accept.

@@ -82,9 +82,9 @@ pub fn json_error(status: StatusCode, code: &str, message: &str, hint: &str) -> 
     resp
 }
 
-/// 503 `busy` with Retry-After: `message` says which capacity is exhausted.
-pub fn busy_response(message: &str, retry_after_s: u64) -> Response {
-    let hint = format!("retry after {retry_after_s} s, or wait for a running job (GET /api/jobs)");
+/// 503 `busy` with Retry-After: `message` says which capacity is exhausted, `also` what else helps.
+pub fn busy_response(message: &str, also: &str, retry_after_s: u64) -> Response {
+    let hint = format!("retry after {retry_after_s} s{also}");
     let mut r = json_error(StatusCode::SERVICE_UNAVAILABLE, "busy", message, &hint);
     if let Ok(v) = HeaderValue::from_str(&retry_after_s.to_string()) {
         r.headers_mut().insert(header::RETRY_AFTER, v);
@@ -123,9 +123,12 @@ impl IntoResponse for AppError {
                 "the request body is larger than this route accepts",
                 "capture sets may be up to the server's --max-upload-mib (64 MiB by default)",
             ),
-            AppError::Busy { retry_after_s } => busy_response("every job slot is taken", retry_after_s),
+            AppError::Busy { retry_after_s } => {
+                busy_response("every job slot is taken", ", or wait for a running job (GET /api/jobs)", retry_after_s)
+            }
             AppError::UploadsBusy { retry_after_s } => {
-                busy_response("the server is receiving as many upload bytes as it takes at once", retry_after_s)
+                let message = "the server is receiving as many upload bytes as it takes at once";
+                busy_response(message, ", when the uploads in flight have arrived", retry_after_s)
             }
             AppError::ShuttingDown => json_error(
                 StatusCode::SERVICE_UNAVAILABLE,
