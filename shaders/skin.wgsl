@@ -15,7 +15,10 @@
 //   lashes (coverage as alpha: alpha-to-coverage under 4x MSAA, a dithered cut-out with FLAG_CUTOUT);
 //   `vs_capture`/`fs_capture` write each vertex's posed position and normal into two rgba32float targets, one
 //   texel per vertex (parity tests, readback).
-//   Subsurface scattering and wrinkle maps are later passes that read the surface pass's outputs.
+//   The surface pass writes two targets (`SurfaceTargets`): light that does not scatter, and the skin's diffuse
+//   light with SSS_SCALE_MM over its distance from the viewer in alpha, which shaders/sss.wgsl blurs by the
+//   skin's diffusion profile and adds to the first. The wrinkles are procedural creases placed by the globes'
+//   centres and weighted by the action units, bent into the skin's normal here.
 // - Named values shared with Rust (client/src/gpu.rs tests check that they agree): the `ROLE_*` consts are
 //   `gazeskin_shared::target::VertexRole`'s values, the `FLAG_*` bits are `gpu::FLAG_*`.
 
@@ -38,6 +41,10 @@ const FLAG_ROLES: u32 = 4u;
 // One sample per pixel: the lash material cuts its strands out at half coverage (with MSAA it hands the
 // coverage to alpha-to-coverage instead).
 const FLAG_CUTOUT: u32 = 8u;
+// The skin pipeline with wrinkles where the action units fold the skin (forehead, glabella, crow's feet, under
+// the eyes); the client picks it only while an action unit is active, so frames without pay nothing
+// (software rasterizers would run the wrinkles' code under a branch that skips it).
+override WRINKLES: bool = false;
 
 struct Frame {
     view_proj: mat4x4<f32>,
@@ -73,6 +80,8 @@ struct Frame {
     lid_lat: array<vec4<f32>, 8>,
     // Per globe: sclera radius, cornea radius, limbus radius, the corneal sphere's centre along +Z (mm).
     globe_shape: array<vec4<f32>, 2>,
+    // Action-unit strengths (0..1) for the wrinkles: AU1, AU2, AU4, AU5; AU43, AU44, unused, unused.
+    action_units: array<vec4<f32>, 2>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -277,6 +286,8 @@ struct SurfaceOut {
     @location(1) normal: vec3<f32>,
     @location(2) uv: vec2<f32>,
     @location(3) @interpolate(flat) role: u32,
+    // The vertex's rest position (head frame, mm): where the wrinkles sit on the skin.
+    @location(4) rest: vec3<f32>,
 };
 
 @vertex
@@ -288,6 +299,7 @@ fn vs_main(v: VertexIn) -> SurfaceOut {
     out.normal = p.normal;
     out.uv = v.uv;
     out.role = v.ids.x;
+    out.rest = v.position;
     return out;
 }
 
@@ -481,10 +493,146 @@ fn role_color(role: u32) -> vec3<f32> {
 // How far from a globe's sclera (mm) a back face is still the moist inside of a lid.
 const CONJUNCTIVA_REACH_MM: f32 = 2.0;
 
-// Skin at a point: the albedo (or a plain skin tone), wrapped diffuse (a stand-in until the SSS pass), a
-// broad weak highlight. Seen from behind within CONJUNCTIVA_REACH_MM of a globe (the inside of a lid, the
-// socket past the globe) it is moist pink conjunctiva instead of unlit darkness.
-fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> vec3<f32> {
+// The surface pass's targets: light that does not scatter, and the skin's diffuse light with
+// SSS_SCALE_MM / distance (mm) in alpha, 0 off the skin (shaders/sss.wgsl `SCALE_MM`, keep in sync).
+struct SurfaceTargets {
+    @location(0) light: vec4<f32>,
+    @location(1) diffuse: vec4<f32>,
+};
+
+const SSS_SCALE_MM: f32 = 64.0;
+
+// Light that does not scatter.
+fn unscattered(c: vec3<f32>, alpha: f32) -> SurfaceTargets {
+    return SurfaceTargets(vec4<f32>(c, alpha), vec4<f32>(0.0));
+}
+
+// A crease of `depth_mm` at distance `d_mm` from its line, `width_mm` wide (a Gaussian valley).
+fn crease(d_mm: f32, width_mm: f32, depth_mm: f32) -> f32 {
+    return -depth_mm * exp(-(d_mm * d_mm) / (width_mm * width_mm));
+}
+
+// The wrinkles' height (mm, negative in a crease) at rest position `p` (head frame, mm), placed by the globes'
+// centres and weighted by the action units that fold the skin there: horizontal forehead lines (AU1 in the
+// middle, AU2 over the outer brows), vertical and one horizontal line at the glabella (AU4), crow's feet
+// fanning from the outer corners and arcs under the lower lids (AU44 squint, and AU43 more weakly).
+fn wrinkle_height(p: vec3<f32>) -> f32 {
+    let c0 = frame.globe_center[0].xyz;
+    let c1 = frame.globe_center[1].xyz;
+    let mid = 0.5 * (c0 + c1);
+    let sep = max(distance(c0, c1), 20.0);
+    let au_a = frame.action_units[0];
+    let au_b = frame.action_units[1];
+    let dx = p.x - mid.x;
+    let ax = abs(dx) / sep;
+    var h = 0.0;
+    // Forehead: four lines over the brows, arching up at the sides, wavy.
+    let inner = au_a.x * (1.0 - smoothstep(0.3, 0.7, ax));
+    let outer = au_a.y * smoothstep(0.15, 0.5, ax);
+    let forehead = max(inner, outer) * (1.0 - smoothstep(0.8, 1.0, ax));
+    if forehead > 0.0 {
+        for (var k = 0; k < 4; k = k + 1) {
+            let y = mid.y + 0.55 * sep + f32(k) * 0.13 * sep + 0.08 * sep * ax * ax;
+            let wobble = 1.2 * (value_noise(vec2<f32>(p.x * 0.08, f32(k) * 5.0)) - 0.5);
+            h = h + crease(p.y - y + wobble, 0.9, 0.28 * forehead);
+        }
+    }
+    // Glabella: two vertical lines converging downward, the procerus's line across the nose's root.
+    let glabella = au_a.z * (1.0 - smoothstep(0.25, 0.45, (p.y - mid.y) / sep - 0.2)) * smoothstep(0.0, 0.08, (p.y - mid.y) / sep);
+    if glabella > 0.0 {
+        let lean = 0.06 * (p.y - mid.y);
+        h = h + crease(abs(dx) - (0.055 * sep + lean), 0.8, 0.3 * glabella);
+        h = h + crease(p.y - (mid.y + 0.08 * sep), 0.7, 0.2 * au_a.z * (1.0 - smoothstep(0.08, 0.16, ax)));
+    }
+    // Around each eye: crow's feet and the lower lid's arcs.
+    let squint = clamp(au_b.y + 0.35 * au_b.x, 0.0, 1.0);
+    if squint > 0.0 {
+        for (var e = 0; e < 2; e = e + 1) {
+            let c = frame.globe_center[e].xyz;
+            let side = select(-1.0, 1.0, c.x > mid.x);
+            let o = vec2<f32>(c.x + side * 0.28 * sep, c.y - 0.02 * sep);
+            let q = vec2<f32>((p.x - o.x) * side, p.y - o.y);
+            let r = length(q);
+            let theta = atan2(q.y, max(q.x, 1e-3));
+            let fan = smoothstep(0.06 * sep, 0.12 * sep, r) * select(0.0, 1.0, q.x > 0.0);
+            for (var k = 0; k < 4; k = k + 1) {
+                let hk = hash2(vec2<f32>(f32(k), f32(e)));
+                // Each line curves a little, wavers and ends at its own length.
+                let line = -0.6 + 0.37 * f32(k) + 0.12 * (hk - 0.5) + 0.002 * r * (f32(k) - 1.5)
+                    + 0.06 * (value_noise(vec2<f32>(r * 0.35, f32(k) * 3.0 + f32(e))) - 0.5);
+                let end = (0.22 + 0.1 * hk) * sep;
+                let along = 1.0 - smoothstep(end - 0.06 * sep, end, r);
+                h = h + crease(r * (theta - line), 0.75, 0.2 * squint * fan * along);
+            }
+            let below = vec2<f32>(p.x - c.x, p.y - (c.y + 0.05 * sep));
+            let arc = smoothstep(0.1, 0.16, -(p.y - c.y) / sep) * (1.0 - smoothstep(0.18, 0.24, abs(p.x - c.x) / sep));
+            for (var k = 0; k < 2; k = k + 1) {
+                h = h + crease(length(below) - (0.27 + 0.06 * f32(k)) * sep, 0.6, 0.2 * squint * arc);
+            }
+        }
+    }
+    return h;
+}
+
+// The skin's normal `n` bent by the wrinkles at rest position `p` (their gradient over the rest frame's x and
+// y, the face's plane).
+fn wrinkled(n: vec3<f32>, p: vec3<f32>) -> vec3<f32> {
+    let a = frame.action_units[0];
+    let b = frame.action_units[1];
+    if !WRINKLES || max(max(a.x, a.y), max(a.z, max(b.x, b.y))) <= 0.0 {
+        return n;
+    }
+    let eps = 0.2;
+    let h = wrinkle_height(p);
+    let g = vec3<f32>(wrinkle_height(p + vec3<f32>(eps, 0.0, 0.0)) - h, wrinkle_height(p + vec3<f32>(0.0, eps, 0.0)) - h, 0.0) / eps;
+    return normalize(n - (g - dot(g, n) * n));
+}
+
+const PI: f32 = 3.14159265;
+
+// GGX (Trowbridge-Reitz) distribution at cos(normal, half vector) `nh`, roughness alpha `a`.
+fn ggx(nh: f32, a: f32) -> f32 {
+    let a2 = a * a;
+    let d = nh * nh * (a2 - 1.0) + 1.0;
+    return a2 / (PI * d * d);
+}
+
+// The skin's specular light from one light (direction `l`, intensity `intensity`): two GGX lobes (roughness
+// 0.75 and 1.3 times `rough`, mixed 85:15, as Unreal's dual-lobe skin), Schlick's Fresnel on F0 `f0` and a
+// Smith-Schlick visibility term.
+fn skin_lobes(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, intensity: f32, rough: f32, f0: f32) -> f32 {
+    let h = normalize(l + v);
+    let nl = max(dot(n, l), 0.0);
+    let nv = max(dot(n, v), 1e-3);
+    let nh = max(dot(n, h), 0.0);
+    let a0 = max(rough * 0.75, 0.05);
+    let a1 = min(rough * 1.3, 1.0);
+    let d = mix(ggx(nh, a0 * a0), ggx(nh, a1 * a1), 0.15);
+    let k = 0.5 * a0;
+    let vis = 0.25 / ((nl * (1.0 - k) + k) * (nv * (1.0 - k) + k));
+    return d * vis * schlick(f0, dot(v, h)) * nl * PI * intensity;
+}
+
+// Roughness of the skin at rest position `p`, world position `world`: oilier (smoother) on the forehead and
+// the nose, wet along the lid margins where they lie on a globe, drier elsewhere.
+fn skin_roughness(p: vec3<f32>, world: vec3<f32>) -> f32 {
+    let c0 = frame.globe_center[0].xyz;
+    let c1 = frame.globe_center[1].xyz;
+    let mid = 0.5 * (c0 + c1);
+    let sep = max(distance(c0, c1), 20.0);
+    let q = (p - mid) / sep;
+    let nose = (1.0 - smoothstep(0.12, 0.22, abs(q.x))) * smoothstep(0.0, 0.25, -q.y) * (1.0 - smoothstep(0.9, 1.1, -q.y));
+    let forehead = smoothstep(0.5, 0.75, q.y) * (1.0 - smoothstep(0.7, 1.0, abs(q.x)));
+    let off_globe = min(distance(world, c0) - frame.globe_shape[0].x, distance(world, c1) - frame.globe_shape[1].x);
+    let wet = 1.0 - smoothstep(0.2, 1.0, off_globe);
+    return mix(mix(0.68, 0.52, max(nose, forehead)), 0.2, wet);
+}
+
+// The skin's light at a point, split into what scatters under the surface (diffuse, albedo included) and
+// what the surface reflects (specular). Seen from behind within CONJUNCTIVA_REACH_MM of a globe (the inside
+// of a lid, the socket past the globe) it is moist pink conjunctiva instead of unlit darkness; it does not
+// scatter.
+fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> SurfaceTargets {
     var base = vec3<f32>(0.72, 0.52, 0.43);
     if has_flag(FLAG_ALBEDO) {
         // Mesh UVs follow the OBJ convention (v up); texture rows start at the top.
@@ -498,30 +646,36 @@ fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> vec3<f32> {
         let off_left = distance(in.world, frame.globe_center[0].xyz) - frame.globe_shape[0].x;
         let off_right = distance(in.world, frame.globe_center[1].xyz) - frame.globe_shape[1].x;
         if min(off_left, off_right) < CONJUNCTIVA_REACH_MM {
-            return vec3<f32>(0.40, 0.13, 0.12) * diffuse(n, 0.5) + vec3<f32>(0.25 * highlight(n, view, 120.0));
+            return unscattered(vec3<f32>(0.40, 0.13, 0.12) * diffuse(n, 0.5) + vec3<f32>(0.25 * highlight(n, view, 120.0)), 1.0);
         }
     }
-    return base * diffuse(n, 0.35) + vec3<f32>(0.06 * highlight(n, view, 24.0));
+    n = wrinkled(n, in.rest);
+    let rough = skin_roughness(in.rest, in.world);
+    let spec = skin_lobes(n, view, normalize(frame.key_light.xyz), frame.key_light.w, rough, 0.028)
+        + skin_lobes(n, view, normalize(frame.fill_light.xyz), frame.fill_light.w, rough, 0.028)
+        + 0.05 * schlick(0.028, dot(n, view));
+    let d = base * diffuse(n, 0.15);
+    return SurfaceTargets(vec4<f32>(vec3<f32>(spec), 1.0), vec4<f32>(d, SSS_SCALE_MM / max(distance(frame.eye_pos.xyz, in.world), 1.0)));
 }
 
 // Skin and everything else that is neither globe nor lash.
 @fragment
-fn fs_main(in: SurfaceOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
+fn fs_main(in: SurfaceOut, @builtin(front_facing) front: bool) -> SurfaceTargets {
     if has_flag(FLAG_ROLES) {
-        return vec4<f32>(role_color(in.role), 1.0);
+        return unscattered(role_color(in.role), 1.0);
     }
-    return vec4<f32>(skin_shade(in, front, normalize(frame.eye_pos.xyz - in.world)), 1.0);
+    return skin_shade(in, front, normalize(frame.eye_pos.xyz - in.world));
 }
 
 // The globes: a pass of their own, so skin fragments never carry the eye material (software rasterizers run
 // both sides of a branch).
 @fragment
-fn fs_eye(in: SurfaceOut) -> @location(0) vec4<f32> {
+fn fs_eye(in: SurfaceOut) -> SurfaceTargets {
     if has_flag(FLAG_ROLES) {
-        return vec4<f32>(role_color(in.role), 1.0);
+        return unscattered(role_color(in.role), 1.0);
     }
     let g = select(1u, 0u, in.role == ROLE_LEFT_GLOBE);
-    return vec4<f32>(eye_shade(g, in.world, in.normal, normalize(frame.eye_pos.xyz - in.world)), 1.0);
+    return unscattered(eye_shade(g, in.world, in.normal, normalize(frame.eye_pos.xyz - in.world)), 1.0);
 }
 
 // Coverage of lash strands at card coordinates `card` (x: strands along the margin, one unit apart; y: 0 at
@@ -552,7 +706,7 @@ fn lash_coverage(card: vec2<f32>, px: f32) -> f32 {
 // With one sample per pixel (FLAG_CUTOUT, and the roles render) a pixel keeps the strand where its coverage
 // beats a fixed per-pixel threshold (ordered dithering), so thin strands keep their share of pixels.
 @fragment
-fn fs_lash(in: SurfaceOut) -> @location(0) vec4<f32> {
+fn fs_lash(in: SurfaceOut) -> SurfaceTargets {
     // Derivatives first, in uniform control flow.
     let px = max(fwidth(in.uv.x), 1e-4);
     let along = dpdx(in.world) * dpdy(in.uv.x) - dpdy(in.world) * dpdx(in.uv.x);
@@ -563,7 +717,7 @@ fn fs_lash(in: SurfaceOut) -> @location(0) vec4<f32> {
         }
     }
     if has_flag(FLAG_ROLES) {
-        return vec4<f32>(role_color(in.role), 1.0);
+        return unscattered(role_color(in.role), 1.0);
     }
     let view = normalize(frame.eye_pos.xyz - in.world);
     let tangent = normalize(along + vec3<f32>(0.0, 1e-6, 0.0));
@@ -572,7 +726,7 @@ fn fs_lash(in: SurfaceOut) -> @location(0) vec4<f32> {
     let sheen = pow(sqrt(max(1.0 - th * th, 0.0)), 300.0) * frame.key_light.w;
     let base = vec3<f32>(0.018, 0.014, 0.012);
     let color = base * diffuse(normalize(in.normal), 0.6) + vec3<f32>(0.05 * sheen);
-    return vec4<f32>(color, cover);
+    return unscattered(color, cover);
 }
 
 struct CaptureOut {

@@ -130,6 +130,8 @@ function setupControls(app, canvas) {
   $("head-pitch").addEventListener("input", head);
   $("deformation").addEventListener("change", () => app.set_deformation($("deformation").checked));
   $("lashes").addEventListener("change", () => app.set_lashes($("lashes").checked));
+  $("sss").addEventListener("change", () => app.set_sss($("sss").checked));
+  $("wrinkles").addEventListener("change", () => app.set_wrinkles($("wrinkles").checked));
   $("pupil").addEventListener("input", () => app.set_pupil_mm(num("pupil")));
   state.pointerTo = (x, y) => { pointer = { x, y }; fixation(); };
   fixation();
@@ -289,7 +291,8 @@ async function main() {
   const snaps = new Map();
   let pendingSnap = null;
   // Test hooks: copy the canvas right after a frame is drawn (same task, so WebGL2 and WebGPU canvases both
-  // still hold it) and compare two copies inside and outside the eye region.
+  // still hold it) and compare two copies inside and outside the eye region (pixels that differ by more
+  // than `tolerance` in a channel).
   state.snap = (name) => new Promise((resolve) => { pendingSnap = { name, resolve }; });
   // Pixels of a snap whose colour is exactly (r, g, b): the roles render's parts.
   state.countColor = (name, r, g, b) => {
@@ -298,7 +301,7 @@ async function main() {
     for (let k = 0; k < x.length; k += 4) if (x[k] === r && x[k + 1] === g && x[k + 2] === b) n++;
     return n;
   };
-  state.compare = (a, b) => {
+  state.compare = (a, b, tolerance = 3) => {
     const [x, y] = [snaps.get(a), snaps.get(b)];
     const w = canvas.width, h = canvas.height;
     const eyes = app.eye_pixels();
@@ -312,7 +315,7 @@ async function main() {
       for (let i = 0; i < w; i++) {
         const k = 4 * (j * w + i);
         const diff = Math.max(Math.abs(x[k] - y[k]), Math.abs(x[k + 1] - y[k + 1]), Math.abs(x[k + 2] - y[k + 2]));
-        if (diff <= 3) continue;
+        if (diff <= tolerance) continue;
         if (i >= region.x0 && i <= region.x1 && j >= region.y0 && j <= region.y1) inside++; else outside++;
       }
     }

@@ -8,7 +8,9 @@ use std::sync::OnceLock;
 use gazeskin_client::assets::{MapFile, decode_scene};
 use gazeskin_client::controls::Controls;
 use gazeskin_client::headless::{Headless, encode_png};
-use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, SceneAssets, View};
+use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, ScatterSettings, SceneAssets, Shading, View};
+use gazeskin_client::roles::{Part, RoleImage};
+use gazeskin_client::sss::SOFTWARE_SAMPLES;
 use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
 use gazeskin_pipeline::character::{HeadConfig, default_head};
 use gazeskin_pipeline::fit::{FitConfig, fit};
@@ -173,4 +175,90 @@ fn the_default_head_closes_its_eyes() {
     // Closed lids cover the iris. When the lids slid behind the head instead, the closed eyes showed as much
     // iris as open ones.
     assert!(half < open && closed * 20 < open, "iris pixels: open {open}, closing 0.4 {half}, closed {closed}");
+}
+
+/// The default head lit at `controls` with `scatter` and wrinkles on or off.
+fn lit(h: &mut Headless, c: &Character, controls: &Controls, (scatter, wrinkles): (ScatterSettings, bool)) -> Vec<u8> {
+    h.renderer().set_scatter(scatter);
+    h.renderer().set_wrinkles(wrinkles);
+    let rgba = render(h, c, controls, 480, 270);
+    h.renderer().set_scatter(ScatterSettings::default());
+    h.renderer().set_wrinkles(true);
+    rgba
+}
+
+/// Pixels of `a` and `b` differing by more than `tolerance` in a channel, as indices.
+fn changed(a: &[u8], b: &[u8], tolerance: u8) -> Vec<usize> {
+    let px = a.chunks_exact(4).zip(b.chunks_exact(4)).enumerate();
+    px.filter(|(_, (p, q))| p.iter().zip(q.iter()).any(|(s, t)| s.abs_diff(*t) > tolerance)).map(|(i, _)| i).collect()
+}
+
+/// Mean absolute difference of `a` and `b` (levels) over the pixels `keep`.
+fn mean_difference(a: &[u8], b: &[u8], keep: &[usize]) -> f64 {
+    let sum: u32 = keep.iter().map(|&i| (0..3).map(|c| a[4 * i + c].abs_diff(b[4 * i + c]) as u32).sum::<u32>()).sum();
+    sum as f64 / (3 * keep.len().max(1)) as f64
+}
+
+#[test]
+fn skin_light_scatters_and_folds_on_the_skin_only() {
+    let Some((mut h, c)) = head_on_gpu() else { return };
+    let frown = &sweep()[6];
+    h.renderer().set_shading(Shading::Roles);
+    let roles = RoleImage::from_rgba(480, 270, &render(&mut h, c, frown, 480, 270));
+    h.renderer().set_shading(Shading::Lit);
+    // Pixels well away from any skin or lash (2 pixels): globes and background, which do not scatter.
+    let far_from_skin: Vec<usize> = (0..480 * 270)
+        .filter(|&i| {
+            let (x, y) = (i % 480, i / 480);
+            let near = |dx: i64, dy: i64| {
+                let (u, v) = (x as i64 + dx, y as i64 + dy);
+                (0..480).contains(&u)
+                    && (0..270).contains(&v)
+                    && matches!(roles.at(u as usize, v as usize), Part::Skin | Part::Lash)
+            };
+            !(-2..=2).any(|dx| (-2..=2).any(|dy| near(dx, dy)))
+        })
+        .collect();
+    let skin: Vec<usize> = (0..480 * 270).filter(|&i| roles.at(i % 480, i / 480) == Part::Skin).collect();
+    let on = ScatterSettings::default();
+    let full = lit(&mut h, c, frown, (on, true));
+    let off = lit(&mut h, c, frown, (ScatterSettings { on: false, ..on }, true));
+    let half =
+        lit(&mut h, c, frown, (ScatterSettings { half_resolution: true, samples: SOFTWARE_SAMPLES, ..on }, true));
+    if let Ok(dir) = std::env::var("GAZESKIN_SAVE") {
+        for (name, rgba) in [("sss_full", &full), ("sss_off", &off), ("sss_half", &half)] {
+            std::fs::write(format!("{dir}/{name}.png"), encode_png(480, 270, rgba).unwrap()).unwrap();
+        }
+    }
+    let scattered = changed(&full, &off, 1);
+    let far: std::collections::HashSet<usize> = far_from_skin.iter().copied().collect();
+    let stray = scattered.iter().filter(|i| far.contains(i)).count();
+    eprintln!(
+        "scattering changes {} pixels ({} skin pixels, {stray} far from skin); mean difference on skin: off {:.3}, \
+         half size {:.3} levels",
+        scattered.len(),
+        skin.len(),
+        mean_difference(&full, &off, &skin),
+        mean_difference(&full, &half, &skin)
+    );
+    assert!(
+        scattered.len() * 20 > skin.len(),
+        "the scattering changed {} of {} skin pixels",
+        scattered.len(),
+        skin.len()
+    );
+    assert_eq!(stray, 0, "pixels far from the skin changed with the scattering");
+    // The software path (half size, 11 samples over 2 mm instead of 25 over 3) scatters too, and stays within
+    // 1.5 levels of the full one on the skin (1.15 measured: softer albedo edges at brows and lips).
+    assert!(changed(&half, &off, 1).len() * 20 > skin.len(), "the half-size path scatters nothing");
+    let near = mean_difference(&full, &half, &skin);
+    assert!(near < 1.5, "the half-size scattering differs from the full one by {near:.2} levels on the skin");
+    // Wrinkles: the frown folds the skin (and nothing else); with no action unit active they change nothing.
+    let smooth = lit(&mut h, c, frown, (on, false));
+    let folds = changed(&full, &smooth, 2);
+    let not_skin = folds.iter().filter(|&&i| roles.at(i % 480, i / 480) != Part::Skin).count();
+    eprintln!("the frown's wrinkles change {} pixels, {not_skin} of them not skin", folds.len());
+    assert!(folds.len() > 100 && not_skin * 50 <= folds.len(), "{} pixels, {not_skin} not skin", folds.len());
+    let rest = &sweep()[0];
+    assert_eq!(lit(&mut h, c, rest, (on, true)), lit(&mut h, c, rest, (on, false)), "wrinkles with no action unit");
 }

@@ -77,6 +77,22 @@ pub struct GpuFrame {
     /// Per globe (left, right): sclera radius, cornea radius, limbus radius, the corneal sphere's centre
     /// along +Z (mm; [`gazeskin_shared::GlobeShape`]).
     pub globe_shape: [[f32; 4]; 2],
+    /// Action-unit strengths for the wrinkle maps: AU1, AU2, AU4, AU5 and AU43, AU44, 0, 0.
+    pub action_units: [[f32; 4]; 2],
+}
+
+/// A bind group layout entry for a 2D float texture at `binding`, seen by `visibility`.
+pub fn texture_entry(binding: u32, visibility: wgpu::ShaderStages, filterable: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    }
 }
 
 /// The vertex buffer layout matching [`GpuVertex`] and `skin.wgsl`'s locations 0 to 9.
@@ -277,6 +293,7 @@ mod tests {
             lid_span,
             lid_lat,
             globe_shape,
+            action_units,
         });
         let wgsl: Vec<_> = members
             .iter()

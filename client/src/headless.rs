@@ -4,7 +4,7 @@
 
 use glam::Vec3;
 
-use crate::renderer::{CAPTURE_FORMAT, FrameInput, Renderer, SceneAssets, capture_size};
+use crate::renderer::{CAPTURE_FORMAT, FrameInput, Renderer, SceneAssets, SurfaceFormats, capture_size};
 
 /// Colour format of offscreen frames (sRGB, as the browser's canvas).
 pub const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
@@ -66,7 +66,8 @@ impl Headless {
             .get_texture_format_features(CAPTURE_FORMAT)
             .allowed_usages
             .contains(wgpu::TextureUsages::RENDER_ATTACHMENT);
-        Ok(Headless { renderer: Renderer::new(device, queue, COLOR_FORMAT), adapter_name, can_capture })
+        let formats = SurfaceFormats::for_adapter(&adapter);
+        Ok(Headless { renderer: Renderer::new(device, queue, COLOR_FORMAT, formats), adapter_name, can_capture })
     }
 
     /// The adapter's name (for example "llvmpipe (LLVM 15.0.6, 256 bits)").

@@ -3,6 +3,7 @@
 //!
 //! - [`renderer`]: the one renderer (pipelines, uploads, per-frame uniforms, the surface and capture passes);
 //! - [`passes`]: the surface pass's pipelines (lit surface, lashes; 1 or 4 samples) and render targets;
+//! - [`sss`]: separable subsurface scattering of the skin's diffuse light, and the composite into the output;
 //! - [`gpu`]: the vertex and uniform layouts shared with `shaders/skin.wgsl`;
 //! - [`controls`]: the user's controls (fixation, closing, action units, head) turned into g;
 //! - [`drive`]: the animation drivers (interactive, cut-scene, eye tracker, Live Link, saliency);
@@ -28,5 +29,6 @@ pub mod roles;
 pub mod sequence;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod sheet;
+pub mod sss;
 #[cfg(target_arch = "wasm32")]
 pub mod web;

@@ -11,7 +11,7 @@ use gazeskin_client::controls::Controls;
 use gazeskin_client::drive::Drive;
 use gazeskin_client::headless::Headless;
 use gazeskin_client::passes::MSAA_SAMPLES;
-use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, Parts, SceneAssets, Shading, View};
+use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, Parts, ScatterSettings, SceneAssets, Shading, View};
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
 use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
@@ -91,6 +91,12 @@ struct LookArgs {
     /// Anti-aliasing of lit frames: 4x MSAA, or off (one sample per pixel).
     #[arg(long, value_enum, default_value_t = Switch::On)]
     msaa: Switch,
+    /// Subsurface scattering of the skin (separable SSS).
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    sss: Switch,
+    /// Wrinkles where the action units fold the skin.
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    wrinkles: Switch,
 }
 
 impl LookArgs {
@@ -109,6 +115,8 @@ impl LookArgs {
         renderer.set_parts(Parts { lashes: self.lashes == Switch::On, ..Parts::default() });
         renderer.set_pupil_mm(self.pupil_mm);
         renderer.set_lit_samples(if self.msaa == Switch::On { MSAA_SAMPLES } else { 1 });
+        renderer.set_scatter(ScatterSettings { on: self.sss == Switch::On, ..renderer.scatter() });
+        renderer.set_wrinkles(self.wrinkles == Switch::On);
     }
 }
 

@@ -1,10 +1,12 @@
 //! The render pipelines of the surface pass and the render targets they draw into: the skin, the eye and the
 //! lash materials, each at one sample per pixel (the roles render) or with 4x MSAA (lit
-//! frames), made on first use; the multisampled colour and the depth buffer, remade when the size changes.
+//! frames), made on first use, drawing light and the skin's diffuse light into two targets; those targets, the
+//! depth buffer and their resolves, remade when the size changes.
 
 use std::cell::OnceCell;
 
 use crate::gpu::vertex_layout;
+use crate::sss::ScatterInputs;
 
 /// Depth buffer format of the surface pass.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -18,6 +20,8 @@ pub const MSAA_SAMPLES: u32 = 4;
 pub enum Material {
     /// Skin (`fs_main`), opaque.
     Surface,
+    /// Skin with wrinkles (`fs_main` with the `WRINKLES` override on).
+    WrinkledSkin,
     /// The globes (`fs_eye`: cornea, iris, sclera), opaque.
     Eye,
     /// Eyelashes (`fs_lash`): strands as coverage (alpha-to-coverage with MSAA, a cut-out without).
@@ -28,14 +32,19 @@ pub enum Material {
 pub struct Pipelines {
     shader: wgpu::ShaderModule,
     layout: wgpu::PipelineLayout,
-    color_format: wgpu::TextureFormat,
-    made: [[OnceCell<wgpu::RenderPipeline>; 2]; 3],
+    formats: SurfaceFormats,
+    made: [[OnceCell<wgpu::RenderPipeline>; 2]; 4],
 }
 
 impl Pipelines {
-    /// Pipelines of `shader` with `layout`, drawing into `color_format`.
-    pub fn new(shader: wgpu::ShaderModule, layout: wgpu::PipelineLayout, color_format: wgpu::TextureFormat) -> Self {
-        Pipelines { shader, layout, color_format, made: Default::default() }
+    /// Pipelines of `shader` with `layout`, drawing into targets of `formats`.
+    pub fn new(shader: wgpu::ShaderModule, layout: wgpu::PipelineLayout, formats: SurfaceFormats) -> Self {
+        Pipelines { shader, layout, formats, made: Default::default() }
+    }
+
+    /// The formats of the targets they draw into.
+    pub fn formats(&self) -> SurfaceFormats {
+        self.formats
     }
 
     /// The shader module.
@@ -58,6 +67,7 @@ impl Pipelines {
     fn make(&self, device: &wgpu::Device, material: Material, samples: u32) -> wgpu::RenderPipeline {
         let (label, entry) = match material {
             Material::Surface => ("surface", "fs_main"),
+            Material::WrinkledSkin => ("wrinkled skin", "fs_main"),
             Material::Eye => ("eyes", "fs_eye"),
             Material::Lash => ("lashes", "fs_lash"),
         };
@@ -86,16 +96,14 @@ impl Pipelines {
             fragment: Some(wgpu::FragmentState {
                 module: &self.shader,
                 entry_point: Some(entry),
-                compilation_options: Default::default(),
-                // Lashes leave the target's alpha alone: alpha-to-coverage reads their alpha as coverage.
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: self.color_format,
-                    blend: None,
-                    write_mask: match material {
-                        Material::Surface | Material::Eye => wgpu::ColorWrites::ALL,
-                        Material::Lash => wgpu::ColorWrites::COLOR,
-                    },
-                })],
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: if material == Material::WrinkledSkin { &[("WRINKLES", 1.0)] } else { &[] },
+                    ..Default::default()
+                },
+                // One write mask for both targets (WebGL2 has no independent blend state): lashes write their
+                // coverage into the light's alpha, which nothing reads, and clear the diffuse light under
+                // them, so no skin scatters through a strand.
+                targets: &[Some(self.formats.light.into()), Some(self.formats.diffuse.into())],
             }),
             multiview_mask: None,
             cache: None,
@@ -103,19 +111,70 @@ impl Pipelines {
     }
 }
 
-/// The surface pass's own targets at one size and sample count: depth, and the multisampled colour that
-/// resolves into the caller's view.
+/// The surface pass's two outputs: light that does not scatter (the skin's specular, the eyes, the lashes, the
+/// background) and the skin's diffuse light, whose alpha carries the skin's distance for the scattering pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SurfaceFormats {
+    /// Light that does not scatter.
+    pub light: wgpu::TextureFormat,
+    /// The skin's diffuse light: [`wgpu::TextureFormat::Rgba16Float`] where the adapter renders, resolves and
+    /// filters it, else sRGB 8-bit (the scattering then cannot tell depth steps apart).
+    pub diffuse: wgpu::TextureFormat,
+}
+
+impl SurfaceFormats {
+    /// The formats `adapter` offers: float diffuse light where it can.
+    pub fn for_adapter(adapter: &wgpu::Adapter) -> SurfaceFormats {
+        let float = wgpu::TextureFormat::Rgba16Float;
+        let f = adapter.get_texture_format_features(float);
+        let usages = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING;
+        let flags = wgpu::TextureFormatFeatureFlags::FILTERABLE
+            | wgpu::TextureFormatFeatureFlags::MULTISAMPLE_X4
+            | wgpu::TextureFormatFeatureFlags::MULTISAMPLE_RESOLVE;
+        let diffuse = if f.allowed_usages.contains(usages) && f.flags.contains(flags) {
+            float
+        } else {
+            wgpu::TextureFormat::Rgba8UnormSrgb
+        };
+        SurfaceFormats { light: wgpu::TextureFormat::Rgba8UnormSrgb, diffuse }
+    }
+
+    /// True when the diffuse light is float, so the scattering can follow the surface's depth.
+    pub fn float_diffuse(&self) -> bool {
+        self.diffuse == wgpu::TextureFormat::Rgba16Float
+    }
+}
+
+/// What the targets are made for: the output's size, samples per pixel, and whether the scattering pass's
+/// temporary is half the size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TargetLayout {
+    /// Pixels.
+    pub size: (u32, u32),
+    /// Samples per pixel of the surface pass.
+    pub samples: u32,
+    /// The scattering's temporary at half the size.
+    pub half_temp: bool,
+}
+
+/// The surface pass's own targets at one [`TargetLayout`]: depth, the (multisampled) light and diffuse
+/// targets, their one-sample resolves that the scattering passes read, and the scattering passes' temporaries.
 pub struct Targets {
-    size: (u32, u32),
-    samples: u32,
+    layout: TargetLayout,
     depth: wgpu::TextureView,
-    msaa: Option<wgpu::TextureView>,
+    msaa: Option<[wgpu::TextureView; 2]>,
+    light: wgpu::TextureView,
+    diffuse: wgpu::TextureView,
+    temp: wgpu::TextureView,
+    temp_y: Option<wgpu::TextureView>,
 }
 
 impl Targets {
-    /// Targets of `size` (pixels) at `samples` per pixel for colour format `color_format`.
-    pub fn new(device: &wgpu::Device, size: (u32, u32), samples: u32, color_format: wgpu::TextureFormat) -> Targets {
-        let texture = |format, label| {
+    /// Targets of `layout` in `formats`.
+    pub fn new(device: &wgpu::Device, layout: TargetLayout, formats: SurfaceFormats) -> Targets {
+        let TargetLayout { size, samples, half_temp } = layout;
+        let temp_size = if half_temp { (size.0.div_ceil(2), size.1.div_ceil(2)) } else { size };
+        let sized = |size: (u32, u32), format, samples, usage, label| {
             device
                 .create_texture(&wgpu::TextureDescriptor {
                     label: Some(label),
@@ -124,18 +183,34 @@ impl Targets {
                     sample_count: samples,
                     dimension: wgpu::TextureDimension::D2,
                     format,
-                    usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+                    usage,
                     view_formats: &[],
                 })
                 .create_view(&Default::default())
         };
-        let msaa = (samples > 1).then(|| texture(color_format, "multisampled colour"));
-        Targets { size, samples, depth: texture(DEPTH_FORMAT, "depth"), msaa }
+        let texture = |format, samples, usage, label| sized(size, format, samples, usage, label);
+        let attach = wgpu::TextureUsages::RENDER_ATTACHMENT;
+        let read = attach | wgpu::TextureUsages::TEXTURE_BINDING;
+        let msaa = (samples > 1).then(|| {
+            [
+                texture(formats.light, samples, attach, "multisampled light"),
+                texture(formats.diffuse, samples, attach, "multisampled diffuse"),
+            ]
+        });
+        Targets {
+            layout,
+            depth: texture(DEPTH_FORMAT, samples, attach, "depth"),
+            msaa,
+            light: texture(formats.light, 1, read, "light"),
+            diffuse: texture(formats.diffuse, 1, read, "diffuse"),
+            temp: sized(temp_size, formats.diffuse, 1, read, "scatter temporary"),
+            temp_y: half_temp.then(|| sized(temp_size, formats.diffuse, 1, read, "scatter temporary (y)")),
+        }
     }
 
-    /// True when these targets have `size` and `samples`.
-    pub fn fits(&self, size: (u32, u32), samples: u32) -> bool {
-        self.size == size && self.samples == samples
+    /// What they were made for.
+    pub fn layout(&self) -> TargetLayout {
+        self.layout
     }
 
     /// The depth buffer.
@@ -143,22 +218,27 @@ impl Targets {
         &self.depth
     }
 
-    /// The colour attachment drawing into `color`: through the multisampled colour, resolved into `color`,
-    /// when there is one.
-    pub fn color_attachment<'a>(
-        &'a self,
-        color: &'a wgpu::TextureView,
-        clear: wgpu::Color,
-    ) -> wgpu::RenderPassColorAttachment<'a> {
-        let (view, resolve_target, store) = match &self.msaa {
-            Some(msaa) => (msaa, Some(color), wgpu::StoreOp::Discard),
-            None => (color, None, wgpu::StoreOp::Store),
-        };
-        wgpu::RenderPassColorAttachment {
-            view,
-            depth_slice: None,
-            resolve_target,
-            ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store },
-        }
+    /// The scattering passes' inputs and temporaries.
+    pub fn scatter_inputs(&self) -> ScatterInputs<'_> {
+        ScatterInputs { light: &self.light, diffuse: &self.diffuse, temp: &self.temp, temp_y: self.temp_y.as_ref() }
+    }
+
+    /// The surface pass's two colour attachments (light cleared to `clear`, diffuse to zero): through the
+    /// multisampled targets, resolved into the one-sample ones, when there are any.
+    pub fn color_attachments(&self, clear: wgpu::Color) -> [Option<wgpu::RenderPassColorAttachment<'_>>; 2] {
+        let one = [&self.light, &self.diffuse];
+        let clears = [clear, wgpu::Color::TRANSPARENT];
+        std::array::from_fn(|i| {
+            let (view, resolve_target, store) = match &self.msaa {
+                Some(msaa) => (&msaa[i], Some(one[i]), wgpu::StoreOp::Discard),
+                None => (one[i], None, wgpu::StoreOp::Store),
+            };
+            Some(wgpu::RenderPassColorAttachment {
+                view,
+                depth_slice: None,
+                resolve_target,
+                ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clears[i]), store },
+            })
+        })
     }
 }

@@ -1,16 +1,21 @@
 //! The wgpu renderer, the same on native and in the browser: uploads a posed target once (vertices, data
 //! textures, albedo), then per frame computes `e = W g` on the CPU, writes the uniform block and draws.
 
-use gazeskin_shared::Gaze;
 use gazeskin_shared::lid_lines::{LidLine, lid_lines};
 use gazeskin_shared::pose::{GridMap, PoseMaps, PoseMesh};
 use gazeskin_shared::target::VertexRole;
+use gazeskin_shared::{ActionUnit, Gaze};
 use glam::{Mat4, Quat, Vec3};
 use wgpu::util::DeviceExt;
 
-use crate::gpu::{FLAG_ALBEDO, FLAG_CUTOUT, FLAG_DEFORMATION, FLAG_ROLES, GpuFrame, vertex_layout, vertices};
+use crate::gpu::{
+    FLAG_ALBEDO, FLAG_CUTOUT, FLAG_DEFORMATION, FLAG_ROLES, GpuFrame, texture_entry, vertex_layout, vertices,
+};
 pub use crate::passes::DEPTH_FORMAT;
-use crate::passes::{MSAA_SAMPLES, Material, Pipelines, Targets};
+pub use crate::passes::SurfaceFormats;
+use crate::passes::{MSAA_SAMPLES, Material, Pipelines, TargetLayout, Targets};
+use crate::sss::Scatter;
+pub use crate::sss::ScatterSettings;
 
 /// The WGSL source of the surface and capture passes.
 pub const SKIN_WGSL: &str = include_str!("../../shaders/skin.wgsl");
@@ -183,8 +188,11 @@ pub struct Renderer {
     /// Made on the first capture: a device that cannot render [`CAPTURE_FORMAT`] (WebGL2, GL without float
     /// colour buffers) still draws frames.
     capture_pipeline: std::cell::OnceCell<wgpu::RenderPipeline>,
-    color_format: wgpu::TextureFormat,
     targets: Option<Targets>,
+    scatter: Scatter,
+    scatter_settings: ScatterSettings,
+    wrinkles: bool,
+    fov_y_radians: f32,
     uniforms: wgpu::Buffer,
     sampler: wgpu::Sampler,
     scene: Option<Uploaded>,
@@ -196,21 +204,18 @@ pub struct Renderer {
 }
 
 fn data_texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::VERTEX,
-        ty: wgpu::BindingType::Texture {
-            sample_type: wgpu::TextureSampleType::Float { filterable: false },
-            view_dimension: wgpu::TextureViewDimension::D2,
-            multisampled: false,
-        },
-        count: None,
-    }
+    texture_entry(binding, wgpu::ShaderStages::VERTEX, false)
 }
 
 impl Renderer {
-    /// Pipelines for colour targets of `color_format` (an sRGB format, so lighting stays linear).
-    pub fn new(device: wgpu::Device, queue: wgpu::Queue, color_format: wgpu::TextureFormat) -> Renderer {
+    /// Pipelines drawing frames into `output_format` (an sRGB format, so lighting stays linear) through
+    /// surface targets of `formats` ([`SurfaceFormats::for_adapter`]).
+    pub fn new(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        output_format: wgpu::TextureFormat,
+        formats: SurfaceFormats,
+    ) -> Renderer {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("skin.wgsl"),
             source: wgpu::ShaderSource::Wgsl(SKIN_WGSL.into()),
@@ -226,16 +231,7 @@ impl Renderer {
             count: None,
         }];
         entries.extend((1..=4).map(data_texture_entry));
-        entries.push(wgpu::BindGroupLayoutEntry {
-            binding: 5,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Texture {
-                sample_type: wgpu::TextureSampleType::Float { filterable: true },
-                view_dimension: wgpu::TextureViewDimension::D2,
-                multisampled: false,
-            },
-            count: None,
-        });
+        entries.push(texture_entry(5, wgpu::ShaderStages::FRAGMENT, true));
         entries.push(wgpu::BindGroupLayoutEntry {
             binding: 6,
             visibility: wgpu::ShaderStages::FRAGMENT,
@@ -264,14 +260,18 @@ impl Renderer {
             mipmap_filter: wgpu::MipmapFilterMode::Nearest,
             ..Default::default()
         });
+        let scatter = Scatter::new(&device, formats.diffuse, output_format);
         Renderer {
             device,
             queue,
             layout,
-            pipelines: Pipelines::new(shader, pipeline_layout, color_format),
+            pipelines: Pipelines::new(shader, pipeline_layout, formats),
             capture_pipeline: std::cell::OnceCell::new(),
-            color_format,
             targets: None,
+            scatter,
+            scatter_settings: ScatterSettings::default(),
+            wrinkles: true,
+            fov_y_radians: 0.5,
             uniforms,
             sampler,
             scene: None,
@@ -313,6 +313,21 @@ impl Renderer {
     /// ([`pupil_for_light_mm`]); from the next [`Renderer::update`].
     pub fn set_pupil_mm(&mut self, diameter_mm: Option<f32>) {
         self.pupil_mm = diameter_mm.filter(|d| d.is_finite()).map(|d| d.clamp(2.0, 8.0));
+    }
+
+    /// How the skin's light scatters under it (on, at the measured profile, by default).
+    pub fn set_scatter(&mut self, settings: ScatterSettings) {
+        self.scatter_settings = settings;
+    }
+
+    /// The scattering settings.
+    pub fn scatter(&self) -> ScatterSettings {
+        self.scatter_settings
+    }
+
+    /// Wrinkles where the action units fold the skin (on by default).
+    pub fn set_wrinkles(&mut self, on: bool) {
+        self.wrinkles = on;
     }
 
     fn samples(&self) -> u32 {
@@ -425,6 +440,7 @@ impl Renderer {
         if self.samples() == 1 {
             self.frame.flags |= FLAG_CUTOUT;
         }
+        self.fov_y_radians = input.view.fov_y_radians;
         if let Some(d) = self.pupil_mm {
             self.frame.pupil_mm = d;
         }
@@ -437,20 +453,43 @@ impl Renderer {
         &self.frame
     }
 
-    /// Records the surface pass into `color` (`size` pixels, cleared to the background): through 4x MSAA
-    /// resolved into `color` for lit frames, directly for the roles render.
+    /// Records a frame into `color` (`size` pixels): the surface pass (through 4x MSAA for lit frames, one
+    /// sample for the roles render), then the skin's subsurface scattering and the composite into `color`.
     pub fn draw(&mut self, encoder: &mut wgpu::CommandEncoder, color: &wgpu::TextureView, size: (u32, u32)) {
         let samples = self.samples();
-        if !self.targets.as_ref().is_some_and(|t| t.fits(size, samples)) {
-            self.targets = Some(Targets::new(&self.device, size, samples, self.color_format));
+        let settings = self.scatter_settings;
+        let layout = TargetLayout { size, samples, half_temp: settings.half_resolution };
+        if !self.targets.as_ref().is_some_and(|t| t.layout() == layout) {
+            self.targets = Some(Targets::new(&self.device, layout, self.pipelines.formats()));
         }
         let Some(targets) = &self.targets else { return };
+        self.draw_surface(encoder, targets);
+        let focal_px = 0.5 * size.1 as f32 / (0.5 * self.fov_y_radians).tan().max(1e-3);
+        self.scatter.update(&self.queue, &settings, (size, focal_px), self.pipelines.formats().float_diffuse());
+        let inputs = targets.scatter_inputs();
+        let on = settings.on && settings.width > 0.0 && self.shading == Shading::Lit;
+        self.scatter.draw(&self.device, encoder, &inputs, color, on);
+    }
+
+    /// The skin's material this frame: wrinkled while the wrinkles are on and an action unit folds the skin.
+    fn skin_material(&self) -> Material {
+        let folding = self.frame.action_units.iter().flatten().any(|&a| a > 0.0);
+        if self.wrinkles && folding && self.shading == Shading::Lit {
+            Material::WrinkledSkin
+        } else {
+            Material::Surface
+        }
+    }
+
+    /// The surface pass: skin, lashes and globes into the light and diffuse targets.
+    fn draw_surface(&self, encoder: &mut wgpu::CommandEncoder, targets: &Targets) {
+        let samples = self.samples();
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("surface"),
-            color_attachments: &[Some(targets.color_attachment(color, self.shading.background()))],
+            color_attachments: &targets.color_attachments(self.shading.background()),
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                 view: targets.depth(),
-                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
                 stencil_ops: None,
             }),
             timestamp_writes: None,
@@ -461,19 +500,17 @@ impl Renderer {
         pass.set_bind_group(0, &scene.bind_group, &[]);
         pass.set_vertex_buffer(0, scene.vertex_buffer.slice(..));
         pass.set_index_buffer(scene.index_buffer.slice(..), wgpu::IndexFormat::Uint32);
-        // Lashes before the globes (coverage per sample does not depend on the order), so the pass ends with a
-        // pipeline that writes alpha: wgpu's GL backend leaves the lash pipeline's colour mask set for the
-        // resolve and the blit to a WebGL2 canvas, which then kept alpha 0 and read back blank.
-        pass.set_pipeline(self.pipelines.get(&self.device, Material::Surface, samples));
+        // Lashes before the globes (coverage per sample does not depend on the order).
+        pass.set_pipeline(self.pipelines.get(&self.device, self.skin_material(), samples));
         pass.draw_indexed(scene.ranges.skin.clone(), 0, 0..1);
         if self.parts.lashes && !scene.ranges.lashes.is_empty() {
             pass.set_pipeline(self.pipelines.get(&self.device, Material::Lash, samples));
             pass.draw_indexed(scene.ranges.lashes.clone(), 0, 0..1);
         }
-        let globes = if self.parts.globes { scene.ranges.globes.clone() } else { 0..0 };
-        // With no globes drawn, an empty draw still restores the full colour mask.
-        pass.set_pipeline(self.pipelines.get(&self.device, Material::Eye, samples));
-        pass.draw_indexed(globes, 0, 0..1);
+        if self.parts.globes {
+            pass.set_pipeline(self.pipelines.get(&self.device, Material::Eye, samples));
+            pass.draw_indexed(scene.ranges.globes.clone(), 0, 0..1);
+        }
     }
 
     fn capture_pipeline(&self) -> &wgpu::RenderPipeline {
@@ -617,5 +654,12 @@ pub fn frame_uniforms(
         globe_shape: mesh
             .globe_shapes
             .map(|g| [g.sclera_radius_mm, g.cornea_radius_mm, g.limbus_radius_mm, g.cornea_center_offset_mm()]),
+        action_units: action_unit_uniforms(input.gaze),
     }
+}
+
+/// The action units' strengths as the wrinkle maps read them (`GpuFrame::action_units`).
+fn action_unit_uniforms(gaze: &Gaze) -> [[f32; 4]; 2] {
+    let au = ActionUnit::ALL.map(|a| gaze.au(a).clamp(0.0, 1.0));
+    [[au[0], au[1], au[2], au[3]], [au[4], au[5], 0.0, 0.0]]
 }

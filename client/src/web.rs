@@ -11,7 +11,8 @@ use wasm_bindgen::prelude::*;
 use crate::assets::decode_target_files;
 use crate::controls::{self, Controls};
 use crate::drive::Drive;
-use crate::renderer::{FrameInput, Parts, Renderer, Shading, View};
+use crate::renderer::{FrameInput, Parts, Renderer, ScatterSettings, Shading, SurfaceFormats, View};
+use crate::sss::SOFTWARE_SAMPLES;
 
 fn js_err(e: impl std::fmt::Display) -> JsValue {
     JsValue::from_str(&e.to_string())
@@ -87,9 +88,14 @@ impl App {
             color_space: wgpu::SurfaceColorSpace::Auto,
         };
         surface.configure(&device, &config);
-        let mut renderer = Renderer::new(device, queue, view_format);
+        let mut renderer = Renderer::new(device, queue, view_format, SurfaceFormats::for_adapter(&adapter));
         if software {
             renderer.set_lit_samples(1);
+            renderer.set_scatter(ScatterSettings {
+                samples: SOFTWARE_SAMPLES,
+                half_resolution: true,
+                ..ScatterSettings::default()
+            });
         }
         let eye = EyeGeometry {
             center_mm: [0.0; 3],
@@ -217,6 +223,16 @@ impl App {
     /// The pupil's diameter (mm, 2 to 8); anything outside (0, say) lets the scene's light set it.
     pub fn set_pupil_mm(&mut self, diameter_mm: f32) {
         self.renderer.set_pupil_mm((2.0..=8.0).contains(&diameter_mm).then_some(diameter_mm));
+    }
+
+    /// Subsurface scattering of the skin on or off.
+    pub fn set_sss(&mut self, on: bool) {
+        self.renderer.set_scatter(ScatterSettings { on, ..self.renderer.scatter() });
+    }
+
+    /// Wrinkles where the action units fold the skin on or off.
+    pub fn set_wrinkles(&mut self, on: bool) {
+        self.renderer.set_wrinkles(on);
     }
 
     /// "roles" draws flat colours per part (skin red, globes green, lashes blue), anything else lit frames.

@@ -44,6 +44,7 @@ const page = context.pages()[0] || (await context.newPage());
 const consoleErrors = [];
 page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
 page.on("pageerror", (e) => consoleErrors.push(String(e)));
+page.on("console", (m) => { if (process.env.GAZESKIN_CONSOLE) console.log(`console.${m.type()}: ${m.text()}`); });
 
 const framesAfter = async (n) => {
   const start = await page.evaluate(() => window.gazeskin.frames);
@@ -112,6 +113,29 @@ try {
   const lashDiff = await page.evaluate(() => window.gazeskin.compare("lit-no-lashes", "lit-lashes"));
   check(lashDiff.inside > 200 && lashDiff.outside <= Math.max(20, lashDiff.inside * 0.01),
     `the lashes change ${lashDiff.inside} lit pixels in the eye region and ${lashDiff.outside} outside it`);
+  // The scattering pass softens the skin's light: the frame changes with it off, on the skin only (the
+  // eyes, lashes and background do not scatter).
+  await page.evaluate(() => window.gazeskin.app.set_sss(false));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("lit-no-sss"));
+  await page.evaluate(() => window.gazeskin.app.set_sss(true));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("lit-sss"));
+  const sss = await page.evaluate(() => window.gazeskin.compare("lit-no-sss", "lit-sss", 1));
+  check(sss.inside + sss.outside > 500, `subsurface scattering changes ${sss.inside + sss.outside} pixels of skin`);
+  // Wrinkles: a frown (AU4) folds the glabella; without wrinkles it does not.
+  await page.evaluate(() => window.gazeskin.app.set_wrinkles(false));
+  await page.evaluate(() => window.gazeskin.app.set_au(4, 1.0));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("frown-smooth"));
+  await page.evaluate(() => window.gazeskin.app.set_wrinkles(true));
+  await framesAfter(3);
+  await page.evaluate(() => window.gazeskin.snap("frown-wrinkled"));
+  await shot("frown-wrinkles");
+  const wr = await page.evaluate(() => window.gazeskin.compare("frown-smooth", "frown-wrinkled"));
+  await page.evaluate(() => window.gazeskin.app.set_au(4, 0.0));
+  check(wr.inside > 100 && wr.outside <= Math.max(20, wr.inside * 0.05),
+    `the glabella's wrinkles change ${wr.inside} pixels in the eye region and ${wr.outside} outside it`);
   check(consoleErrors.length === 0, `no console errors (${consoleErrors.join(" | ")})`);
 
   // The server goes away; the page keeps animating offline.

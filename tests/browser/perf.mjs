@@ -27,8 +27,10 @@ const interval = async (n) => page.evaluate(async (n) => {
 await interval(5);
 console.log(`as loaded: ${(await interval(8)).toFixed(1)} ms per frame`);
 const settings = [
-  ["lit, lashes", () => { window.gazeskin.app.set_shading("lit"); window.gazeskin.app.set_lashes(true); }],
-  ["lit, no lashes", () => { window.gazeskin.app.set_lashes(false); }],
+  ["lit, lashes, SSS, wrinkles (a frown)", () => { window.gazeskin.app.set_shading("lit"); window.gazeskin.app.set_lashes(true); window.gazeskin.app.set_au(4, 1.0); }],
+  ["lit, lashes, no wrinkles", () => { window.gazeskin.app.set_wrinkles(false); }],
+  ["lit, lashes, no SSS", () => { window.gazeskin.app.set_sss(false); }],
+  ["lit, no lashes, no SSS", () => { window.gazeskin.app.set_lashes(false); }],
   ["roles (no lighting, no eye material), no lashes", () => { window.gazeskin.app.set_shading("roles"); }],
 ];
 console.log(`adapter: ${await page.evaluate(() => window.gazeskin.app.adapter_name ? window.gazeskin.app.adapter_name() : "(not reported by this build)")}`);
