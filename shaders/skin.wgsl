@@ -507,16 +507,20 @@ fn unscattered(c: vec3<f32>, alpha: f32) -> SurfaceTargets {
     return SurfaceTargets(vec4<f32>(c, alpha), vec4<f32>(0.0));
 }
 
-// A crease of `depth_mm` at distance `d_mm` from its line, `width_mm` wide (a Gaussian valley).
-fn crease(d_mm: f32, width_mm: f32, depth_mm: f32) -> f32 {
-    return -depth_mm * exp(-(d_mm * d_mm) / (width_mm * width_mm));
+// The slope of a crease of `depth_mm`, `width_mm` wide, at signed distance `d_mm` from its line (a Gaussian
+// valley's derivative along the distance): times the distance's gradient, the crease's gradient.
+fn crease_slope(d_mm: f32, width_mm: f32, depth_mm: f32) -> f32 {
+    let w2 = width_mm * width_mm;
+    return depth_mm * 2.0 * d_mm / w2 * exp(-(d_mm * d_mm) / w2);
 }
 
-// The wrinkles' height (mm, negative in a crease) at rest position `p` (head frame, mm), placed by the globes'
-// centres and weighted by the action units that fold the skin there: horizontal forehead lines (AU1 in the
-// middle, AU2 over the outer brows), vertical and one horizontal line at the glabella (AU4), crow's feet
-// fanning from the outer corners and arcs under the lower lids (AU44 squint, and AU43 more weakly).
-fn wrinkle_height(p: vec3<f32>) -> f32 {
+// The gradient (d/dx, d/dy, mm per mm) of the wrinkles' height at rest position `p` (head frame, mm), one
+// evaluation, analytic: creases placed by the globes' centres and weighted by the action units that fold the
+// skin there: horizontal forehead lines (AU1 in the middle, AU2 over the outer brows), vertical and one
+// horizontal line at the glabella (AU4), crow's feet fanning from the outer corners and arcs under the lower
+// lids (AU44 squint, and AU43 more weakly). The weights change over centimetres, so their own gradient is
+// left out.
+fn wrinkle_gradient(p: vec3<f32>) -> vec2<f32> {
     let c0 = frame.globe_center[0].xyz;
     let c1 = frame.globe_center[1].xyz;
     let mid = 0.5 * (c0 + c1);
@@ -525,66 +529,64 @@ fn wrinkle_height(p: vec3<f32>) -> f32 {
     let au_b = frame.action_units[1];
     let dx = p.x - mid.x;
     let ax = abs(dx) / sep;
-    var h = 0.0;
+    let sx = select(-1.0, 1.0, dx >= 0.0);
+    var g = vec2<f32>(0.0);
     // Forehead: four lines over the brows, arching up at the sides, wavy.
     let inner = au_a.x * (1.0 - smoothstep(0.3, 0.7, ax));
     let outer = au_a.y * smoothstep(0.15, 0.5, ax);
     let forehead = max(inner, outer) * (1.0 - smoothstep(0.8, 1.0, ax));
-    if forehead > 0.0 {
-        for (var k = 0; k < 4; k = k + 1) {
-            let y = mid.y + 0.55 * sep + f32(k) * 0.13 * sep + 0.08 * sep * ax * ax;
-            let wobble = 1.2 * (value_noise(vec2<f32>(p.x * 0.08, f32(k) * 5.0)) - 0.5);
-            h = h + crease(p.y - y + wobble, 0.9, 0.28 * forehead);
-        }
+    let wobble = 1.2 * (value_noise(vec2<f32>(p.x * 0.08, 0.0)) - 0.5);
+    for (var k = 0; k < 4; k = k + 1) {
+        let y = mid.y + 0.55 * sep + f32(k) * 0.13 * sep + 0.08 * sep * ax * ax;
+        let d = p.y - y + wobble * (1.0 - 0.3 * f32(k));
+        g = g + crease_slope(d, 0.9, 0.28 * forehead) * vec2<f32>(-0.16 * ax * sx, 1.0);
     }
     // Glabella: two vertical lines converging downward, the procerus's line across the nose's root.
-    let glabella = au_a.z * (1.0 - smoothstep(0.25, 0.45, (p.y - mid.y) / sep - 0.2)) * smoothstep(0.0, 0.08, (p.y - mid.y) / sep);
-    if glabella > 0.0 {
-        let lean = 0.06 * (p.y - mid.y);
-        h = h + crease(abs(dx) - (0.055 * sep + lean), 0.8, 0.3 * glabella);
-        h = h + crease(p.y - (mid.y + 0.08 * sep), 0.7, 0.2 * au_a.z * (1.0 - smoothstep(0.08, 0.16, ax)));
-    }
+    let up = (p.y - mid.y) / sep;
+    let glabella = au_a.z * (1.0 - smoothstep(0.25, 0.45, up - 0.2)) * smoothstep(0.0, 0.08, up);
+    let vertical = abs(dx) - (0.055 * sep + 0.06 * (p.y - mid.y));
+    g = g + crease_slope(vertical, 0.8, 0.3 * glabella) * vec2<f32>(sx, -0.06);
+    let across = au_a.z * (1.0 - smoothstep(0.08, 0.16, ax));
+    g = g + crease_slope(p.y - (mid.y + 0.08 * sep), 0.7, 0.2 * across) * vec2<f32>(0.0, 1.0);
     // Around each eye: crow's feet and the lower lid's arcs.
     let squint = clamp(au_b.y + 0.35 * au_b.x, 0.0, 1.0);
-    if squint > 0.0 {
-        for (var e = 0; e < 2; e = e + 1) {
-            let c = frame.globe_center[e].xyz;
-            let side = select(-1.0, 1.0, c.x > mid.x);
-            let o = vec2<f32>(c.x + side * 0.28 * sep, c.y - 0.02 * sep);
-            let q = vec2<f32>((p.x - o.x) * side, p.y - o.y);
-            let r = length(q);
-            let theta = atan2(q.y, max(q.x, 1e-3));
-            let fan = smoothstep(0.06 * sep, 0.12 * sep, r) * select(0.0, 1.0, q.x > 0.0);
-            for (var k = 0; k < 4; k = k + 1) {
-                let hk = hash2(vec2<f32>(f32(k), f32(e)));
-                // Each line curves a little, wavers and ends at its own length.
-                let line = -0.6 + 0.37 * f32(k) + 0.12 * (hk - 0.5) + 0.002 * r * (f32(k) - 1.5)
-                    + 0.06 * (value_noise(vec2<f32>(r * 0.35, f32(k) * 3.0 + f32(e))) - 0.5);
-                let end = (0.22 + 0.1 * hk) * sep;
-                let along = 1.0 - smoothstep(end - 0.06 * sep, end, r);
-                h = h + crease(r * (theta - line), 0.75, 0.2 * squint * fan * along);
-            }
-            let below = vec2<f32>(p.x - c.x, p.y - (c.y + 0.05 * sep));
-            let arc = smoothstep(0.1, 0.16, -(p.y - c.y) / sep) * (1.0 - smoothstep(0.18, 0.24, abs(p.x - c.x) / sep));
-            for (var k = 0; k < 2; k = k + 1) {
-                h = h + crease(length(below) - (0.27 + 0.06 * f32(k)) * sep, 0.6, 0.2 * squint * arc);
-            }
+    for (var e = 0; e < 2; e = e + 1) {
+        let c = frame.globe_center[e].xyz;
+        let side = select(-1.0, 1.0, c.x > mid.x);
+        let o = vec2<f32>(c.x + side * 0.28 * sep, c.y - 0.02 * sep);
+        let q = vec2<f32>((p.x - o.x) * side, p.y - o.y);
+        let r = max(length(q), 1e-3);
+        let theta = atan2(q.y, max(q.x, 1e-3));
+        let fan = squint * smoothstep(0.06 * sep, 0.12 * sep, r) * select(0.0, 1.0, q.x > 0.0);
+        let waver = 0.06 * (value_noise(vec2<f32>(r * 0.35, f32(e) * 3.0)) - 0.5);
+        for (var k = 0; k < 4; k = k + 1) {
+            let hk = hash2(vec2<f32>(f32(k), f32(e)));
+            // Each line curves a little, wavers and ends at its own length.
+            let bend = 0.002 * (f32(k) - 1.5);
+            let line = -0.6 + 0.37 * f32(k) + 0.12 * (hk - 0.5) + bend * r + waver;
+            let end = (0.22 + 0.1 * hk) * sep;
+            let along = 1.0 - smoothstep(end - 0.06 * sep, end, r);
+            // d = r (theta - line(r)): its gradient over q.
+            let dq = (theta - line - bend * r) * q / r + vec2<f32>(-q.y, q.x) / r;
+            g = g + crease_slope(r * (theta - line), 0.75, 0.2 * fan * along) * vec2<f32>(dq.x * side, dq.y);
+        }
+        let below = vec2<f32>(p.x - c.x, p.y - (c.y + 0.05 * sep));
+        let lb = max(length(below), 1e-3);
+        let arc = squint * smoothstep(0.1, 0.16, -(p.y - c.y) / sep) * (1.0 - smoothstep(0.18, 0.24, abs(p.x - c.x) / sep));
+        for (var k = 0; k < 2; k = k + 1) {
+            g = g + crease_slope(lb - (0.27 + 0.06 * f32(k)) * sep, 0.6, 0.2 * arc) * below / lb;
         }
     }
-    return h;
+    return g;
 }
 
 // The skin's normal `n` bent by the wrinkles at rest position `p` (their gradient over the rest frame's x and
 // y, the face's plane).
 fn wrinkled(n: vec3<f32>, p: vec3<f32>) -> vec3<f32> {
-    let a = frame.action_units[0];
-    let b = frame.action_units[1];
-    if !WRINKLES || max(max(a.x, a.y), max(a.z, max(b.x, b.y))) <= 0.0 {
+    if !WRINKLES {
         return n;
     }
-    let eps = 0.2;
-    let h = wrinkle_height(p);
-    let g = vec3<f32>(wrinkle_height(p + vec3<f32>(eps, 0.0, 0.0)) - h, wrinkle_height(p + vec3<f32>(0.0, eps, 0.0)) - h, 0.0) / eps;
+    let g = vec3<f32>(wrinkle_gradient(p), 0.0);
     return normalize(n - (g - dot(g, n) * n));
 }
 

@@ -260,6 +260,22 @@ function drawCurves(ctx, canvas, c) {
   ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, canvas.height); ctx.stroke();
 }
 
+// The drawing buffer follows the canvas's CSS size times the device's pixel ratio (capped at 2), scaled by the
+// quality setting: "high" 1, "low" 0.5, "auto" 0.5 on a software adapter (SwiftShader, llvmpipe) and 1
+// otherwise. ?quality= sets it at load.
+function fitCanvas(app, canvas) {
+  const quality = $("quality").value;
+  const scale = quality === "low" || (quality === "auto" && app.software()) ? 0.5 : 1;
+  const css = canvas.getBoundingClientRect();
+  const dpr = Math.min(window.devicePixelRatio || 1, 2);
+  const w = Math.max(1, Math.round(css.width * dpr * scale)), h = Math.max(1, Math.round(css.height * dpr * scale));
+  if (w !== canvas.width || h !== canvas.height) {
+    canvas.width = w;
+    canvas.height = h;
+    app.resize(w, h);
+  }
+}
+
 async function main() {
   window.addEventListener("error", (e) => state.errors.push(String(e.message)));
   window.addEventListener("unhandledrejection", (e) => state.errors.push(String(e.reason)));
@@ -268,6 +284,10 @@ async function main() {
   const app = await App.create(canvas, params.get("backend") || "auto");
   state.app = app;
   state.backend = app.backend();
+  if (["auto", "high", "low"].includes(params.get("quality"))) $("quality").value = params.get("quality");
+  fitCanvas(app, canvas);
+  new ResizeObserver(() => fitCanvas(app, canvas)).observe(canvas);
+  $("quality").addEventListener("change", () => fitCanvas(app, canvas));
   $("backend").textContent = state.backend;
   const targets = await waitForTargets();
   const select = $("target");

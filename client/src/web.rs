@@ -24,6 +24,7 @@ pub struct App {
     surface: wgpu::Surface<'static>,
     config: wgpu::SurfaceConfiguration,
     view_format: wgpu::TextureFormat,
+    software: bool,
     renderer: Renderer,
     backend: String,
     adapter_name: String,
@@ -109,6 +110,7 @@ impl App {
             renderer,
             backend,
             adapter_name: format!("{}{}", info.name, if software { " (1 sample per pixel)" } else { "" }),
+            software,
             controls: Controls::default(),
             deformation: true,
             aperture: None,
@@ -124,6 +126,12 @@ impl App {
     /// The graphics backend in use ("BrowserWebGpu" or "Gl").
     pub fn backend(&self) -> String {
         self.backend.clone()
+    }
+
+    /// True on a software adapter (SwiftShader, llvmpipe), which draws one sample per pixel, scatters at half
+    /// size and, at the page's automatic quality, half the canvas's pixels.
+    pub fn software(&self) -> bool {
+        self.software
     }
 
     /// The adapter's name, and "(1 sample per pixel)" where it is a software adapter drawn without MSAA.

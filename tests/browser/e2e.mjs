@@ -69,6 +69,13 @@ try {
   await framesAfter(10);
   await shot("loaded");
   console.log(`info: frame time ${await page.evaluate(() => document.getElementById("frame-time").textContent)} ms on ${await page.evaluate(() => window.gazeskin.app.adapter_name())}`);
+  // The drawing buffer follows the canvas's CSS size (device pixel ratio 1 here), halved on a software adapter.
+  const size = await page.evaluate(() => {
+    const c = document.getElementById("face");
+    return { w: c.width, h: c.height, css: c.getBoundingClientRect().width, software: window.gazeskin.app.software() };
+  });
+  check(size.w === Math.round(size.css * (size.software ? 0.5 : 1)),
+    `the canvas draws ${size.w} x ${size.h} at ${size.css} CSS pixels across (software adapter: ${size.software})`);
   const wasm = await page.evaluate(() => performance.getEntriesByType("resource")
     .filter((e) => e.name.endsWith(".wasm")).map((e) => ({ encoded: e.encodedBodySize, decoded: e.decodedBodySize })));
   check(wasm.length === 1 && wasm[0].encoded < wasm[0].decoded / 2,
@@ -95,6 +102,13 @@ try {
   check(d.outside <= Math.max(20, d.inside * 0.01), `and ${d.outside} outside it (eye region ${JSON.stringify(d.region)})`);
   // The lash pass draws: blue lash pixels in the roles render, none with the lashes off; the lit frame
   // changes near the eyes when they go.
+  // At full size (the automatic quality halves the canvas on a software adapter): a lash is a few pixels wide.
+  const quality = async (q) => page.evaluate((q) => {
+    const s = document.getElementById("quality");
+    s.value = q;
+    s.dispatchEvent(new Event("change"));
+  }, q);
+  await quality("high");
   await page.evaluate(() => window.gazeskin.app.set_shading("roles"));
   await framesAfter(3);
   await page.evaluate(() => window.gazeskin.snap("roles"));
@@ -103,6 +117,7 @@ try {
   await page.evaluate(() => window.gazeskin.snap("roles-no-lashes"));
   const lashPx = await page.evaluate(() => [window.gazeskin.countColor("roles", 0, 0, 255), window.gazeskin.countColor("roles-no-lashes", 0, 0, 255)]);
   check(lashPx[0] > 200 && lashPx[1] === 0, `the roles render shows ${lashPx[0]} lash pixels, ${lashPx[1]} with the lashes off`);
+  await quality("auto");
   await page.evaluate(() => window.gazeskin.app.set_shading("lit"));
   await framesAfter(3);
   await page.evaluate(() => window.gazeskin.snap("lit-no-lashes"));

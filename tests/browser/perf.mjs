@@ -33,6 +33,7 @@ const settings = [
   ["lit, no lashes, no SSS", () => { window.gazeskin.app.set_lashes(false); }],
   ["roles (no lighting, no eye material), no lashes", () => { window.gazeskin.app.set_shading("roles"); }],
 ];
+console.log(`canvas: ${await page.evaluate(() => { const c = document.getElementById("face"); return `${c.width} x ${c.height}`; })}`);
 console.log(`adapter: ${await page.evaluate(() => window.gazeskin.app.adapter_name ? window.gazeskin.app.adapter_name() : "(not reported by this build)")}`);
 for (const [label, f] of settings) {
   try { await page.evaluate(f); } catch { console.log(`${label}: not in this build`); continue; }
