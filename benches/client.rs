@@ -226,6 +226,57 @@ fn eye_pass_rows(h: &mut Headless, input: &FrameInput<'_>) {
     println!("| 4x MSAA | {:.2} | |", m[0] - m[3]);
 }
 
+/// What the skin's passes cost a frame, by frame-time deltas: a frown (AU4, so the wrinkles draw) with
+/// everything, without wrinkles, without scattering, and with the software adapters' scattering (half size, 11
+/// samples), in alternating blocks.
+fn skin_pass_rows(h: &mut Headless, input: &FrameInput<'_>) {
+    use gazeskin_client::renderer::ScatterSettings;
+    use gazeskin_client::sss::SOFTWARE_SAMPLES;
+    let mut frown = *input.gaze;
+    frown.set_au(gazeskin_shared::ActionUnit::BrowLowerer, 1.0);
+    let input = FrameInput { gaze: &frown, ..*input };
+    let on = ScatterSettings::default();
+    let half = ScatterSettings { half_resolution: true, samples: SOFTWARE_SAMPLES, ..on };
+    let configs = [
+        ("everything (SSS 25 samples, wrinkles; 4x MSAA)", on, true),
+        ("no wrinkles", on, false),
+        ("no wrinkles, no SSS", ScatterSettings { on: false, ..on }, false),
+        ("no wrinkles, SSS at half size, 11 samples", half, false),
+    ];
+    let mut times = vec![Vec::new(); configs.len()];
+    for round in 0..7 {
+        for (k, (_, scatter, wrinkles)) in configs.iter().enumerate() {
+            h.renderer().set_scatter(*scatter);
+            h.renderer().set_wrinkles(*wrinkles);
+            let t = h.frame_times(&input, 1280, 720, 10).expect("frames");
+            if round > 0 {
+                times[k].extend(t.iter().map(|d| d.as_secs_f64() * 1e3));
+            }
+        }
+    }
+    h.renderer().set_scatter(on);
+    h.renderer().set_wrinkles(true);
+    println!();
+    println!("### The skin's passes (frame-time deltas, 1280 x 720, {}; alternating blocks of 10)", h.adapter_name());
+    println!();
+    println!("| frame | frames timed | median ms |");
+    println!("| --- | ---: | ---: |");
+    let m: Vec<f64> = times.iter().map(|t| median(t)).collect();
+    for ((label, ..), (t, m)) in configs.iter().zip(times.iter().zip(&m)) {
+        println!("| {label} | {} | {m:.2} |", t.len());
+    }
+    println!();
+    println!("| cost | median delta ms | target |");
+    println!("| --- | ---: | --- |");
+    println!(
+        "| SSS + wrinkles | {:.2} | under 0.5 ms on a GPU at 1080p; Jimenez 2015: SSS 0.49 ms at 1080p (GTX 580) |",
+        m[0] - m[2]
+    );
+    println!("| wrinkles | {:.2} | |", m[0] - m[1]);
+    println!("| SSS (x and y passes, 25 samples) | {:.2} | |", m[1] - m[2]);
+    println!("| SSS at half size, 11 samples | {:.2} | |", m[3] - m[2]);
+}
+
 fn main() {
     ensure_runtime_dir();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -464,6 +515,7 @@ fn main() {
             PAPER_ANIMATED_MS - PAPER_STATIC_MS
         );
         eye_pass_rows(h, &FrameInput { gaze: &gaze, deformation: true, view });
+        skin_pass_rows(h, &FrameInput { gaze: &gaze, deformation: true, view });
     } else {
         println!("skipped: no adapter");
     }

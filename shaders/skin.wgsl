@@ -530,29 +530,41 @@ fn wrinkle_gradient(p: vec3<f32>) -> vec2<f32> {
     let dx = p.x - mid.x;
     let ax = abs(dx) / sep;
     let sx = select(-1.0, 1.0, dx >= 0.0);
+    let up = (p.y - mid.y) / sep;
     var g = vec2<f32>(0.0);
     // Forehead: four lines over the brows, arching up at the sides, wavy.
     let inner = au_a.x * (1.0 - smoothstep(0.3, 0.7, ax));
     let outer = au_a.y * smoothstep(0.15, 0.5, ax);
     let forehead = max(inner, outer) * (1.0 - smoothstep(0.8, 1.0, ax));
-    let wobble = 1.2 * (value_noise(vec2<f32>(p.x * 0.08, 0.0)) - 0.5);
-    for (var k = 0; k < 4; k = k + 1) {
-        let y = mid.y + 0.55 * sep + f32(k) * 0.13 * sep + 0.08 * sep * ax * ax;
-        let d = p.y - y + wobble * (1.0 - 0.3 * f32(k));
-        g = g + crease_slope(d, 0.9, 0.28 * forehead) * vec2<f32>(-0.16 * ax * sx, 1.0);
+    // Branches on the action units (uniform) and on where the point is (coherent over the screen): a
+    // software rasterizer skips what no pixel of a block needs.
+    if forehead > 0.0 && up > 0.45 {
+        let wobble = 1.2 * (value_noise(vec2<f32>(p.x * 0.08, 0.0)) - 0.5);
+        for (var k = 0; k < 4; k = k + 1) {
+            let y = mid.y + 0.55 * sep + f32(k) * 0.13 * sep + 0.08 * sep * ax * ax;
+            let d = p.y - y + wobble * (1.0 - 0.3 * f32(k));
+            g = g + crease_slope(d, 0.9, 0.28 * forehead) * vec2<f32>(-0.16 * ax * sx, 1.0);
+        }
     }
     // Glabella: two vertical lines converging downward, the procerus's line across the nose's root.
-    let up = (p.y - mid.y) / sep;
     let glabella = au_a.z * (1.0 - smoothstep(0.25, 0.45, up - 0.2)) * smoothstep(0.0, 0.08, up);
-    let vertical = abs(dx) - (0.055 * sep + 0.06 * (p.y - mid.y));
-    g = g + crease_slope(vertical, 0.8, 0.3 * glabella) * vec2<f32>(sx, -0.06);
-    let across = au_a.z * (1.0 - smoothstep(0.08, 0.16, ax));
-    g = g + crease_slope(p.y - (mid.y + 0.08 * sep), 0.7, 0.2 * across) * vec2<f32>(0.0, 1.0);
+    if au_a.z > 0.0 && ax < 0.2 {
+        let vertical = abs(dx) - (0.055 * sep + 0.06 * (p.y - mid.y));
+        g = g + crease_slope(vertical, 0.8, 0.3 * glabella) * vec2<f32>(sx, -0.06);
+        let across = au_a.z * (1.0 - smoothstep(0.08, 0.16, ax));
+        g = g + crease_slope(p.y - (mid.y + 0.08 * sep), 0.7, 0.2 * across) * vec2<f32>(0.0, 1.0);
+    }
     // Around each eye: crow's feet and the lower lid's arcs.
     let squint = clamp(au_b.y + 0.35 * au_b.x, 0.0, 1.0);
+    if squint <= 0.0 || abs(up) > 0.5 || ax < 0.2 {
+        return g;
+    }
     for (var e = 0; e < 2; e = e + 1) {
         let c = frame.globe_center[e].xyz;
         let side = select(-1.0, 1.0, c.x > mid.x);
+        if dx * side < 0.0 {
+            continue;
+        }
         let o = vec2<f32>(c.x + side * 0.28 * sep, c.y - 0.02 * sep);
         let q = vec2<f32>((p.x - o.x) * side, p.y - o.y);
         let r = max(length(q), 1e-3);
