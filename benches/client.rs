@@ -180,6 +180,44 @@ fn encode_png(img: &image::DynamicImage) -> Vec<u8> {
     png
 }
 
+/// Frame times (ms) of `n` settings of the same frame at 1280 x 720 in alternating blocks of 10, seven rounds
+/// with the first dropped; `apply(renderer, k)` sets setting `k` before its block.
+fn alternating_blocks(
+    h: &mut Headless,
+    input: &FrameInput<'_>,
+    n: usize,
+    mut apply: impl FnMut(&mut gazeskin_client::renderer::Renderer, usize),
+) -> Vec<Vec<f64>> {
+    let mut times = vec![Vec::new(); n];
+    for round in 0..7 {
+        for (k, t_k) in times.iter_mut().enumerate() {
+            apply(h.renderer(), k);
+            let t = h.frame_times(input, 1280, 720, 10).expect("frames");
+            if round > 0 {
+                t_k.extend(t.iter().map(|d| d.as_secs_f64() * 1e3));
+            }
+        }
+    }
+    times
+}
+
+/// Prints the table of `labels`' frame times under `title` and the head of the cost table; the medians.
+fn frame_rows(title: &str, adapter: &str, labels: &[&str], times: &[Vec<f64>]) -> Vec<f64> {
+    println!();
+    println!("### {title} (frame-time deltas, 1280 x 720, {adapter}; alternating blocks of 10)");
+    println!();
+    println!("| frame | frames timed | median ms |");
+    println!("| --- | ---: | ---: |");
+    let m: Vec<f64> = times.iter().map(|t| median(t)).collect();
+    for ((label, t), m) in labels.iter().zip(times).zip(&m) {
+        println!("| {label} | {} | {m:.2} |", t.len());
+    }
+    println!();
+    println!("| cost | median delta ms | target |");
+    println!("| --- | ---: | --- |");
+    m
+}
+
 /// What the eyes and the anti-aliasing cost a frame, by frame-time deltas: the same frame drawn with every
 /// part, without the lashes, without globes and lashes, and without MSAA, in alternating blocks.
 fn eye_pass_rows(h: &mut Headless, input: &FrameInput<'_>) {
@@ -191,32 +229,14 @@ fn eye_pass_rows(h: &mut Headless, input: &FrameInput<'_>) {
         ("skin only (no globes, no lashes)", Parts { globes: false, lashes: false }, MSAA_SAMPLES),
         ("everything, 1 sample per pixel", Parts::default(), 1),
     ];
-    let mut times = vec![Vec::new(); configs.len()];
-    for round in 0..7 {
-        for (k, (_, parts, samples)) in configs.iter().enumerate() {
-            let r = h.renderer();
-            r.set_parts(*parts);
-            r.set_lit_samples(*samples);
-            let t = h.frame_times(input, 1280, 720, 10).expect("frames");
-            if round > 0 {
-                times[k].extend(t.iter().map(|d| d.as_secs_f64() * 1e3));
-            }
-        }
-    }
+    let times = alternating_blocks(h, input, configs.len(), |r, k| {
+        r.set_parts(configs[k].1);
+        r.set_lit_samples(configs[k].2);
+    });
     h.renderer().set_parts(Parts::default());
     h.renderer().set_lit_samples(MSAA_SAMPLES);
-    println!();
-    println!("### The eyes' passes (frame-time deltas, 1280 x 720, {}; alternating blocks of 10)", h.adapter_name());
-    println!();
-    println!("| frame | frames timed | median ms |");
-    println!("| --- | ---: | ---: |");
-    let m: Vec<f64> = times.iter().map(|t| median(t)).collect();
-    for ((label, ..), (t, m)) in configs.iter().zip(times.iter().zip(&m)) {
-        println!("| {label} | {} | {m:.2} |", t.len());
-    }
-    println!();
-    println!("| cost | median delta ms | target |");
-    println!("| --- | ---: | --- |");
+    let labels: Vec<&str> = configs.iter().map(|c| c.0).collect();
+    let m = frame_rows("The eyes' passes", h.adapter_name(), &labels, &times);
     println!(
         "| the eyes together (globes + lashes) | {:.2} | under 0.3 ms on a GPU; paper: whole animation 0.127 ms |",
         m[0] - m[2]
@@ -243,31 +263,14 @@ fn skin_pass_rows(h: &mut Headless, input: &FrameInput<'_>) {
         ("no wrinkles, no SSS", ScatterSettings { on: false, ..on }, false),
         ("no wrinkles, SSS at half size, 11 samples", half, false),
     ];
-    let mut times = vec![Vec::new(); configs.len()];
-    for round in 0..7 {
-        for (k, (_, scatter, wrinkles)) in configs.iter().enumerate() {
-            h.renderer().set_scatter(*scatter);
-            h.renderer().set_wrinkles(*wrinkles);
-            let t = h.frame_times(&input, 1280, 720, 10).expect("frames");
-            if round > 0 {
-                times[k].extend(t.iter().map(|d| d.as_secs_f64() * 1e3));
-            }
-        }
-    }
+    let times = alternating_blocks(h, &input, configs.len(), |r, k| {
+        r.set_scatter(configs[k].1);
+        r.set_wrinkles(configs[k].2);
+    });
     h.renderer().set_scatter(on);
     h.renderer().set_wrinkles(true);
-    println!();
-    println!("### The skin's passes (frame-time deltas, 1280 x 720, {}; alternating blocks of 10)", h.adapter_name());
-    println!();
-    println!("| frame | frames timed | median ms |");
-    println!("| --- | ---: | ---: |");
-    let m: Vec<f64> = times.iter().map(|t| median(t)).collect();
-    for ((label, ..), (t, m)) in configs.iter().zip(times.iter().zip(&m)) {
-        println!("| {label} | {} | {m:.2} |", t.len());
-    }
-    println!();
-    println!("| cost | median delta ms | target |");
-    println!("| --- | ---: | --- |");
+    let labels: Vec<&str> = configs.iter().map(|c| c.0).collect();
+    let m = frame_rows("The skin's passes", h.adapter_name(), &labels, &times);
     println!(
         "| SSS + wrinkles | {:.2} | under 0.5 ms on a GPU at 1080p; Jimenez 2015: SSS 0.49 ms at 1080p (GTX 580) |",
         m[0] - m[2]
