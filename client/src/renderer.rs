@@ -14,8 +14,8 @@ use crate::gpu::{
 pub use crate::passes::DEPTH_FORMAT;
 pub use crate::passes::SurfaceFormats;
 use crate::passes::{MSAA_SAMPLES, Material, Pipelines, TargetLayout, Targets};
-use crate::sss::Scatter;
 pub use crate::sss::ScatterSettings;
+use crate::sss::{Scatter, ScatterGroups};
 
 /// The WGSL source of the surface and capture passes.
 pub const SKIN_WGSL: &str = include_str!("../../shaders/skin.wgsl");
@@ -190,6 +190,8 @@ pub struct Renderer {
     capture_pipeline: std::cell::OnceCell<wgpu::RenderPipeline>,
     targets: Option<Targets>,
     scatter: Scatter,
+    /// The scattering's bind groups over `targets`, made with them.
+    scatter_groups: Option<ScatterGroups>,
     scatter_settings: ScatterSettings,
     wrinkles: bool,
     fov_y_radians: f32,
@@ -269,6 +271,7 @@ impl Renderer {
             capture_pipeline: std::cell::OnceCell::new(),
             targets: None,
             scatter,
+            scatter_groups: None,
             scatter_settings: ScatterSettings::default(),
             wrinkles: true,
             fov_y_radians: 0.5,
@@ -461,14 +464,16 @@ impl Renderer {
         let layout = TargetLayout { size, samples, half_temp: settings.half_resolution };
         if !self.targets.as_ref().is_some_and(|t| t.layout() == layout) {
             self.targets = Some(Targets::new(&self.device, layout, self.pipelines.formats()));
+            self.scatter_groups = None;
         }
         let Some(targets) = &self.targets else { return };
         self.draw_surface(encoder, targets);
         let focal_px = 0.5 * size.1 as f32 / (0.5 * self.fov_y_radians).tan().max(1e-3);
         self.scatter.update(&self.queue, &settings, (size, focal_px), self.pipelines.formats().float_diffuse());
         let inputs = targets.scatter_inputs();
+        let groups = self.scatter_groups.get_or_insert_with(|| self.scatter.groups(&self.device, &inputs));
         let on = settings.on && settings.width > 0.0 && self.shading == Shading::Lit;
-        self.scatter.draw(&self.device, encoder, &inputs, color, on);
+        self.scatter.draw(encoder, (&inputs, groups), color, on);
     }
 
     /// The skin's material this frame: wrinkled while the wrinkles are on and an action unit folds the skin.

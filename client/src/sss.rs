@@ -107,6 +107,9 @@ impl Default for ScatterSettings {
     }
 }
 
+/// What the uniforms were computed from: settings, output size, focal length, follow.
+type UniformKey = (ScatterSettings, (u32, u32), f32, bool);
+
 /// The scattering pipelines, their uniforms and sampler.
 pub struct Scatter {
     layout: wgpu::BindGroupLayout,
@@ -117,6 +120,7 @@ pub struct Scatter {
     composite: wgpu::RenderPipeline,
     uniforms: wgpu::Buffer,
     sampler: wgpu::Sampler,
+    uploaded: std::cell::Cell<Option<UniformKey>>,
 }
 
 /// The textures the passes read and write: the surface pass's resolved `light` and `diffuse`, `temp` (the x
@@ -195,12 +199,13 @@ impl Scatter {
             layout,
             uniforms,
             sampler,
+            uploaded: std::cell::Cell::new(None),
         }
     }
 
     /// Uploads the kernel and parameters of `settings` for an output of `size` pixels and a view of focal
     /// length `focal_px` (pixels); `follow`: a depth step stops the light (the diffuse target holds float
-    /// depth).
+    /// depth). Nothing is computed or written while they stay the same.
     pub fn update(
         &self,
         queue: &wgpu::Queue,
@@ -208,12 +213,26 @@ impl Scatter {
         (size, focal_px): ((u32, u32), f32),
         follow: bool,
     ) {
+        let key = (*settings, size, focal_px, follow);
+        if self.uploaded.get() == Some(key) {
+            return;
+        }
+        self.uploaded.set(Some(key));
         let k = kernel(settings.samples, STRENGTH, FALLOFF);
         let mut gpu = GpuScatter { kernel: [[0.0; 4]; MAX_SAMPLES], params: [0.0; 4], size: [0.0; 4] };
         gpu.kernel[..k.len()].copy_from_slice(&k);
         gpu.params = [k.len() as f32, focal_px, settings.width.max(0.0), f32::from(u8::from(follow))];
         gpu.size = [size.0 as f32, size.1 as f32, 0.0, 0.0];
         queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&gpu));
+    }
+
+    /// The bind groups of the passes over `inputs` (made once per set of targets).
+    pub fn groups(&self, device: &wgpu::Device, inputs: &ScatterInputs<'_>) -> ScatterGroups {
+        ScatterGroups {
+            diffuse: self.bind(device, inputs.diffuse, inputs),
+            temp: self.bind(device, inputs.temp, inputs),
+            temp_y: inputs.temp_y.map(|t| self.bind(device, t, inputs)),
+        }
     }
 
     fn bind(&self, device: &wgpu::Device, src: &wgpu::TextureView, inputs: &ScatterInputs<'_>) -> wgpu::BindGroup {
@@ -231,32 +250,35 @@ impl Scatter {
     }
 
     /// Records the passes into `output`: the blur pair (and the upsample at half size) when `on`, else the
-    /// composite alone.
+    /// composite alone; `groups` are [`Scatter::groups`] of `inputs`.
     pub fn draw(
         &self,
-        device: &wgpu::Device,
         encoder: &mut wgpu::CommandEncoder,
-        inputs: &ScatterInputs<'_>,
+        (inputs, groups): (&ScatterInputs<'_>, &ScatterGroups),
         output: &wgpu::TextureView,
         on: bool,
     ) {
         if !on {
-            let group = self.bind(device, inputs.diffuse, inputs);
-            fullscreen_pass(encoder, output, &self.composite, &group, "composite");
+            fullscreen_pass(encoder, output, &self.composite, &groups.diffuse, "composite");
             return;
         }
-        let x = self.bind(device, inputs.diffuse, inputs);
-        fullscreen_pass(encoder, inputs.temp, &self.blur_x, &x, "scatter x");
-        let y = self.bind(device, inputs.temp, inputs);
-        match inputs.temp_y {
-            None => fullscreen_pass(encoder, output, &self.blur_y, &y, "scatter y"),
-            Some(temp_y) => {
-                fullscreen_pass(encoder, temp_y, &self.blur_y_half, &y, "scatter y (half size)");
-                let up = self.bind(device, temp_y, inputs);
-                fullscreen_pass(encoder, output, &self.upsample, &up, "scatter upsample");
+        fullscreen_pass(encoder, inputs.temp, &self.blur_x, &groups.diffuse, "scatter x");
+        match (inputs.temp_y, &groups.temp_y) {
+            (Some(temp_y), Some(up)) => {
+                fullscreen_pass(encoder, temp_y, &self.blur_y_half, &groups.temp, "scatter y (half size)");
+                fullscreen_pass(encoder, output, &self.upsample, up, "scatter upsample");
             }
+            _ => fullscreen_pass(encoder, output, &self.blur_y, &groups.temp, "scatter y"),
         }
     }
+}
+
+/// The scattering passes' bind groups over one set of targets: each reading the diffuse target, the x pass's
+/// temporary or the half-size y pass's temporary as `src`.
+pub struct ScatterGroups {
+    diffuse: wgpu::BindGroup,
+    temp: wgpu::BindGroup,
+    temp_y: Option<wgpu::BindGroup>,
 }
 
 fn fullscreen_pipeline(
