@@ -288,6 +288,10 @@ async function main() {
   fitCanvas(app, canvas);
   new ResizeObserver(() => fitCanvas(app, canvas)).observe(canvas);
   $("quality").addEventListener("change", () => fitCanvas(app, canvas));
+  // Framing: the whole face first, the eye region close up on request (?framing=eyes too).
+  if (["face", "eyes"].includes(params.get("framing"))) $("framing").value = params.get("framing");
+  app.set_framing($("framing").value);
+  $("framing").addEventListener("change", () => app.set_framing($("framing").value));
   $("backend").textContent = state.backend;
   const targets = await waitForTargets();
   const select = $("target");

@@ -11,7 +11,9 @@ use gazeskin_client::controls::Controls;
 use gazeskin_client::drive::Drive;
 use gazeskin_client::headless::Headless;
 use gazeskin_client::passes::MSAA_SAMPLES;
-use gazeskin_client::renderer::{FrameInput, NECK_PIVOT_MM, Parts, ScatterSettings, SceneAssets, Shading, View};
+use gazeskin_client::renderer::{
+    FrameInput, Framing, NECK_PIVOT_MM, Parts, ScatterSettings, SceneAssets, Shading, View,
+};
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
 use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
@@ -41,6 +43,24 @@ enum ShadingArg {
     Lit,
     /// Unlit flat colours per part: skin red, globes green, lashes blue, anything else white, background black.
     Roles,
+}
+
+/// How the camera frames the head.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum FramingArg {
+    /// The eye region close up.
+    Eyes,
+    /// The whole face, forehead to chin.
+    Face,
+}
+
+impl From<FramingArg> for Framing {
+    fn from(f: FramingArg) -> Framing {
+        match f {
+            FramingArg::Eyes => Framing::Eyes,
+            FramingArg::Face => Framing::Face,
+        }
+    }
 }
 
 impl From<ShadingArg> for Shading {
@@ -175,6 +195,9 @@ struct RenderArgs {
     /// Shading: lit, or roles (flat colours per part, no anti-aliasing).
     #[arg(long, value_enum, default_value_t = ShadingArg::Lit)]
     shading: ShadingArg,
+    /// Framing: the eye region close up, or the whole face.
+    #[arg(long, value_enum, default_value_t = FramingArg::Eyes)]
+    framing: FramingArg,
     /// Image width.
     #[arg(long, default_value_t = 1280)]
     width: u32,
@@ -249,6 +272,7 @@ struct RenderConfig {
     vertical_deg: f32,
     deformation: bool,
     shading: Shading,
+    framing: Framing,
     look: LookArgs,
     width: u32,
     height: u32,
@@ -332,6 +356,7 @@ impl RenderConfig {
             vertical_deg: args.vertical_deg,
             deformation: !args.no_deformation,
             shading: args.shading.into(),
+            framing: args.framing.into(),
             look: args.look.check()?,
             width: args.width,
             height: args.height,
@@ -402,6 +427,7 @@ fn render_driver(
         width: config.width,
         height: config.height,
         deformation: config.deformation,
+        framing: config.framing,
     };
     let n = render_sequence(headless, &mut drive, frames_in.as_mut(), &controls, aperture, &sequence, &config.output)?;
     println!("{n} frames of the {} driver in {}", job.kind.name(), config.output.display());
@@ -419,7 +445,7 @@ fn render_at(
     let mut controls = config.controls.clone();
     controls.fixation_mm = Controls::look_at_angles(h_deg.to_radians(), config.vertical_deg.to_radians(), 600.0);
     let g = controls.gaze(eyes, aperture, NECK_PIVOT_MM);
-    let mut view = View::eye_region(config.width as f32 / config.height as f32);
+    let mut view = View::framed(config.framing, config.width as f32 / config.height as f32);
     view.head_rotation = controls.head_rotation;
     let input = FrameInput { gaze: &g, deformation: config.deformation, view };
     let png = headless.render_png(&input, config.width, config.height)?;

@@ -38,6 +38,26 @@ pub struct View {
     pub aspect: f32,
 }
 
+/// How the camera frames the head.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Framing {
+    /// The eye region close up ([`View::eye_region`]).
+    #[default]
+    Eyes,
+    /// The whole face, forehead to chin ([`View::face`]).
+    Face,
+}
+
+impl View {
+    /// The view of `framing` for images of `aspect` (width over height).
+    pub fn framed(framing: Framing, aspect: f32) -> View {
+        match framing {
+            Framing::Eyes => View::eye_region(aspect),
+            Framing::Face => View::face(aspect),
+        }
+    }
+}
+
 /// Pivot of head rotations (head frame, mm): behind and below the eyes, where the neck turns the head.
 pub const NECK_PIVOT_MM: Vec3 = Vec3::new(0.0, -70.0, -80.0);
 
@@ -47,6 +67,17 @@ impl View {
         View {
             look_at_mm: Vec3::new(0.0, 0.0, 10.0),
             distance_mm: 330.0,
+            fov_y_radians: 30f32.to_radians(),
+            head_rotation: Quat::IDENTITY,
+            aspect,
+        }
+    }
+
+    /// The whole face from the front, forehead to chin (the page's first view).
+    pub fn face(aspect: f32) -> View {
+        View {
+            look_at_mm: Vec3::new(0.0, -15.0, 10.0),
+            distance_mm: 480.0,
             fov_y_radians: 30f32.to_radians(),
             head_rotation: Quat::IDENTITY,
             aspect,

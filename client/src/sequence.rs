@@ -8,7 +8,7 @@ use gazeskin_shared::model::ApertureModel;
 use crate::controls::Controls;
 use crate::drive::Drive;
 use crate::headless::Headless;
-use crate::renderer::{FrameInput, View};
+use crate::renderer::{FrameInput, Framing, View};
 
 /// Frames of a saliency input: one image, or the images of a directory in name order played at the
 /// sequence's frame rate.
@@ -86,6 +86,8 @@ pub struct SequenceConfig {
     pub height: u32,
     /// Skin deformation on.
     pub deformation: bool,
+    /// How the camera frames the head.
+    pub framing: Framing,
 }
 
 /// Renders `config.duration_s` of `drive` into `out_dir/frame_NNNN.png`; returns the number of frames.
@@ -100,7 +102,7 @@ pub fn render_sequence(
 ) -> Result<usize, SequenceError> {
     std::fs::create_dir_all(out_dir).map_err(|e| SequenceError(format!("cannot create {}: {e}", out_dir.display())))?;
     let n = (config.duration_s * config.fps).round().max(1.0) as usize;
-    let mut view = View::eye_region(config.width as f32 / config.height as f32);
+    let mut view = View::framed(config.framing, config.width as f32 / config.height as f32);
     for f in 0..n {
         let t = f as f64 / config.fps;
         if let Some(frames) = saliency.as_deref_mut() {

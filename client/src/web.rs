@@ -11,7 +11,7 @@ use wasm_bindgen::prelude::*;
 use crate::assets::decode_target_files;
 use crate::controls::{self, Controls};
 use crate::drive::Drive;
-use crate::renderer::{FrameInput, Parts, Renderer, ScatterSettings, Shading, SurfaceFormats, View};
+use crate::renderer::{FrameInput, Framing, Parts, Renderer, ScatterSettings, Shading, SurfaceFormats, View};
 use crate::sss::SOFTWARE_SAMPLES;
 
 fn js_err(e: impl std::fmt::Display) -> JsValue {
@@ -115,7 +115,7 @@ impl App {
             deformation: true,
             aperture: None,
             eyes: [eye; 2],
-            view: View::eye_region(width as f32 / height as f32),
+            view: View::framed(Framing::Face, width as f32 / height as f32),
             drive: Drive::new([Vec3::new(32.0, 0.0, 0.0), Vec3::new(-32.0, 0.0, 0.0)], 1),
             drive_start_ms: None,
             now_ms: 0.0,
@@ -231,6 +231,13 @@ impl App {
     /// The pupil's diameter (mm, 2 to 8); anything outside (0, say) lets the scene's light set it.
     pub fn set_pupil_mm(&mut self, diameter_mm: f32) {
         self.renderer.set_pupil_mm((2.0..=8.0).contains(&diameter_mm).then_some(diameter_mm));
+    }
+
+    /// The camera's framing: "face" (the whole face, the first view) or "eyes" (the eye region close up).
+    pub fn set_framing(&mut self, name: &str) {
+        let (aspect, head) = (self.view.aspect, self.view.head_rotation);
+        self.view = View::framed(if name == "eyes" { Framing::Eyes } else { Framing::Face }, aspect);
+        self.view.head_rotation = head;
     }
 
     /// Subsurface scattering of the skin on or off.

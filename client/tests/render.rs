@@ -173,7 +173,14 @@ fn drivers_render_to_png_sequences() {
     h.upload(scene);
     let aperture = synthetic::model(50, 3, 7, 1).aperture;
     let dir = std::env::temp_dir().join(format!("gazeskin-seq-{}", std::process::id()));
-    let config = SequenceConfig { fps: 10.0, duration_s: 1.0, width: 96, height: 54, deformation: true };
+    let config = SequenceConfig {
+        fps: 10.0,
+        duration_s: 1.0,
+        width: 96,
+        height: 54,
+        deformation: true,
+        framing: Default::default(),
+    };
     // A cut-scene from the repository's sample.
     let mut drive = Drive::new(centres, 1);
     drive.cutscene(include_str!("../../static/samples/cutscene.json")).unwrap();

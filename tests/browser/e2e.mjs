@@ -61,7 +61,8 @@ const moveTo = async (fx, fy) => {
 
 try {
   const t0 = Date.now();
-  await page.goto(`${base}/?backend=${backend}`);
+  // The checks below read the eye region: the page opens close up on it (its first view is the whole face).
+  await page.goto(`${base}/?backend=${backend}&framing=eyes`);
   await page.waitForFunction(() => window.gazeskin && (window.gazeskin.ready || window.gazeskin.errors.length), null, { timeout: 300000 });
   const st = await page.evaluate(() => ({ ready: window.gazeskin.ready, errors: window.gazeskin.errors, backend: window.gazeskin.backend, bytes: window.gazeskin.downloadBytes }));
   check(st.ready, `page loaded and the download completed (${st.bytes} bytes in ${Date.now() - t0} ms, backend ${st.backend}) ${st.errors.join("; ")}`);
@@ -69,6 +70,13 @@ try {
   await framesAfter(10);
   await shot("loaded");
   console.log(`info: frame time ${await page.evaluate(() => document.getElementById("frame-time").textContent)} ms on ${await page.evaluate(() => window.gazeskin.app.adapter_name())}`);
+  // The whole face's framing shows the eyes smaller than the eye region's.
+  const span = async () => page.evaluate(() => { const e = window.gazeskin.app.eye_pixels(); return Math.abs(e[2] - e[0]); });
+  const closeUp = await span();
+  await page.evaluate(() => window.gazeskin.app.set_framing("face"));
+  const whole = await span();
+  await page.evaluate(() => window.gazeskin.app.set_framing("eyes"));
+  check(whole > 0 && whole < 0.8 * closeUp, `the eyes are ${whole.toFixed(0)} pixels apart framing the face, ${closeUp.toFixed(0)} close up`);
   // The drawing buffer follows the canvas's CSS size (device pixel ratio 1 here), halved on a software adapter.
   const size = await page.evaluate(() => {
     const c = document.getElementById("face");
