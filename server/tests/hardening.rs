@@ -9,7 +9,10 @@ use reqwest::header;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
-use crate::support::{TestServer, cancel_at_once, client, small_capture_bytes, wait_default, wait_job};
+use crate::http::check_error;
+use crate::support::{
+    TestServer, cancel_at_once, client, files_under, small_capture, small_capture_bytes, wait_default, wait_job,
+};
 
 /// Longest wait for the server to close a connection in these tests: several times the 1 s timeouts they
 /// configure, so a loaded machine does not fail them, and far below the minutes the attack run saw.
@@ -501,4 +504,129 @@ async fn out_of_file_descriptors_the_accept_loop_backs_off_and_recovers() {
     }
     let lines = server.stop();
     assert!(lines.iter().any(|l| l.contains("accepting a connection failed")), "{lines:#?}");
+}
+
+/// A capture set bent by `bend` (from the small capture), as MessagePack.
+fn bent_capture(bend: impl FnOnce(&mut gazeskin_pipeline::capture::CaptureSet)) -> Vec<u8> {
+    let mut set = small_capture(6);
+    bend(&mut set);
+    gazeskin_pipeline::capture::encode_capture(&set).unwrap()
+}
+
+// Regression (issue 17, item 8): an empty skull, zero or one frames and a finite but absurd vertex (1e30 mm)
+// got 202; the first three jobs ended with "internal error", the last was built. Each is now 422 before a job
+// exists, and nothing is stored.
+#[tokio::test]
+async fn captures_a_fit_cannot_use_are_refused_before_the_job() {
+    let server = bare_server("bad-captures", |_| {}).await;
+    let before = files_under(&server.data.0);
+    let n_frames = small_capture(6).frames.len();
+    // 25 frames with the default held_out_every of 5: 20 for training (MIN_TRAIN_FRAMES) and 5 held out.
+    assert!(n_frames > 25, "the small capture has {n_frames} frames");
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "empty skull",
+            bent_capture(|s| {
+                s.skull.positions_mm.clear();
+                s.skull.triangles.clear();
+            }),
+            "skull has 0 vertices",
+        ),
+        ("no skull triangles", bent_capture(|s| s.skull.triangles.clear()), "0 triangles"),
+        ("no frames", bent_capture(|s| s.frames.clear()), "has 0 frames"),
+        ("one frame", bent_capture(|s| s.frames.truncate(1)), "has 1 frames"),
+        ("one frame short", bent_capture(|s| s.frames.truncate(24)), "at least 20 training frames"),
+        ("absurd skull vertex", bent_capture(|s| s.skull.positions_mm[4] = 1e30), "skull.positions_mm[4] is 1e30"),
+        ("absurd rest vertex", bent_capture(|s| s.skin.rest_x_mm[0] = -2e4), "skin.rest_x_mm[0] is -2e4"),
+        ("absurd tracked vertex", bent_capture(|s| s.frames[7].skin_u[3] = 1e30), "frame 7: skin_u[3]"),
+        ("absurd eye", bent_capture(|s| s.eyes[1].center_mm[2] = 5e5), "eyes[1][2]"),
+    ];
+    for (what, body, needle) in cases {
+        let resp = post_capture(&server.url("/api/subjects?id=bad"), body).await;
+        let body = check_error(resp, StatusCode::UNPROCESSABLE_ENTITY, "bad_capture", needle).await;
+        println!("{what}: {}", body["error"]["message"]);
+    }
+    // One at the minimum is accepted (and then cancelled: only the refusals are under test here).
+    let resp = post_capture(&server.url("/api/subjects?id=min"), bent_capture(|s| s.frames.truncate(25))).await;
+    cancel_at_once(&server, resp).await;
+    let after: Vec<String> = files_under(&server.data.0).into_iter().filter(|f| !f.starts_with("jobs/")).collect();
+    assert_eq!(after, before.into_iter().filter(|f| !f.starts_with("jobs/")).collect::<Vec<_>>());
+    server.stop().await;
+}
+
+// Regression (issue 17, item 8): a job that failed said "internal error" while the log had the reason. A
+// skull whose vertices all project to one point passes the up-front checks and fails in the bake: the job
+// record carries the bake's own message.
+#[tokio::test]
+async fn a_failed_job_carries_its_real_reason() {
+    let server = bare_server("real-reason", |_| {}).await;
+    let body = bent_capture(|s| {
+        let first: Vec<f32> = s.skull.positions_mm[..3].to_vec();
+        for p in s.skull.positions_mm.chunks_exact_mut(3) {
+            p.copy_from_slice(&first);
+        }
+    });
+    let resp = post_capture(&server.url("/api/subjects?id=flat"), body).await;
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    let done = wait_job(&server, job["job"]["id"].as_str().unwrap(), Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "failed", "{done}");
+    let error = done["error"].as_str().unwrap_or("");
+    assert!(error.contains("span no area"), "the job's error is not the bake's reason: {error:?}");
+    assert!(!error.contains("internal error"), "{error:?}");
+    server.stop().await;
+}
+
+/// Longest a cancel may take to end a job in these tests: the server checks every 20 ms and between rows of
+/// the bake and pieces of the store's compression (well under 1 s); twice that second leaves room for a
+/// loaded 2-core machine.
+const CANCEL_WITHIN: Duration = Duration::from_secs(2);
+
+/// Uploads a capture set, waits for its job to reach `stage`, cancels it there and returns how long the
+/// cancel took to end the job (the DELETE sent to the cancelled record seen, polled every 5 ms).
+async fn cancel_in_stage(server: &TestServer, stage: &str) -> Duration {
+    let resp = post_capture(&server.url(&format!("/api/subjects?id=cancel-{stage}")), small_capture_bytes(8)).await;
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    let url = server.url(&format!("/api/jobs/{}", job["job"]["id"].as_str().unwrap()));
+    let poll = || async { client().get(&url).send().await.unwrap().json::<serde_json::Value>().await.unwrap() };
+    let t = Instant::now();
+    loop {
+        let j = poll().await;
+        assert!(!["succeeded", "failed", "cancelled"].contains(&j["state"].as_str().unwrap()), "ended first: {j}");
+        if j["stage"] == stage {
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(120), "never reached {stage}: {j}");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let t = Instant::now();
+    assert_eq!(client().delete(&url).send().await.unwrap().status(), StatusCode::ACCEPTED);
+    loop {
+        let j = poll().await;
+        if j["state"] == "cancelled" {
+            return t.elapsed();
+        }
+        assert_ne!(j["state"], "succeeded", "the cancel did not stop the job: {j}");
+        assert!(t.elapsed() < CANCEL_WITHIN, "still {} in {} after {:?}", j["state"], j["stage"], t.elapsed());
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+// Regression (issue 17, item 9): a cancel took 6 to 7 s to end a job in the bake and the store stages (the
+// texel scan, the PNG encoding and the blobs' compression ran to their end first).
+#[tokio::test]
+async fn a_cancel_during_the_bake_or_the_store_ends_the_job_at_once() {
+    let server = TestServer::start("cancel-latency", |c| {
+        c.default_subject = false;
+        // Full-size maps, as a real build bakes them: the slowest bake and the largest PNGs to store.
+        c.build.bake.resolution = 1024;
+        c.build.bake.globe_resolution = 256;
+    })
+    .await;
+    for stage in ["bake", "store"] {
+        let took = cancel_in_stage(&server, stage).await;
+        println!("cancel during {stage}: cancelled after {:.0} ms", took.as_secs_f64() * 1e3);
+    }
+    server.stop().await;
 }

@@ -46,7 +46,12 @@ fn eyeballs_obj() -> String {
     out
 }
 
-async fn check_error(resp: reqwest::Response, status: StatusCode, code: &str, needle: &str) -> serde_json::Value {
+pub(crate) async fn check_error(
+    resp: reqwest::Response,
+    status: StatusCode,
+    code: &str,
+    needle: &str,
+) -> serde_json::Value {
     assert_eq!(resp.status(), status, "{:?}", resp.headers());
     let ct = resp.headers().get(header::CONTENT_TYPE).cloned();
     assert_eq!(ct.as_ref().and_then(|v| v.to_str().ok()), Some("application/json"));

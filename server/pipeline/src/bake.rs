@@ -29,6 +29,7 @@ use gazeskin_shared::model::{SubjectModel, TriMesh};
 use gazeskin_shared::texture::{TextureInfo, TextureKind};
 
 use crate::geometry::{CellGrid, PlaneTriangle, face_normal_sums};
+use crate::progress::Progress;
 
 /// Allowed texture widths and heights (texels) of every map.
 pub const RESOLUTION_RANGE: RangeInclusive<u32> = 16..=4096;
@@ -102,6 +103,8 @@ pub enum BakeErrorKind {
     BadConfig,
     /// PNG encoding failed or its input does not fit together.
     Encode,
+    /// The caller's progress asked to stop (a cancelled job); nothing was baked.
+    Cancelled,
 }
 
 /// An error from baking; the message is lower case and says what to fix.
@@ -165,6 +168,18 @@ fn resolve_threads(threads: usize) -> usize {
 /// Bakes every texture of a model, in this order: skull depth, skull normal, left globe depth, right globe
 /// depth. Needs the model's `full` part (the skull).
 pub fn bake_textures(model: &SubjectModel, config: &BakeConfig) -> Result<Vec<BakedTexture>, BakeError> {
+    bake_textures_with_progress(model, config, &mut Progress::silent())
+}
+
+/// [`bake_textures`], reporting stage `"bake"` with fractions of the bake to `progress` after each map and
+/// stopping with [`BakeErrorKind::Cancelled`] once `progress` is cancelled: the texel scan checks between
+/// rows, and the calling thread checks every [`STOP_POLL`] while a PNG is encoded, so a cancel lands within
+/// a fraction of a second.
+pub fn bake_textures_with_progress(
+    model: &SubjectModel,
+    config: &BakeConfig,
+    progress: &mut Progress,
+) -> Result<Vec<BakedTexture>, BakeError> {
     config.validate()?;
     let full = model.full.as_ref().ok_or_else(|| {
         BakeError::new(
@@ -183,19 +198,59 @@ pub fn bake_textures(model: &SubjectModel, config: &BakeConfig) -> Result<Vec<Ba
         domain_max,
         config.resolution,
         config.threads,
-        Maps { depth: true, normal: true },
+        Maps { depth: true, normal: true, stop: &|| progress.is_cancelled() },
     )?;
-    let mut out = Vec::with_capacity(4);
-    for (info, texels) in depth.into_iter().chain(normal) {
-        let png = encode_png16(info.width, info.height, info.channels, &texels)?;
-        out.push(BakedTexture { info, png });
-    }
+    let mut maps: Vec<RawMap> = depth.into_iter().chain(normal).collect();
     for eye in Eye::BOTH {
-        let (info, texels) = bake_globe_depth(eye, &model.eyes[eye.idx()].globe, config.globe_resolution)?;
-        let png = encode_png16(info.width, info.height, info.channels, &texels)?;
+        stop_if_cancelled(progress)?;
+        maps.push(bake_globe_depth(eye, &model.eyes[eye.idx()].globe, config.globe_resolution)?);
+    }
+    let n_maps = maps.len();
+    let mut out = Vec::with_capacity(n_maps);
+    for (i, (info, texels)) in maps.into_iter().enumerate() {
+        progress.report("bake", 0.5 + 0.5 * i as f32 / n_maps as f32);
+        let png = encode_png16_or_stop(&info, texels, &|| progress.is_cancelled())?;
         out.push(BakedTexture { info, png });
     }
     Ok(out)
+}
+
+/// How often a thread waiting on a bake's worker checks whether it should stop.
+const STOP_POLL: std::time::Duration = std::time::Duration::from_millis(20);
+
+fn cancelled() -> BakeError {
+    BakeError::new(BakeErrorKind::Cancelled, "bake cancelled: the caller asked to stop; nothing was baked".into())
+}
+
+fn stop_if_cancelled(progress: &Progress) -> Result<(), BakeError> {
+    progress.check().map_err(|_| cancelled())
+}
+
+/// [`encode_png16`] on a worker thread while this one checks `stop` every [`STOP_POLL`]: PNG encoding at the
+/// best compression takes most of a second for a 1024^2 map and cannot be interrupted, so on a stop this
+/// returns at once and leaves the worker to finish and drop its result.
+fn encode_png16_or_stop(info: &TextureInfo, texels: Vec<u16>, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, BakeError> {
+    let (width, height, channels) = (info.width, info.height, info.channels);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let worker = std::thread::Builder::new()
+        .name("bake-png".into())
+        .spawn(move || {
+            let _ = tx.send(encode_png16(width, height, channels, &texels));
+        })
+        .map_err(|e| BakeError::new(BakeErrorKind::Encode, format!("cannot start a png encoding thread: {e}")))?;
+    loop {
+        match rx.recv_timeout(STOP_POLL) {
+            Ok(result) => {
+                let _ = worker.join();
+                return result;
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if stop() => return Err(cancelled()),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(BakeError::new(BakeErrorKind::Encode, "the png encoding thread failed".into()));
+            }
+        }
+    }
 }
 
 fn check_rest_u(rest_u: &[f32]) -> Result<(), BakeError> {
@@ -259,7 +314,7 @@ pub fn bake_skull_depth(
         domain_max,
         resolution,
         threads,
-        Maps { depth: true, normal: false },
+        Maps { depth: true, normal: false, stop: &|| false },
     )?;
     depth.ok_or_else(|| BakeError::new(BakeErrorKind::BadMesh, "the skull depth map could not be baked".to_string()))
 }
@@ -283,7 +338,7 @@ pub fn bake_skull_normal(
         domain_max,
         resolution,
         threads,
-        Maps { depth: false, normal: true },
+        Maps { depth: false, normal: true, stop: &|| false },
     )?;
     normal.ok_or_else(|| BakeError::new(BakeErrorKind::BadMesh, "the skull normal map could not be baked".to_string()))
 }
@@ -305,7 +360,7 @@ pub fn bake_skull_depth_and_normal(
         domain_max,
         resolution,
         threads,
-        Maps { depth: true, normal: true },
+        Maps { depth: true, normal: true, stop: &|| false },
     )?;
     match (depth, normal) {
         (Some(d), Some(n)) => Ok((d, n)),
@@ -393,11 +448,12 @@ pub fn encode_png16(width: u32, height: u32, channels: u8, texels: &[u16]) -> Re
     Ok(png)
 }
 
-/// Which skull maps one scan produces.
-#[derive(Clone, Copy, Debug)]
-struct Maps {
+/// Which skull maps one scan produces, and when it should stop (see [`scan`]).
+#[derive(Clone, Copy)]
+struct Maps<'a> {
     depth: bool,
     normal: bool,
+    stop: &'a dyn Fn() -> bool,
 }
 
 /// A projected skull vertex: its u, its depth and its (unit, camera-side) physical normal.
@@ -612,7 +668,7 @@ fn bake_skull_maps(
     domain_max: [f32; 2],
     resolution: u32,
     threads: usize,
-    maps: Maps,
+    maps: Maps<'_>,
 ) -> Result<(Option<RawMap>, Option<RawMap>), BakeError> {
     check_resolution("resolution", resolution)?;
     check_threads(threads)?;
@@ -637,7 +693,7 @@ fn bake_skull_maps(
         unit: SKULL_NORMAL_UNIT.to_string(),
         ..info.clone()
     };
-    let texels = scan(&tri, &info, resolution_threads(threads, resolution), |tri, weights| {
+    let texels = scan(&tri, &info, resolution_threads(threads, resolution), maps.stop, |tri, weights| {
         let mut depth = 0.0f64;
         let mut normal = DVec3::ZERO;
         for &(v, w) in weights {
@@ -654,7 +710,8 @@ fn bake_skull_maps(
         let normal =
             if maps.normal { [normal.x, normal.y, normal.z].map(|c| normal_info.raw_of(c as f32)) } else { [0; 3] };
         SkullTexel { depth: depth as f32, normal }
-    });
+    })
+    .ok_or_else(cancelled)?;
     let depth = maps.depth.then(|| {
         let (lo, hi) =
             texels.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), t| (lo.min(t.depth), hi.max(t.depth)));
@@ -674,8 +731,15 @@ fn resolution_threads(threads: usize, rows: u32) -> usize {
 
 /// Evaluates `eval` at every texel centre of `info` with the natural-neighbour weights there (the nearest
 /// vertex with weight 1 outside the convex hull, or where the weights come out non-finite), row bands on
-/// `threads` threads. Returns the texels row-major, row 0 at the top.
-fn scan<T, F>(tri: &SkullTriangulation, info: &TextureInfo, threads: usize, eval: F) -> Vec<T>
+/// `threads` threads. Returns the texels row-major, row 0 at the top, or `None` when `stop` (polled on
+/// this thread every [`STOP_POLL`] while the workers run; they check between rows) said to stop.
+fn scan<T, F>(
+    tri: &SkullTriangulation,
+    info: &TextureInfo,
+    threads: usize,
+    stop: &dyn Fn() -> bool,
+    eval: F,
+) -> Option<Vec<T>>
 where
     T: Copy + Default + Send,
     F: Fn(&SkullTriangulation, &[(FixedVertexHandle, f64)]) -> T + Sync,
@@ -683,15 +747,20 @@ where
     let (w, h) = (info.width as usize, info.height as usize);
     let mut out = vec![T::default(); w * h];
     let rows_per_band = h.div_ceil(threads.max(1));
+    let stopped = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|scope| {
+        let mut workers = Vec::new();
         for (band, chunk) in out.chunks_mut(rows_per_band * w).enumerate() {
-            let eval = &eval;
-            scope.spawn(move || {
+            let (eval, stopped) = (&eval, &stopped);
+            workers.push(scope.spawn(move || {
                 // A copy per thread: the last-used-vertex hint then follows this thread's scan alone.
                 let tri = tri.clone();
                 let nn = tri.natural_neighbor();
                 let mut weights = Vec::with_capacity(16);
                 for (r, row) in chunk.chunks_mut(w).enumerate() {
+                    if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                        return;
+                    }
                     let j = (band * rows_per_band + r) as u32;
                     for k in 0..w {
                         // Serpentine: odd rows right to left, so each query starts next to the last one.
@@ -708,10 +777,17 @@ where
                         row[i] = eval(&tri, &weights);
                     }
                 }
-            });
+            }));
+        }
+        while !workers.iter().all(|w| w.is_finished()) {
+            if stop() {
+                stopped.store(true, std::sync::atomic::Ordering::Relaxed);
+                break;
+            }
+            std::thread::sleep(STOP_POLL);
         }
     });
-    out
+    (!stopped.into_inner()).then_some(out)
 }
 
 #[cfg(test)]
@@ -1158,6 +1234,26 @@ mod tests {
         let img = decode(&encode_png16(3, 2, 3, &rgb).unwrap());
         assert_eq!((img.width(), img.height(), img.color()), (3, 2, image::ColorType::Rgb16));
         assert_eq!(img.as_rgb16().unwrap().as_raw(), &rgb);
+    }
+
+    #[test]
+    fn a_cancelled_bake_stops_with_cancelled() {
+        let model = fitted_model();
+        let config = BakeConfig { resolution: 256, globe_resolution: 64, threads: 2 };
+        // Cancelled from the first check (in the scan), then from the third (between the globe maps).
+        for n in [0, 2] {
+            let checks = std::cell::Cell::new(0);
+            let cancel = || {
+                checks.set(checks.get() + 1);
+                checks.get() > n
+            };
+            let mut report = |_: &str, _: f32| {};
+            let got = bake_textures_with_progress(model, &config, &mut Progress::new(&mut report, &cancel));
+            check_err(got, BakeErrorKind::Cancelled, "cancelled");
+        }
+        let mut report = |_: &str, _: f32| {};
+        let all = bake_textures_with_progress(model, &config, &mut Progress::new(&mut report, &|| false)).unwrap();
+        assert_eq!(all, bake_textures(model, &config).unwrap());
     }
 
     #[test]

@@ -547,8 +547,13 @@ async fn ensure_subject_free(state: &AppState, id: &str) -> Result<(), AppError>
     Ok(())
 }
 
-/// Reads the staged capture set back and decodes it (blocking); `is_json` is what its Content-Type said.
-fn decode_staged(staged: &upload::Staged, is_json: bool) -> Result<gazeskin_pipeline::capture::CaptureSet, AppError> {
+/// Reads the staged capture set back, decodes it and checks that a fit with `fit` can start on it
+/// (blocking); `is_json` is what its Content-Type said.
+fn decode_staged(
+    staged: &upload::Staged,
+    is_json: bool,
+    fit: &gazeskin_pipeline::fit::FitConfig,
+) -> Result<gazeskin_pipeline::capture::CaptureSet, AppError> {
     if staged.len() == 0 {
         return Err(AppError::BadRequest {
             code: "empty_body",
@@ -566,12 +571,18 @@ fn decode_staged(staged: &upload::Staged, is_json: bool) -> Result<gazeskin_pipe
             hint: "use application/json for .json capture sets and application/msgpack for .gzc".to_string(),
         });
     }
-    decode_capture(&body).map_err(|e| AppError::Unprocessable {
+    let capture = decode_capture(&body).map_err(|e| AppError::Unprocessable {
         code: "bad_capture",
         message: e.message,
         hint: "write capture sets with `gazeskin capture` or follow the format in server/pipeline/src/capture/mod.rs"
             .to_string(),
-    })
+    })?;
+    gazeskin_pipeline::fit::check_capture(&capture, fit).map_err(|e| AppError::Unprocessable {
+        code: "bad_capture",
+        message: e.message,
+        hint: "record a longer session (gaze targets with open eyes, some blinks) and upload it again".to_string(),
+    })?;
+    Ok(capture)
 }
 
 /// `POST /api/subjects`: everything that can be checked without the body is checked first (media type,
@@ -596,7 +607,8 @@ async fn create_subject(
     let mut reservation = state.uploads.reserve(&headers)?;
     let staged = state.uploads.stage(body.into_data_stream(), &mut reservation, body_error).await?;
     let is_json = media == "application/json";
-    let capture = blocking(move || decode_staged(&staged, is_json)).await?;
+    let fit = state.jobs.build_config().fit.clone();
+    let capture = blocking(move || decode_staged(&staged, is_json, &fit)).await?;
     ensure_subject_free(&state, &id).await?;
     let name = name.unwrap_or_else(|| capture.subject.clone());
     let job = state.jobs.start_build(id.clone(), name, CaptureSource::Upload(Box::new(capture)))?;

@@ -68,7 +68,8 @@ pub type JobWork = Box<dyn FnOnce(&JobContext<'_>) -> Result<(), JobFailure> + S
 pub struct JobFailure {
     /// Stopped by a cancel request or shutdown.
     pub cancelled: bool,
-    /// What the job record may tell clients (their input's fault); `None` for internal errors.
+    /// What the job record tells clients: the whole reason when it is their input's fault, the reason
+    /// without internals (paths, OS errors) when it is the server's; `None` when nothing more can be said.
     pub client_message: Option<String>,
     /// What the log gets.
     pub log: String,
@@ -80,9 +81,9 @@ impl JobFailure {
         JobFailure { cancelled: false, log: message.clone(), client_message: Some(message) }
     }
 
-    /// The server failed; `log` goes to the log only.
-    pub fn internal(log: String) -> JobFailure {
-        JobFailure { cancelled: false, client_message: None, log }
+    /// The server failed; `log` goes to the log only, `reason` (with no internals) to the job record.
+    pub fn internal(log: String, reason: String) -> JobFailure {
+        JobFailure { cancelled: false, client_message: Some(reason), log }
     }
 
     /// Cancelled.
@@ -232,7 +233,7 @@ impl JobManager {
                     .map_err(|e| match e.kind() {
                         BuildErrorKind::BadCapture | BuildErrorKind::Exists => JobFailure::client(e.to_string()),
                         BuildErrorKind::Cancelled => JobFailure::cancelled(),
-                        _ => JobFailure::internal(e.to_string()),
+                        _ => JobFailure::internal(e.to_string(), e.public_reason()),
                     })
             }),
         )
@@ -363,6 +364,11 @@ impl JobManager {
         if tokio::time::timeout(grace, all).await.is_err() {
             tracing::warn!(?grace, "jobs did not stop within the shutdown grace period");
         }
+    }
+
+    /// The settings every build runs with (what an upload is checked against before its job starts).
+    pub fn build_config(&self) -> &BuildConfig {
+        &self.build
     }
 
     /// Most jobs that run at once.

@@ -10,7 +10,7 @@ use gazeskin_shared::model::FitReport;
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{FormatError, SubjectModel, encode_model};
 
-use gazeskin_pipeline::bake::{BakeConfig, BakeError, bake_textures};
+use gazeskin_pipeline::bake::{BakeConfig, BakeError, BakeErrorKind, bake_textures_with_progress};
 use gazeskin_pipeline::capture::CaptureSet;
 use gazeskin_pipeline::fit::{FitConfig, FitError, FitErrorKind, fit_with_progress};
 use gazeskin_pipeline::progress::{Cancelled, Progress};
@@ -102,13 +102,13 @@ pub enum BuildError {
     Cancelled,
     /// Baking the subject's maps failed.
     #[error("bake: {0}")]
-    Bake(#[from] BakeError),
+    Bake(#[source] BakeError),
     /// Encoding the model document failed.
     #[error("encode: {0}")]
     Encode(#[source] FormatError),
     /// Writing blobs or the record failed.
     #[error("storage: {0}")]
-    Storage(#[from] StorageError),
+    Storage(#[source] StorageError),
     /// The metadata did not serialize.
     #[error("metadata: {0}")]
     Metadata(#[from] serde_json::Error),
@@ -121,14 +121,42 @@ impl BuildError {
             BuildError::Fit(_) => BuildErrorKind::BadCapture,
             BuildError::Cancelled => BuildErrorKind::Cancelled,
             BuildError::Storage(e) if e.kind == StorageErrorKind::Exists => BuildErrorKind::Exists,
+            // A skull or rest shape the maps cannot be baked from is the capture's, and its message says so.
+            BuildError::Bake(e) if matches!(e.kind, BakeErrorKind::MissingSkull | BakeErrorKind::BadMesh) => {
+                BuildErrorKind::BadCapture
+            }
             _ => BuildErrorKind::Internal,
         }
+    }
+
+    /// What a job record may say about a server-side failure: the reason without internals (storage
+    /// messages name paths and OS errors, which only the log gets).
+    pub fn public_reason(&self) -> String {
+        let detail = match self {
+            BuildError::Storage(e) if e.kind == StorageErrorKind::Io => "storage i/o failed".to_string(),
+            BuildError::Storage(e) => format!("storage: {}", e.message),
+            BuildError::Metadata(_) => "the subject's metadata did not serialize".to_string(),
+            other => other.to_string(),
+        };
+        format!("the server failed to build the subject ({detail}); retry, the server log has the details")
     }
 }
 
 impl From<FitError> for BuildError {
     fn from(e: FitError) -> Self {
         if e.kind == FitErrorKind::Cancelled { BuildError::Cancelled } else { BuildError::Fit(e) }
+    }
+}
+
+impl From<BakeError> for BuildError {
+    fn from(e: BakeError) -> Self {
+        if e.kind == BakeErrorKind::Cancelled { BuildError::Cancelled } else { BuildError::Bake(e) }
+    }
+}
+
+impl From<StorageError> for BuildError {
+    fn from(e: StorageError) -> Self {
+        if e.kind == StorageErrorKind::Cancelled { BuildError::Cancelled } else { BuildError::Storage(e) }
     }
 }
 
@@ -153,20 +181,26 @@ pub fn build_subject(
     let mut model = fit_with_progress(capture, &config.fit, &mut progress.span(0.0, 0.6))?;
     model.name = name.to_string();
     progress.step(BuildStage::Bake.name(), 0.6)?;
-    let textures = bake_textures(&model, &config.bake)?;
+    let textures = bake_textures_with_progress(&model, &config.bake, &mut progress.span(0.6, 0.95))?;
     progress.step(BuildStage::Store.name(), 0.95)?;
     let encode = |m: &SubjectModel| encode_model(m).map_err(BuildError::Encode);
     let mut stage = repo.stage();
+    // Each blob is compressed (gzip -9, brotli q9) as it is stored, which takes seconds for the full model:
+    // the compression checks for a cancel between pieces, and the stage between blobs.
+    let mut put = |bytes: &[u8], media_type: &str, progress: &mut Progress| -> Result<_, BuildError> {
+        progress.check()?;
+        Ok(stage.put_or_stop(bytes, media_type, &|| progress.is_cancelled())?)
+    };
     let mut artifacts = vec![
         ArtifactRef {
             name: REDUCED_MODEL.to_string(),
-            blob: stage.put(&encode(&model.to_reduced())?, MODEL_MEDIA_TYPE)?,
+            blob: put(&encode(&model.to_reduced())?, MODEL_MEDIA_TYPE, progress)?,
         },
-        ArtifactRef { name: FULL_MODEL.to_string(), blob: stage.put(&encode(&model)?, MODEL_MEDIA_TYPE)? },
+        ArtifactRef { name: FULL_MODEL.to_string(), blob: put(&encode(&model)?, MODEL_MEDIA_TYPE, progress)? },
     ];
     for t in &textures {
-        artifacts
-            .push(ArtifactRef { name: t.info.kind.file_name().to_string(), blob: stage.put(&t.png, "image/png")? });
+        let blob = put(&t.png, "image/png", progress)?;
+        artifacts.push(ArtifactRef { name: t.info.kind.file_name().to_string(), blob });
     }
     let meta = SubjectMeta {
         n_vertices: model.skin.n_vertices,

@@ -104,7 +104,16 @@ impl From<TargetBuildError> for JobFailure {
                 JobFailure::client(t.message)
             }
             TargetBuildError::Storage(e) if e.kind == StorageErrorKind::Exists => JobFailure::client(e.message),
-            other => JobFailure::internal(other.to_string()),
+            TargetBuildError::Storage(e) if e.kind == StorageErrorKind::Io => JobFailure::internal(
+                e.message,
+                "the server failed to store the target (storage i/o failed); retry, the server log has the details"
+                    .to_string(),
+            ),
+            other => {
+                let reason =
+                    format!("the server failed to build the target ({other}); retry, the server log has the details");
+                JobFailure::internal(other.to_string(), reason)
+            }
         }
     }
 }

@@ -64,6 +64,8 @@ pub enum StorageErrorKind {
     Injected,
     /// A record with this id exists already (records are created once and never replaced).
     Exists,
+    /// The caller asked to stop (a cancelled job) while a blob was compressed; nothing of it was stored.
+    Cancelled,
 }
 
 /// A storage error: a kind to match on and a lower-case message with context and a hint.
@@ -647,11 +649,22 @@ pub struct BlobStage<'a> {
 impl BlobStage<'_> {
     /// Stores `bytes` like [`Repository::put_blob`] and holds the blob for this stage.
     pub fn put(&mut self, bytes: &[u8], media_type: &str) -> Result<BlobRef, StorageError> {
+        self.put_or_stop(bytes, media_type, &|| false)
+    }
+
+    /// [`BlobStage::put`], failing with [`StorageErrorKind::Cancelled`] once `stop` returns true (checked
+    /// between pieces of the compression, the slow part of a large blob).
+    pub fn put_or_stop(
+        &mut self,
+        bytes: &[u8],
+        media_type: &str,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<BlobRef, StorageError> {
         let hash = hex::encode(Sha256::digest(bytes));
         // Held before it is stored: a stage ending elsewhere must not delete it between the two.
         *self.repo.staged_map().entry(hash.clone()).or_insert(0) += 1;
         self.hashes.push(hash);
-        self.repo.put_blob(bytes, media_type)
+        self.repo.put_blob_or_stop(bytes, media_type, stop)
     }
 
     /// Commits a subject record (see [`Repository::commit_subject`]); its blobs are then named by it.
@@ -699,17 +712,48 @@ fn id_of_key<'a>(key: &'a Key, prefix: &str) -> Option<&'a str> {
     key.as_str().strip_prefix(prefix)?.strip_suffix(".json").filter(|id| validate_id(id).is_ok())
 }
 
-fn gzip(bytes: &[u8]) -> io::Result<Vec<u8>> {
+/// Bytes compressed between two checks of a `stop` function: a few milliseconds of gzip -9 or brotli q9.
+const COMPRESS_PIECE: usize = 64 << 10;
+
+/// The error a compression stopped by its caller returns (see [`StorageErrorKind::Cancelled`]).
+fn stopped() -> io::Error {
+    io::Error::other("stopped by the caller")
+}
+
+fn gzip(bytes: &[u8], stop: &dyn Fn() -> bool) -> io::Result<Vec<u8>> {
     let mut enc = flate2::write::GzEncoder::new(Vec::with_capacity(bytes.len() / 2), flate2::Compression::best());
-    enc.write_all(bytes)?;
+    for piece in bytes.chunks(COMPRESS_PIECE) {
+        if stop() {
+            return Err(stopped());
+        }
+        enc.write_all(piece)?;
+    }
     enc.finish()
 }
 
-fn brotli(bytes: &[u8]) -> io::Result<Vec<u8>> {
+/// A reader of `bytes` that fails once `stop` returns true, so that a compressor reading it stops.
+struct StoppableReader<'a> {
+    bytes: &'a [u8],
+    stop: &'a dyn Fn() -> bool,
+}
+
+impl io::Read for StoppableReader<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if (self.stop)() {
+            return Err(stopped());
+        }
+        let n = buf.len().min(self.bytes.len()).min(COMPRESS_PIECE);
+        buf[..n].copy_from_slice(&self.bytes[..n]);
+        self.bytes = &self.bytes[n..];
+        Ok(n)
+    }
+}
+
+fn brotli(bytes: &[u8], stop: &dyn Fn() -> bool) -> io::Result<Vec<u8>> {
     let params =
         brotli::enc::BrotliEncoderParams { quality: BROTLI_QUALITY, lgwin: BROTLI_LGWIN, ..Default::default() };
     let mut out = Vec::with_capacity(bytes.len() / 2);
-    brotli::enc::BrotliCompress(&mut &bytes[..], &mut out, &params)?;
+    brotli::enc::BrotliCompress(&mut StoppableReader { bytes, stop }, &mut out, &params)?;
     Ok(out)
 }
 
@@ -851,6 +895,17 @@ impl Repository {
     /// `blobs/<hash>.br` when the blob is at least 1024 bytes and the variant at least 10 % smaller.
     /// Variants are written before the identity blob; storing the same bytes again writes nothing.
     pub fn put_blob(&self, bytes: &[u8], media_type: &str) -> Result<BlobRef, StorageError> {
+        self.put_blob_or_stop(bytes, media_type, &|| false)
+    }
+
+    /// [`Repository::put_blob`], failing with [`StorageErrorKind::Cancelled`] (and storing nothing of this
+    /// blob's) once `stop` returns true during the compression.
+    pub fn put_blob_or_stop(
+        &self,
+        bytes: &[u8],
+        media_type: &str,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<BlobRef, StorageError> {
         let hash = hex::encode(Sha256::digest(bytes));
         let mut blob =
             BlobRef { hash, bytes: bytes.len() as u64, media_type: media_type.to_owned(), encodings: Vec::new() };
@@ -867,12 +922,13 @@ impl Repository {
         if bytes.len() >= MIN_COMPRESS_LEN {
             for encoding in Encoding::VARIANTS {
                 let compressed = match encoding {
-                    Encoding::Gzip => gzip(bytes),
-                    Encoding::Brotli => brotli(bytes),
+                    Encoding::Gzip => gzip(bytes, stop),
+                    Encoding::Brotli => brotli(bytes, stop),
                     Encoding::Identity => continue,
                 }
                 .map_err(|e| {
-                    StorageError::new(StorageErrorKind::Io, format!("error compressing blob {}: {e}", blob.hash))
+                    let kind = if stop() { StorageErrorKind::Cancelled } else { StorageErrorKind::Io };
+                    StorageError::new(kind, format!("error compressing blob {}: {e}", blob.hash))
                 })?;
                 if worth_keeping(compressed.len(), bytes.len()) {
                     self.store.put_if_absent(&blob_key(&blob.hash, encoding)?, &compressed)?;
@@ -1220,6 +1276,25 @@ mod tests {
         assert_eq!(repo.blob(&a.hash, Encoding::Gzip).unwrap(), None);
         assert_eq!(files_in(&dir, "blobs"), vec![a.hash.clone()]);
         assert_eq!(a.etag(Encoding::Identity), format!("\"{}\"", a.hash));
+    }
+
+    #[test]
+    fn a_put_asked_to_stop_stores_nothing_and_says_cancelled() {
+        let dir = TempDir::new("stopped");
+        let (repo, _) = open(&dir);
+        let bytes = compressible();
+        // Stops on the second check: one piece of the compression runs, the next check stops it.
+        let checks = std::cell::Cell::new(0);
+        let stop = || {
+            checks.set(checks.get() + 1);
+            checks.get() > 1
+        };
+        let e = repo.put_blob_or_stop(&bytes, "application/json", &stop).unwrap_err();
+        assert_eq!(e.kind, StorageErrorKind::Cancelled, "{e}");
+        let hash = hex::encode(Sha256::digest(&bytes));
+        for encoding in [Encoding::Identity, Encoding::Gzip, Encoding::Brotli] {
+            assert_eq!(repo.blob_len(&hash, encoding).unwrap(), None, "{encoding:?} was stored");
+        }
     }
 
     #[test]

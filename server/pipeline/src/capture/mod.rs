@@ -41,6 +41,11 @@ pub const CAPTURE_FORMAT_VERSION: u32 = 1;
 /// Most frames a capture set may hold.
 pub const MAX_FRAMES: usize = 100_000;
 
+/// Largest magnitude of any coordinate or gaze entry a capture set may carry (mm for positions): 10 m, fifty
+/// times a head's width and far beyond the modeling camera's 600 mm. A finite but absurd value (1e30 mm)
+/// would be fitted and baked into a model no renderer can show; it is refused up front instead.
+pub const MAX_COORD_MM: f32 = 1.0e4;
+
 /// What the subject was asked to do in a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum FrameKind {
@@ -137,31 +142,7 @@ impl CaptureSet {
 
     /// Checks versions, shapes and numbers of the whole set.
     pub fn validate(&self) -> Result<(), CaptureError> {
-        if self.magic != CAPTURE_MAGIC {
-            return Err(err(
-                CaptureErrorKind::NotACapture,
-                format!("not a capture set: magic is {:?}, expected {CAPTURE_MAGIC:?}", self.magic),
-            ));
-        }
-        if self.format_version != CAPTURE_FORMAT_VERSION {
-            return Err(err(
-                CaptureErrorKind::UnsupportedVersion,
-                format!(
-                    "capture format version {} is not supported: this build reads version {CAPTURE_FORMAT_VERSION}",
-                    self.format_version
-                ),
-            ));
-        }
-        if self.gaze_layout_version != GAZE_LAYOUT_VERSION {
-            return Err(err(
-                CaptureErrorKind::UnsupportedVersion,
-                format!(
-                    "gaze_layout_version {} is not supported: this build uses layout {GAZE_LAYOUT_VERSION} \
-                     (see gazeskin_shared::gaze)",
-                    self.gaze_layout_version
-                ),
-            ));
-        }
+        self.check_versions()?;
         // Declared counts first: the shell below allocates by them (2 n_vertices rows of its matrices), so a
         // declared count beyond the limit must be refused before anything is allocated for it.
         if self.skin.n_vertices > MAX_VERTICES {
@@ -183,6 +164,7 @@ impl CaptureSet {
             };
             err(kind, format!("capture set {}", e.message().trim_start_matches("model ")))
         })?;
+        self.check_skull()?;
         if !CONTROL_POINTS_RANGE.contains(&self.n_control_points) {
             return Err(err(
                 CaptureErrorKind::OutOfRange,
@@ -220,6 +202,80 @@ impl CaptureSet {
                         format!("frame {i}: {what}[{j}] is {}; drop or repair frames the tracker lost", values[j]),
                     ));
                 }
+            }
+        }
+        self.check_bounded()
+    }
+
+    /// The magic value and the format and gaze-layout versions.
+    fn check_versions(&self) -> Result<(), CaptureError> {
+        if self.magic != CAPTURE_MAGIC {
+            return Err(err(
+                CaptureErrorKind::NotACapture,
+                format!("not a capture set: magic is {:?}, expected {CAPTURE_MAGIC:?}", self.magic),
+            ));
+        }
+        if self.format_version != CAPTURE_FORMAT_VERSION {
+            return Err(err(
+                CaptureErrorKind::UnsupportedVersion,
+                format!(
+                    "capture format version {} is not supported: this build reads version {CAPTURE_FORMAT_VERSION}",
+                    self.format_version
+                ),
+            ));
+        }
+        if self.gaze_layout_version != GAZE_LAYOUT_VERSION {
+            return Err(err(
+                CaptureErrorKind::UnsupportedVersion,
+                format!(
+                    "gaze_layout_version {} is not supported: this build uses layout {GAZE_LAYOUT_VERSION} \
+                     (see gazeskin_shared::gaze)",
+                    self.gaze_layout_version
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The skull maps need a surface: at least three vertices and one triangle.
+    fn check_skull(&self) -> Result<(), CaptureError> {
+        let (n_v, n_t) = (self.skull.positions_mm.len() / 3, self.skull.triangles.len() / 3);
+        if n_v < 3 || n_t == 0 {
+            return Err(err(
+                CaptureErrorKind::Shape,
+                format!(
+                    "capture set skull has {n_v} vertices and {n_t} triangles; the skull maps need the skull \
+                     surface of the eye region (at least 3 vertices and 1 triangle): export the skull with the capture"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Every position and gaze entry within [`MAX_COORD_MM`] in magnitude (finiteness is checked elsewhere).
+    fn check_bounded(&self) -> Result<(), CaptureError> {
+        let eyes = self.eyes.map(|e| [e.center_mm[0], e.center_mm[1], e.center_mm[2], e.closed_plane_y_mm]);
+        let geometry: [(&str, &[f32]); 5] = [
+            ("skull.positions_mm", &self.skull.positions_mm),
+            ("skin.rest_u", &self.skin.rest_u),
+            ("skin.rest_x_mm", &self.skin.rest_x_mm),
+            ("eyes[0]", &eyes[0]),
+            ("eyes[1]", &eyes[1]),
+        ];
+        let frames = self.frames.iter().enumerate().flat_map(|(i, f)| {
+            [("g", &f.g), ("lids", &f.lids), ("skin_u", &f.skin_u)].map(|(what, v)| (format!("frame {i}: {what}"), v))
+        });
+        let all = geometry.into_iter().map(|(what, v)| (what.to_string(), v)).chain(frames.map(|(w, v)| (w, &v[..])));
+        for (what, values) in all {
+            if let Some(j) = values.iter().position(|v| v.abs() > MAX_COORD_MM) {
+                return Err(err(
+                    CaptureErrorKind::OutOfRange,
+                    format!(
+                        "{what}[{j}] is {:e}, beyond the limit of {MAX_COORD_MM:e} in magnitude; positions are in mm \
+                         (a head is about 200 mm across): check the capture's units and drop frames the tracker lost",
+                        values[j]
+                    ),
+                ));
             }
         }
         Ok(())

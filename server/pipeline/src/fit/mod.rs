@@ -353,6 +353,28 @@ fn check_config(config: &FitConfig) -> Result<(), FitError> {
     Ok(())
 }
 
+/// Checks, without fitting, that `capture` (already validated) has the frames a fit with `config` needs:
+/// at least [`MIN_TRAIN_FRAMES`] training frames, one held out, and an open-eye training frame. What a
+/// server runs before it accepts a capture set, so that a fit that cannot start is refused up front.
+pub fn check_capture(capture: &CaptureSet, config: &FitConfig) -> Result<(), FitError> {
+    check_config(config)?;
+    let (train, _) = split(capture, config.held_out_every)?;
+    open_frames(&train).map(|_| ())
+}
+
+/// The gaze of the training frames that are not blinks; an error when there are none.
+fn open_frames(train: &[&CaptureFrame]) -> Result<Vec<Gaze>, FitError> {
+    let open: Vec<Gaze> = train.iter().filter(|f| f.kind != FrameKind::Blink).map(|f| gaze_of(f)).collect();
+    if open.is_empty() {
+        return Err(FitError::new(
+            FitErrorKind::TooFewFrames,
+            "every training frame is a blink, the aperture model needs open-eye frames: capture gaze targets"
+                .to_string(),
+        ));
+    }
+    Ok(open)
+}
+
 /// Training and held-out frames, in capture order.
 fn split(capture: &CaptureSet, every: usize) -> Result<(Vec<&CaptureFrame>, Vec<&CaptureFrame>), FitError> {
     let held = |i: usize| every >= 2 && i % every == 2 % every;
@@ -389,14 +411,7 @@ fn gaze_of(frame: &CaptureFrame) -> Gaze {
 /// The aperture model over the training frames that are not blinks.
 fn fit_aperture(train: &[&CaptureFrame], progress: &mut FitProgress<'_, '_>) -> Result<ApertureModel, FitError> {
     progress.at(FitStage::Aperture, 0.0)?;
-    let open: Vec<Gaze> = train.iter().filter(|f| f.kind != FrameKind::Blink).map(|f| gaze_of(f)).collect();
-    if open.is_empty() {
-        return Err(FitError::new(
-            FitErrorKind::TooFewFrames,
-            "every training frame is a blink, the aperture model needs open-eye frames: capture gaze targets"
-                .to_string(),
-        ));
-    }
+    let open = open_frames(train)?;
     // Column 2 of a(g) is the constant 1: the regression's intercept takes its place.
     const VARYING: [usize; APERTURE_INPUTS - 1] = [0, 1, 3, 4, 5, 6, 7, 8];
     let mut eyes = [Matrix::zeros(2, APERTURE_INPUTS), Matrix::zeros(2, APERTURE_INPUTS)];
