@@ -630,3 +630,30 @@ async fn a_cancel_during_the_bake_or_the_store_ends_the_job_at_once() {
     }
     server.stop().await;
 }
+
+// Issue 17, item 9: a chunk-size line declaring a huge chunk waited the whole body deadline. hyper keeps
+// the declared size to itself (no size hint, no limit on chunks), so the server cannot answer 413 on it; what
+// it does bound: the chunk reserves nothing of the upload budget (only bytes that arrive count), other
+// uploads and the health check go on, and the request ends at the body deadline with 408.
+#[tokio::test]
+async fn a_huge_declared_chunk_holds_nothing_and_ends_at_the_body_deadline() {
+    let server = TestServer::start("huge-chunk", |c| {
+        c.default_subject = false;
+        c.limits.body_deadline = Duration::from_secs(1);
+        c.limits.max_upload_bytes_in_flight = 1 << 20;
+        c.limits.max_capture_bytes = 1 << 20;
+    })
+    .await;
+    let head = "POST /api/subjects HTTP/1.1\r\nHost: t\r\nContent-Type: application/msgpack\r\n\
+                Transfer-Encoding: chunked\r\n\r\nffffffffffff\r\nab";
+    let mut stream = send_head(&server, head).await;
+    wait_staged(&server, "the huge chunk is staging", |f| f.len() == 1).await;
+    // Its 2 bytes are all it holds: a 768 KiB upload beside it (of a 1 MiB budget) is read whole (422).
+    let resp = post_capture(&server.url("/api/subjects"), vec![0x80u8; 768 << 10]).await;
+    assert_eq!(resp.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    health_answers(&server).await;
+    let closed = read_until_closed(&mut stream).await;
+    assert_eq!(status_of(&closed.answer), 408, "{}", closed.answer);
+    println!("huge chunk answered 408 after {:?} (body deadline 1 s)", closed.after);
+    server.stop().await;
+}

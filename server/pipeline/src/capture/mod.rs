@@ -262,20 +262,27 @@ impl CaptureSet {
             ("eyes[0]", &eyes[0]),
             ("eyes[1]", &eyes[1]),
         ];
-        let frames = self.frames.iter().enumerate().flat_map(|(i, f)| {
-            [("g", &f.g), ("lids", &f.lids), ("skin_u", &f.skin_u)].map(|(what, v)| (format!("frame {i}: {what}"), v))
-        });
-        let all = geometry.into_iter().map(|(what, v)| (what.to_string(), v)).chain(frames.map(|(w, v)| (w, &v[..])));
-        for (what, values) in all {
-            if let Some(j) = values.iter().position(|v| v.abs() > MAX_COORD_MM) {
-                return Err(err(
-                    CaptureErrorKind::OutOfRange,
-                    format!(
-                        "{what}[{j}] is {:e}, beyond the limit of {MAX_COORD_MM:e} in magnitude; positions are in mm \
-                         (a head is about 200 mm across): check the capture's units and drop frames the tracker lost",
-                        values[j]
-                    ),
-                ));
+        let beyond = |what: &dyn Fn() -> String, values: &[f32]| match values
+            .iter()
+            .position(|v| v.abs() > MAX_COORD_MM)
+        {
+            None => Ok(()),
+            Some(j) => Err(err(
+                CaptureErrorKind::OutOfRange,
+                format!(
+                    "{}[{j}] is {:e}, beyond the limit of {MAX_COORD_MM:e} in magnitude; positions are in mm (a head \
+                     is about 200 mm across): check the capture's units and drop frames the tracker lost",
+                    what(),
+                    values[j]
+                ),
+            )),
+        };
+        for (what, values) in geometry {
+            beyond(&|| what.to_string(), values)?;
+        }
+        for (i, f) in self.frames.iter().enumerate() {
+            for (what, values) in [("g", &f.g), ("lids", &f.lids), ("skin_u", &f.skin_u)] {
+                beyond(&|| format!("frame {i}: {what}"), values)?;
             }
         }
         Ok(())
