@@ -638,7 +638,7 @@ fn skin_roughness(p: vec3<f32>, world: vec3<f32>) -> f32 {
     let nose = (1.0 - smoothstep(0.12, 0.22, abs(q.x))) * smoothstep(0.0, 0.25, -q.y) * (1.0 - smoothstep(0.9, 1.1, -q.y));
     let forehead = smoothstep(0.5, 0.75, q.y) * (1.0 - smoothstep(0.7, 1.0, abs(q.x)));
     let off_globe = min(distance(world, c0) - frame.globe_shape[0].x, distance(world, c1) - frame.globe_shape[1].x);
-    let wet = 1.0 - smoothstep(0.2, 1.0, off_globe);
+    let wet = 1.0 - smoothstep(0.05, 0.4, off_globe);
     return mix(mix(0.68, 0.52, max(nose, forehead)), 0.2, wet);
 }
 
