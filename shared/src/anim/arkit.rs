@@ -5,7 +5,12 @@
 //! `Timecode,BlendShapeCount,EyeBlinkLeft,...,HeadYaw,HeadPitch,HeadRoll,LeftEyeYaw,...,RightEyeRoll` (FACTS,
 //! "Formats"): PascalCase blend-shape names with values in [0, 1], angles in radians, one line per frame,
 //! timecode `HH:MM:SS:FF.fff` (FF the frame within the second, with a fraction; `;` before FF for drop-frame
-//! is accepted). The count column is `BlendShapeCount` or `BlendshapeCount` (exporters differ). Columns
+//! is accepted). The frame rate of FF is [`LiveLinkOptions::fps`], or detected from the take: the smallest
+//! common rate (24, 25, 30, 48, 50, 60, 100, 120, 240) above every FF in it, once the take crosses a second
+//! (a 30 fps take read as 60 would play at half speed). A take that runs past midnight (23:59:59 to
+//! 00:00:00) goes on into the next day. A UTF-8 byte-order mark is skipped, and a last line cut off mid-way
+//! (fewer fields than the header, or no line break at the end of the file and a field that does not read)
+//! is dropped with a warning in [`FaceRecording::warnings`] instead of refusing the take. The count column is `BlendShapeCount` or `BlendshapeCount` (exporters differ). Columns
 //! the mapping does not use (mouth, jaw, cheeks...) are checked for being numbers and otherwise ignored; the
 //! eye columns `EyeBlinkLeft/Right`, `LeftEyeYaw/Pitch`, `RightEyeYaw/Pitch` are required, the others default
 //! to 0.
@@ -35,8 +40,8 @@
 
 use glam::{Quat, Vec2, Vec3};
 
-use super::csv;
-use super::error::{ImportError, ImportErrorKind};
+use super::csv::{self, excerpt};
+use super::error::{ImportError, ImportErrorKind, ImportWarning};
 use super::{AnimFrame, Animator};
 use crate::fick::listing_torsion;
 use crate::gaze::{ActionUnit, Eye};
@@ -53,8 +58,9 @@ pub enum EyeColumns {
 /// Options of [`parse_live_link_csv`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LiveLinkOptions {
-    /// Frames per second of the timecode's frame field (Live Link Face: 60).
-    pub fps: f64,
+    /// Frames per second of the timecode's frame field; `None` detects it from the take (see the module
+    /// documentation; Live Link Face writes 60, or the project's rate, often 30).
+    pub fps: Option<f64>,
     /// `EyeBlink` value of an open eye (c = 1 at and below it).
     pub blink_open_at: f32,
     /// `EyeBlink` value of a closed eye (c = 0 at and above it).
@@ -68,7 +74,7 @@ pub struct LiveLinkOptions {
 impl Default for LiveLinkOptions {
     fn default() -> Self {
         LiveLinkOptions {
-            fps: 60.0,
+            fps: None,
             blink_open_at: 0.1,
             blink_closed_at: 0.8,
             blink_to_au43: false,
@@ -99,6 +105,10 @@ pub struct FaceRecording {
     pub frames: Vec<FaceFrame>,
     /// The header's spelling of the count column.
     pub count_column: String,
+    /// The frame rate of the timecodes' frame field: the option's, or the one detected.
+    pub fps: f64,
+    /// What the importer put right (a dropped last line, an assumed frame rate).
+    pub warnings: Vec<ImportWarning>,
 }
 
 impl FaceRecording {
@@ -153,32 +163,92 @@ impl Animator for FacePlayer {
     }
 }
 
-/// Seconds of a `HH:MM:SS:FF.fff` timecode.
-fn timecode_s(text: &str, fps: f64) -> Result<f64, (ImportErrorKind, String)> {
-    let hint = "write the timecode as HH:MM:SS:FF.fff, e.g. 00:32:09:07.867";
-    let parts: Vec<&str> = text.split([':', ';']).collect();
-    if parts.len() != 4 {
-        return Err((ImportErrorKind::NotANumber, format!("timecode \"{text}\" does not have four parts; {hint}")));
+/// A `HH:MM:SS:FF.fff` timecode as written: the frame field needs the frame rate to become seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Timecode {
+    /// Hours, minutes and seconds, as seconds of the day.
+    second_of_day: u32,
+    /// The frame within the second, with its fraction.
+    frame: f64,
+}
+
+/// Seconds in a day: a take that crosses midnight wraps by this.
+const DAY_S: f64 = 86_400.0;
+
+/// Frame rates a timecode's frame field counts in (film, PAL, NTSC and their doubles, the phone's 120 and 240).
+const COMMON_FPS: [f64; 9] = [24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 100.0, 120.0, 240.0];
+
+/// The rate assumed where the take cannot tell: Live Link Face's own (FACTS).
+const DEFAULT_FPS: f64 = 60.0;
+
+impl Timecode {
+    /// Reads `HH:MM:SS:FF.fff` (or `;` before FF).
+    fn parse(text: &str) -> Result<Timecode, (ImportErrorKind, String)> {
+        let hint = "write the timecode as HH:MM:SS:FF.fff, e.g. 00:32:09:07.867";
+        let shown = excerpt(text);
+        let parts: Vec<&str> = text.split([':', ';']).collect();
+        if parts.len() != 4 {
+            return Err((
+                ImportErrorKind::NotANumber,
+                format!("timecode \"{shown}\" does not have four parts; {hint}"),
+            ));
+        }
+        let int = |s: &str| {
+            s.parse::<u32>().map_err(|_| {
+                (
+                    ImportErrorKind::NotANumber,
+                    format!("timecode \"{shown}\" has \"{}\", not a number; {hint}", excerpt(s)),
+                )
+            })
+        };
+        let (h, m, s) = (int(parts[0])?, int(parts[1])?, int(parts[2])?);
+        let frame: f64 = parts[3].parse().ok().filter(|f: &f64| f.is_finite() && *f >= 0.0).ok_or_else(|| {
+            let f = excerpt(parts[3]);
+            (ImportErrorKind::NotANumber, format!("timecode \"{shown}\" has frame \"{f}\", not a number; {hint}"))
+        })?;
+        if h >= 24 || m >= 60 || s >= 60 {
+            return Err((
+                ImportErrorKind::OutOfRange,
+                format!("timecode \"{shown}\" is out of range (hours below 24, minutes and seconds below 60); {hint}"),
+            ));
+        }
+        Ok(Timecode { second_of_day: h * 3600 + m * 60 + s, frame })
     }
-    let int = |s: &str| {
-        s.parse::<u32>().map_err(|_| {
-            (ImportErrorKind::NotANumber, format!("timecode \"{text}\" has \"{s}\", not a number; {hint}"))
-        })
-    };
-    let (h, m, s) = (int(parts[0])?, int(parts[1])?, int(parts[2])?);
-    let frame: f64 = parts[3].parse().ok().filter(|f: &f64| f.is_finite() && *f >= 0.0).ok_or_else(|| {
-        (ImportErrorKind::NotANumber, format!("timecode \"{text}\" has frame \"{}\", not a number; {hint}", parts[3]))
-    })?;
-    if m >= 60 || s >= 60 || frame >= fps {
-        return Err((
-            ImportErrorKind::OutOfRange,
-            format!(
-                "timecode \"{text}\" is out of range (minutes and seconds below 60, frames below {fps}); {hint}, \
-                 or set LiveLinkOptions::fps to the recording's frame rate"
+
+    /// Seconds of the day at `fps` frames per second; the frame must be below `fps`.
+    fn seconds(&self, text: &str, fps: f64) -> Result<f64, (ImportErrorKind, String)> {
+        if self.frame >= fps {
+            return Err((
+                ImportErrorKind::OutOfRange,
+                format!(
+                    "timecode \"{}\" has frame {} at {fps} frames per second; set the take's frame rate \
+                     (LiveLinkOptions::fps, or --timecode-fps on the command line)",
+                    excerpt(text),
+                    self.frame
+                ),
+            ));
+        }
+        Ok(self.second_of_day as f64 + self.frame / fps)
+    }
+}
+
+/// The frame rate of a take's `timecodes` (in file order): the smallest of [`COMMON_FPS`] above every
+/// frame number, once the take crosses a second boundary (before that, a short 60 fps take looks like 30);
+/// otherwise [`DEFAULT_FPS`] with a warning on line `first_line_no`.
+fn detect_fps(timecodes: &[Timecode], first_line_no: usize, warnings: &mut Vec<ImportWarning>) -> f64 {
+    let max_frame = timecodes.iter().map(|t| t.frame.floor()).fold(0.0, f64::max);
+    let crosses = timecodes.windows(2).any(|w| w[1].second_of_day != w[0].second_of_day);
+    if !crosses {
+        warnings.push(ImportWarning {
+            line: first_line_no,
+            message: format!(
+                "the take does not cross a second, so its frame rate cannot be told from the timecodes; assumed \
+                 {DEFAULT_FPS} (set LiveLinkOptions::fps, or --timecode-fps on the command line)"
             ),
-        ));
+        });
+        return DEFAULT_FPS.max(max_frame + 1.0);
     }
-    Ok(h as f64 * 3600.0 + m as f64 * 60.0 + s as f64 + frame / fps)
+    COMMON_FPS.into_iter().find(|&f| f > max_frame).unwrap_or(max_frame + 1.0)
 }
 
 const REQUIRED: [&str; 6] =
@@ -219,7 +289,10 @@ impl<'a> LiveLinkHeader<'a> {
                 ImportErrorKind::MissingColumn,
                 line_no,
                 1,
-                format!("the first column is \"{}\", not Timecode; export the CSV from Live Link Face", names[0]),
+                format!(
+                    "the first column is \"{}\", not Timecode; export the CSV from Live Link Face",
+                    excerpt(names[0])
+                ),
             ));
         }
         let Some(count_idx) = col("BlendShapeCount").or_else(|| col("BlendshapeCount")) else {
@@ -236,7 +309,7 @@ impl<'a> LiveLinkHeader<'a> {
                     ImportErrorKind::Duplicate,
                     line_no,
                     f.column,
-                    format!("column {} appears twice; keep one", f.text),
+                    format!("column {} appears twice; keep one", excerpt(f.text)),
                 ));
             }
         }
@@ -270,7 +343,8 @@ impl<'a> LiveLinkHeader<'a> {
                 count.column,
                 format!(
                     "{} is \"{}\", not a whole number; write the number of blend shapes",
-                    self.names[self.count_idx], count.text
+                    self.names[self.count_idx],
+                    excerpt(count.text)
                 ),
             ));
         }
@@ -298,7 +372,8 @@ impl<'a> LiveLinkHeader<'a> {
                     field.column,
                     format!(
                         "{} is {}, not {range}; check the export (angles in radians, weights 0 to 1)",
-                        names[i], field.text
+                        names[i],
+                        excerpt(field.text)
                     ),
                 ));
             }
@@ -341,21 +416,63 @@ impl<'a> LiveLinkHeader<'a> {
     }
 }
 
-/// The time in seconds of a frame line's timecode `field` (line `line_no`), which must be after
-/// `last_t_s`, the previous frame's.
-fn frame_time_s(line_no: usize, field: csv::Field<'_>, fps: f64, last_t_s: Option<f64>) -> Result<f64, ImportError> {
-    let t_s = timecode_s(field.text, fps).map_err(|(kind, m)| ImportError::new(kind, line_no, field.column, m))?;
-    if let Some(last) = last_t_s
-        && t_s <= last
-    {
-        return Err(ImportError::new(
-            ImportErrorKind::NotIncreasing,
-            line_no,
-            field.column,
-            format!("timecode {} is not after the previous frame's; keep the frames in recording order", field.text),
-        ));
+/// One frame line as read, before the frame rate is known.
+struct Row {
+    /// Its line number.
+    line_no: usize,
+    /// The timecode field's text and column, for messages.
+    timecode_text: String,
+    timecode_column: usize,
+    /// The timecode.
+    timecode: Timecode,
+    /// The values by column ([`LiveLinkHeader::values`]).
+    values: Vec<f32>,
+}
+
+impl LiveLinkHeader<'_> {
+    /// Frame line `line` (number `line_no`): its fields, timecode, count and values checked.
+    fn row(&self, line_no: usize, line: &str) -> Result<Row, ImportError> {
+        let f = csv::split_checked(line_no, line, ',', self.fields.len())?;
+        let timecode =
+            Timecode::parse(f[0].text).map_err(|(kind, m)| ImportError::new(kind, line_no, f[0].column, m))?;
+        self.check_count(line_no, &f)?;
+        let values = self.values(line_no, &f)?;
+        Ok(Row { line_no, timecode_text: f[0].text.to_owned(), timecode_column: f[0].column, timecode, values })
     }
-    Ok(t_s)
+}
+
+/// The times of `rows` in seconds since the first at `fps`: strictly increasing, a wrap past midnight
+/// carried into the next day.
+fn row_times_s(rows: &[Row], fps: f64) -> Result<Vec<f64>, ImportError> {
+    let mut out = Vec::with_capacity(rows.len());
+    let (mut day_offset_s, mut last): (f64, Option<f64>) = (0.0, None);
+    for r in rows {
+        let at = |(kind, m)| ImportError::new(kind, r.line_no, r.timecode_column, m);
+        let mut t = r.timecode.seconds(&r.timecode_text, fps).map_err(at)? + day_offset_s;
+        if let Some(prev) = last {
+            // Back by more than half a day: the take ran past midnight.
+            if prev - t > 0.5 * DAY_S {
+                day_offset_s += DAY_S;
+                t += DAY_S;
+            }
+            if t <= prev {
+                return Err(ImportError::new(
+                    ImportErrorKind::NotIncreasing,
+                    r.line_no,
+                    r.timecode_column,
+                    format!(
+                        "timecode {} is not after the previous frame's; keep the frames in recording order",
+                        excerpt(&r.timecode_text)
+                    ),
+                ));
+            }
+        }
+        last = Some(t);
+        out.push(t);
+    }
+    let t0 = out.first().copied().unwrap_or(0.0);
+    out.iter_mut().for_each(|t| *t -= t0);
+    Ok(out)
 }
 
 /// Parses a Live Link Face CSV export (see the module documentation).
@@ -370,19 +487,21 @@ pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<Face
         ));
     };
     let header = LiveLinkHeader::read(header_no, header)?;
-    let mut frames = Vec::with_capacity(lines.len());
-    let mut t0 = None;
-    let mut last_t: Option<f64> = None;
-    for &(line_no, line) in &lines[1..] {
-        let f = csv::split_checked(line_no, line, ',', header.fields.len())?;
-        let t = frame_time_s(line_no, f[0], options.fps, last_t)?;
-        last_t = Some(t);
-        let t0 = *t0.get_or_insert(t);
-        header.check_count(line_no, &f)?;
-        let values = header.values(line_no, &f)?;
-        frames.push(header.face_frame(t - t0, &values, options));
+    let mut warnings = Vec::new();
+    let mut rows = Vec::with_capacity(lines.len());
+    for (k, &(line_no, line)) in lines.iter().enumerate().skip(1) {
+        match header.row(line_no, line) {
+            Ok(row) => rows.push(row),
+            Err(e) if k + 1 == lines.len() && k > 1 && csv::is_cut_off(text, line, ',', header.fields.len()) => {
+                warnings.push(ImportWarning {
+                    line: line_no,
+                    message: format!("the last line is cut off ({}); dropped it", e.message()),
+                });
+            }
+            Err(e) => return Err(e),
+        }
     }
-    if frames.is_empty() {
+    if rows.is_empty() {
         return Err(ImportError::new(
             ImportErrorKind::Empty,
             header.line_no + 1,
@@ -390,5 +509,22 @@ pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<Face
             "no frames after the header; the export needs at least one frame line",
         ));
     }
-    Ok(FaceRecording { frames, count_column: header.names[header.count_idx].to_owned() })
+    let fps = match options.fps {
+        Some(fps) if !(fps.is_finite() && fps > 0.0) => {
+            return Err(ImportError::new(
+                ImportErrorKind::OutOfRange,
+                header.line_no,
+                1,
+                format!("the frame rate {fps} is not a positive number; give the take's frames per second, e.g. 30"),
+            ));
+        }
+        Some(fps) => fps,
+        None => {
+            let timecodes: Vec<Timecode> = rows.iter().map(|r| r.timecode).collect();
+            detect_fps(&timecodes, rows[0].line_no, &mut warnings)
+        }
+    };
+    let times = row_times_s(&rows, fps)?;
+    let frames = rows.iter().zip(times).map(|(r, t)| header.face_frame(t, &r.values, options)).collect();
+    Ok(FaceRecording { frames, count_column: header.names[header.count_idx].to_owned(), fps, warnings })
 }

@@ -8,6 +8,8 @@
 //!
 //! [`BlinkModel`] schedules spontaneous blinks with log-normal (right-skewed) intervals, turns a share of them
 //! into double blinks, and adds blinks at large gaze shifts (25 degrees or more, FACTS) with a probability.
+//! The spontaneous rate depends on what the person is doing ([`BlinkContext`]): about 17 a minute at rest,
+//! 26 in conversation and 4.5 while reading (Bentivoglio et al. 1997, 150 subjects, via FACTS).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -44,8 +46,14 @@ impl BlinkShape {
         BlinkShape { closing_s: d.closing_s * k, closed_s: d.closed_s * k, opening_s: d.opening_s * k }
     }
 
-    /// Closing factor `elapsed_s` after the blink started: 1 before and after, 0 while closed.
+    /// Closing factor `elapsed_s` after the blink started: 1 before and after, 0 while closed; always in [0, 1].
     pub fn closing_factor(&self, elapsed_s: f32) -> f32 {
+        // Regression: f32 rounding at the end of the closing phase gave -1.2e-7.
+        self.unclamped_closing_factor(elapsed_s).clamp(0.0, 1.0)
+    }
+
+    /// The closing-factor curve before clamping away f32 rounding.
+    fn unclamped_closing_factor(&self, elapsed_s: f32) -> f32 {
         if elapsed_s.is_nan() || elapsed_s <= 0.0 {
             return 1.0;
         }
@@ -93,11 +101,56 @@ pub struct BlinkEvent {
     pub cause: BlinkCause,
 }
 
+/// What the person is doing, which sets the spontaneous blink rate ([`BlinkContext::rate_per_min`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum BlinkContext {
+    /// Looking around at rest, not talking (Bentivoglio et al. 1997: 17 a minute).
+    #[default]
+    Rest,
+    /// Talking with someone (Bentivoglio et al. 1997: 26 a minute).
+    Conversation,
+    /// Reading a text (Bentivoglio et al. 1997: 4.5 a minute).
+    Reading,
+    /// Work at a computer screen (Tsubota and Nakamori 1993: about 7 a minute, recalled).
+    ScreenWork,
+}
+
+impl BlinkContext {
+    /// Every context, in the order above.
+    pub const ALL: [BlinkContext; 4] =
+        [BlinkContext::Rest, BlinkContext::Conversation, BlinkContext::Reading, BlinkContext::ScreenWork];
+
+    /// Mean spontaneous blinks per minute in this context (FACTS "Blinks").
+    pub fn rate_per_min(self) -> f32 {
+        match self {
+            BlinkContext::Rest => 17.0,
+            BlinkContext::Conversation => 26.0,
+            BlinkContext::Reading => 4.5,
+            BlinkContext::ScreenWork => 7.0,
+        }
+    }
+
+    /// The name a command line or page uses: `rest`, `conversation`, `reading`, `screen-work`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BlinkContext::Rest => "rest",
+            BlinkContext::Conversation => "conversation",
+            BlinkContext::Reading => "reading",
+            BlinkContext::ScreenWork => "screen-work",
+        }
+    }
+
+    /// The context named `name` ([`BlinkContext::name`]), if any.
+    pub fn try_from_name(name: &str) -> Option<BlinkContext> {
+        BlinkContext::ALL.into_iter().find(|c| c.name() == name)
+    }
+}
+
 /// Parameters of [`BlinkModel`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BlinkConfig {
-    /// Spontaneous blinks per minute, double blinks counted twice (FACTS: about 10 at rest, 4 to 16;
-    /// 3 to 4 concentrating; up to about 20 in conversation). Gaze-shift blinks come on top.
+    /// Spontaneous blinks per minute, double blinks counted twice; [`BlinkContext::rate_per_min`] gives the
+    /// measured rate of each context (the default is at rest, 17). Gaze-shift blinks come on top.
     pub rate_per_min: f32,
     /// Shape parameter sigma of the log-normal interval between blink episodes (0.6: skewness about 2.3;
     /// FACTS: intervals are right-skewed, log-normal or gamma).
@@ -123,7 +176,7 @@ pub struct BlinkConfig {
 impl Default for BlinkConfig {
     fn default() -> Self {
         BlinkConfig {
-            rate_per_min: 10.0,
+            rate_per_min: BlinkContext::Rest.rate_per_min(),
             interval_sigma: 0.6,
             min_interval_s: 0.5,
             double_blink_share: 0.15,
@@ -136,6 +189,26 @@ impl Default for BlinkConfig {
             opening_s: [0.15, 0.22],
         }
     }
+}
+
+impl BlinkConfig {
+    /// The default blinks at the rate of `context`.
+    pub fn for_context(context: BlinkContext) -> BlinkConfig {
+        BlinkConfig { rate_per_min: context.rate_per_min(), ..BlinkConfig::default() }
+    }
+}
+
+/// The log-normal of the intervals between blink episodes for `config`: mean `60 (1 + double share) / rate`
+/// seconds (a share of episodes are two blinks, so episodes are rarer than blinks), shape `interval_sigma`.
+fn episode_intervals(config: &BlinkConfig) -> LogNormal<f64> {
+    let share = config.double_blink_share.clamp(0.0, 1.0) as f64;
+    let rate = (config.rate_per_min.max(1e-3)) as f64;
+    let mean_s = 60.0 * (1.0 + share) / rate;
+    let sigma = config.interval_sigma.max(1e-3) as f64;
+    LogNormal::new(mean_s.ln() - 0.5 * sigma * sigma, sigma).unwrap_or_else(|_| {
+        // Unreachable for the clamped inputs above; a fixed interval keeps the model total.
+        LogNormal::new(mean_s.ln(), 1e-3).expect("finite parameters")
+    })
 }
 
 /// The closing factors at one moment.
@@ -181,15 +254,7 @@ pub struct BlinkModel {
 impl BlinkModel {
     /// A scheduler starting at time 0; the same `config` and `seed` give the same blinks.
     pub fn new(config: BlinkConfig, seed: u64) -> BlinkModel {
-        let share = config.double_blink_share.clamp(0.0, 1.0) as f64;
-        let rate = (config.rate_per_min.max(1e-3)) as f64;
-        // Mean interval between episodes: a share of them are two blinks, so episodes are rarer than blinks.
-        let mean_s = 60.0 * (1.0 + share) / rate;
-        let sigma = config.interval_sigma.max(1e-3) as f64;
-        let intervals = LogNormal::new(mean_s.ln() - 0.5 * sigma * sigma, sigma).unwrap_or_else(|_| {
-            // Unreachable for the clamped inputs above; a fixed interval keeps the model total.
-            LogNormal::new(mean_s.ln(), 1e-3).expect("finite parameters")
-        });
+        let intervals = episode_intervals(&config);
         let mut model = BlinkModel {
             config,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -209,6 +274,16 @@ impl BlinkModel {
     /// The configuration.
     pub fn config(&self) -> &BlinkConfig {
         &self.config
+    }
+
+    /// Switches to the rate of `context` from now on: the next spontaneous blink is drawn anew from the
+    /// model's current time (a change of activity starts a new interval).
+    pub fn set_context(&mut self, context: BlinkContext) {
+        self.config.rate_per_min = context.rate_per_min();
+        self.intervals = episode_intervals(&self.config);
+        let running_end_s = self.active.map_or(f64::NEG_INFINITY, |a| a.start_s + a.shape.total_s() as f64);
+        let from = self.now_s.max(running_end_s);
+        self.next_spontaneous_s = from + self.draw_interval_s();
     }
 
     /// Keep a log of blinks for [`BlinkModel::take_events`] (off by default).

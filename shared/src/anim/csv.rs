@@ -9,9 +9,23 @@ pub(super) struct Field<'a> {
     pub(super) column: usize,
 }
 
+/// Longest excerpt of the input an error message quotes, in characters: a field or a name of a 50 MB
+/// one-line file must not make a 50 MB message.
+pub(super) const MAX_EXCERPT_CHARS: usize = 200;
+
+/// `text` for an error message: itself when it has at most [`MAX_EXCERPT_CHARS`] characters, else its
+/// first ones followed by how many more there are.
+pub(super) fn excerpt(text: &str) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(MAX_EXCERPT_CHARS) {
+        None => text.into(),
+        Some((cut, _)) => format!("{}... ({} more characters)", &text[..cut], text[cut..].chars().count()).into(),
+    }
+}
+
 /// Non-empty, non-comment lines (`#` starts a comment line) with their 1-based numbers; comment lines
-/// separately.
+/// separately. A UTF-8 byte-order mark at the start (what Windows tools write) is skipped.
 pub(super) fn lines(text: &str) -> (Vec<(usize, &str)>, Vec<&str>) {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut data = Vec::new();
     let mut comments = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -52,6 +66,12 @@ pub(super) fn split(line: &str, delimiter: char) -> Vec<Field<'_>> {
     out
 }
 
+/// Whether the last line `line` of `text` was cut off mid-way (a recorder stopped while writing): fewer
+/// fields than the header's `n_fields`, or no line break after it.
+pub(super) fn is_cut_off(text: &str, line: &str, delimiter: char, n_fields: usize) -> bool {
+    split(line, delimiter).len() < n_fields || !text.ends_with('\n')
+}
+
 /// Splits a data line and checks its field count against the header's.
 pub(super) fn split_checked<'a>(
     line_no: usize,
@@ -84,7 +104,11 @@ pub(super) fn number(line_no: usize, field: Field<'_>, name: &str) -> Result<f64
             ImportErrorKind::NotANumber,
             line_no,
             field.column,
-            format!("{name} is \"{}\", not a number; write a decimal number such as 12.5", field.text),
+            format!(
+                "{} is \"{}\", not a number; write a decimal number such as 12.5",
+                excerpt(name),
+                excerpt(field.text)
+            ),
         )
     })?;
     if !v.is_finite() {
@@ -92,7 +116,7 @@ pub(super) fn number(line_no: usize, field: Field<'_>, name: &str) -> Result<f64
             ImportErrorKind::OutOfRange,
             line_no,
             field.column,
-            format!("{name} is {}; write a finite number", field.text),
+            format!("{} is {}; write a finite number", excerpt(name), excerpt(field.text)),
         ));
     }
     Ok(v)

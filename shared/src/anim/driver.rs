@@ -27,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal, Normal, StandardNormal};
 
 use super::binocular::{EyeGeometry, Vor, VorConfig};
-use super::blink::{BlinkConfig, BlinkEvent, BlinkModel};
+use super::blink::{BlinkConfig, BlinkContext, BlinkEvent, BlinkModel};
 use super::saccade::{MainSequence, SaccadeProfile};
 use super::{AnimFrame, Animator};
 use crate::fick::{gaze_direction, try_direction_to_fick};
@@ -425,6 +425,16 @@ impl GazeDriver {
     /// The action-unit strengths written into every frame (gaze-vector order).
     pub fn set_action_units(&mut self, strengths: [f32; ActionUnit::COUNT]) {
         self.action_units = strengths;
+    }
+
+    /// The spontaneous blink rate of `context` from now on ([`BlinkContext`]; no effect without blinks).
+    pub fn set_blink_context(&mut self, context: BlinkContext) {
+        if let Some(b) = &mut self.blinks {
+            b.set_context(context);
+        }
+        if let Some(b) = &mut self.config.blink {
+            b.rate_per_min = context.rate_per_min();
+        }
     }
 
     /// Blink now (unless a blink is running).

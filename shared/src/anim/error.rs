@@ -26,6 +26,21 @@ pub enum ImportErrorKind {
     Unsupported,
 }
 
+/// Something an importer put right rather than refuse the file for (a final line cut off mid-way, a junk
+/// last sample), with the 1-based line it concerns.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("line {line}: {message}")]
+pub struct ImportWarning {
+    /// The 1-based line.
+    pub line: usize,
+    /// What was done and why, lower case.
+    pub message: String,
+}
+
+/// Longest message an [`ImportError`] keeps, in characters (a safety net behind the importers' own
+/// excerpts of the input, which are at most 200 characters each).
+const MAX_MESSAGE_CHARS: usize = 1000;
+
 /// An error importing an animation file, with the 1-based line and column (in characters) of the problem.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("line {line}, column {column}: {message}")]
@@ -38,8 +53,14 @@ pub struct ImportError {
 
 impl ImportError {
     /// A new error; `message` is lower case with no trailing period and says how to fix the file.
+    /// Messages longer than 1000 characters are cut there (with "...").
     pub fn new(kind: ImportErrorKind, line: usize, column: usize, message: impl Into<String>) -> ImportError {
-        ImportError { kind, line, column, message: message.into() }
+        let mut message = message.into();
+        if let Some((cut, _)) = message.char_indices().nth(MAX_MESSAGE_CHARS) {
+            message.truncate(cut);
+            message.push_str("...");
+        }
+        ImportError { kind, line, column, message }
     }
 
     /// What kind of problem this is.

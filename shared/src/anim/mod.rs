@@ -49,9 +49,9 @@ use crate::model::ApertureModel;
 
 pub use arkit::{FacePlayer, FaceRecording, LiveLinkOptions, parse_live_link_csv};
 pub use binocular::{EyeGeometry, Vor, VorConfig};
-pub use blink::{BlinkConfig, BlinkModel, BlinkShape};
+pub use blink::{BlinkConfig, BlinkContext, BlinkModel, BlinkShape};
 pub use driver::{DriverConfig, DriverEvent, GazeDriver};
-pub use error::{ImportError, ImportErrorKind};
+pub use error::{ImportError, ImportErrorKind, ImportWarning};
 pub use keyframes::{KeyframeClip, KeyframePlayer, parse_keyframes};
 pub use saccade::{MainSequence, SaccadeProfile};
 pub use tracker::{GazeRecording, RecordingPlayer, TrackerOptions, parse_tracker};

@@ -5,7 +5,7 @@ use glam::{Quat, Vec2, Vec3};
 
 use super::arkit::{LiveLinkOptions, parse_live_link_csv};
 use super::binocular::{EyeGeometry, VorConfig};
-use super::blink::{BlinkCause, BlinkConfig, BlinkModel};
+use super::blink::{BlinkCause, BlinkConfig, BlinkContext, BlinkModel};
 use super::driver::{DriverConfig, DriverEvent, FixationConfig, GazeDriver, SaccadeEvent, SaccadeKind};
 use super::error::{ImportError, ImportErrorKind};
 use super::keyframes::{Channel, parse_keyframes};
@@ -42,6 +42,11 @@ fn saccades(events: &[DriverEvent]) -> Vec<SaccadeEvent> {
 
 fn quiet_config() -> DriverConfig {
     DriverConfig { fixation: FixationConfig::steady(), blink: None, ..DriverConfig::default() }
+}
+
+/// Steady fixation with the default blinks.
+fn blinking_config() -> DriverConfig {
+    DriverConfig { fixation: FixationConfig::steady(), ..DriverConfig::default() }
 }
 
 #[test]
@@ -152,6 +157,7 @@ fn saccade_trace_has_the_planned_duration_and_peak_velocity() {
 #[test]
 fn blink_statistics_over_an_hour_at_rest() {
     let config = BlinkConfig::default();
+    assert_eq!(config, BlinkConfig::for_context(BlinkContext::Rest));
     let mut m = BlinkModel::new(config, 21);
     // Sample the closing-factor curve at 500 Hz for one hour and find the blinks in it.
     let dt = 0.002;
@@ -160,7 +166,7 @@ fn blink_statistics_over_an_hour_at_rest() {
     for i in 0..(3600 * 500) {
         let t = i as f64 * dt;
         let c = m.sample_at(t).closing[0];
-        assert!((0.0..=1.0).contains(&c));
+        assert!((0.0..=1.0).contains(&c), "closing factor {c} at {t} s");
         if !in_blink && c < 1.0 {
             in_blink = true;
             starts.push(t - dt);
@@ -195,14 +201,56 @@ fn blink_statistics_over_an_hour_at_rest() {
         "1 h of blinks: {n} ({rate:.1}/min), double share {share:.3}, interval mean {:.2} s skewness {skew:.2}",
         intervals.iter().sum::<f64>() / intervals.len() as f64
     );
-    // FACTS: about 10 a minute at rest. About 520 episodes with a coefficient of variation near 0.65 give a
-    // standard error of about 3 % on the rate; 10 % is over three of them.
-    assert!((9.0..=11.0).contains(&rate), "{rate}");
-    // FACTS (TalkingHead): 15 % double blinks; binomial standard error about 1.6 points with 520 episodes.
+    // FACTS: about 17 a minute at rest (Bentivoglio et al. 1997). About 890 episodes with a coefficient of
+    // variation near 0.65 give a standard error of about 2.2 % on the rate; 10 % is over four of them.
+    assert!((15.3..=18.7).contains(&rate), "{rate}");
+    // FACTS (TalkingHead): 15 % double blinks; binomial standard error about 1.2 points with 890 episodes.
     assert!((0.10..=0.20).contains(&share), "{share}");
     // FACTS: right-skewed intervals. The log-normal with sigma 0.6 has skewness 2.3; the sample's is noisy
     // (heavy tail) but clearly positive.
     assert!(skew > 1.0, "{skew}");
+}
+
+/// Spontaneous blinks a minute of a driver fixating a still target for `minutes` in `context` (no large
+/// gaze shifts, so no gaze-shift blinks), counted from its events.
+fn driver_blink_rate(context: BlinkContext, minutes: f64, seed: u64) -> f64 {
+    let mut d = GazeDriver::new(blinking_config(), seed);
+    d.set_blink_context(context);
+    d.set_record_events(true);
+    d.look_at(Vec3::new(0.0, 0.0, 600.0));
+    let mut n = 0usize;
+    for _ in 0..(minutes * 60.0) as usize {
+        d.advance(1.0);
+        n += d.take_events().iter().filter(|e| matches!(e, DriverEvent::Blink(_))).count();
+    }
+    n as f64 / minutes
+}
+
+#[test]
+fn blink_rate_follows_the_context() {
+    // Bentivoglio et al. 1997 (FACTS): 17 at rest, 26 in conversation, 4.5 reading; screen work 7. Two hours
+    // per context: at 4.5 a minute that is about 470 episodes, a standard error of about 3 % on the rate
+    // (coefficient of variation of the intervals near 0.65); 12 % is four of them.
+    for context in BlinkContext::ALL {
+        let rate = driver_blink_rate(context, 120.0, 5);
+        let want = context.rate_per_min() as f64;
+        println!("{}: {rate:.2} blinks a minute (want {want})", context.name());
+        assert!((rate / want - 1.0).abs() < 0.12, "{}: {rate:.2} a minute, want {want}", context.name());
+        assert_eq!(BlinkContext::try_from_name(context.name()), Some(context));
+    }
+    // Switching mid-way: the rate after the switch is the new context's (one hour: 270 blinks, 12 %).
+    let mut d = GazeDriver::new(blinking_config(), 9);
+    d.set_record_events(true);
+    d.look_at(Vec3::new(0.0, 0.0, 600.0));
+    d.advance(5.0);
+    d.set_blink_context(BlinkContext::Reading);
+    d.take_events();
+    let mut n = 0;
+    for _ in 0..3600 {
+        d.advance(1.0);
+        n += d.take_events().iter().filter(|e| matches!(e, DriverEvent::Blink(_))).count();
+    }
+    assert!((n as f64 / 60.0 / 4.5 - 1.0).abs() < 0.12, "{n} blinks in an hour after switching to reading");
 }
 
 #[test]
@@ -712,7 +760,13 @@ fn malformed_tracker_files_are_rejected_with_line_and_column() {
     check_error(p("x_px,y_px\n1,2\n"), MissingColumn, 1, 1, "no time column");
     check_error(p("t_ms,x_px,y_px\n0,1,2\n"), MissingColumn, 1, 1, "needs the screen geometry");
     check_error(p("t_ms,a,b\n0,1,2\n"), MissingColumn, 1, 1, "no gaze columns x_deg and y_deg");
-    check_error(p(&format!("{LUND_HEAD}0,512,384,1\n2,512,1\n")), FieldCount, 4, 8, "3 fields where the header has 4");
+    check_error(
+        p(&format!("{LUND_HEAD}0,512,384,1\n2,512,1\n4,512,384,1\n")),
+        FieldCount,
+        4,
+        8,
+        "3 fields where the header has 4",
+    );
     check_error(
         p(&format!("{LUND_HEAD}0,512,384,1\n2,51x2,384,1\n")),
         NotANumber,
@@ -720,7 +774,13 @@ fn malformed_tracker_files_are_rejected_with_line_and_column() {
         3,
         "x_px is \"51x2\", not a number",
     );
-    check_error(p(&format!("{LUND_HEAD}0,512,384,1\n0,512,384,1\n")), NotIncreasing, 4, 1, "sort the samples by time");
+    check_error(
+        p(&format!("{LUND_HEAD}0,512,384,1\n2,512,384,1\n2,512,384,1\n")),
+        NotIncreasing,
+        5,
+        1,
+        "sort the samples by time",
+    );
     check_error(p(&format!("{LUND_HEAD}0,512,384,1\n2,512,384,fix\n")), NotANumber, 4, 11, "label is \"fix\"");
     check_error(p(&format!("{LUND_HEAD}inf,512,384,1\n")), OutOfRange, 3, 1, "write a finite number");
     check_error(p(&format!("{LUND_HEAD}0,0,0,1\n2,0,0,1\n")), Empty, 4, 1, "no valid gaze sample");
@@ -759,7 +819,15 @@ fn malformed_live_link_files_are_rejected_with_line_and_column() {
         "column EyeBlinkLeft appears twice",
     );
     check_error(p(&row.replace("00:00:01:02.500", "00:00:01")), NotANumber, 2, 1, "HH:MM:SS:FF.fff");
-    check_error(p(&row.replace("02.500", "61.000")), OutOfRange, 2, 1, "frames below 60");
+    let at_60 = LiveLinkOptions { fps: Some(60.0), ..LiveLinkOptions::default() };
+    check_error(
+        parse_live_link_csv(&format!("{head}\n{}\n", row.replace("02.500", "61.000")), &at_60),
+        OutOfRange,
+        2,
+        1,
+        "has frame 61 at 60 frames per second",
+    );
+    check_error(p(&row.replace("00:00:01", "24:00:01")), OutOfRange, 2, 1, "hours below 24");
     check_error(p(&format!("{row}\n{row}")), NotIncreasing, 3, 1, "recording order");
     check_error(p(&row.replacen(",2,", ",two,", 1)), NotANumber, 2, 17, "BlendShapeCount is \"two\"");
     check_error(p(&row.replacen("0.1,0.1", "0.1,1.7", 1)), OutOfRange, 2, 23, "EyeBlinkRight is 1.7");
@@ -786,4 +854,133 @@ fn keyframe_format_example_in_the_docs_parses() {
     let f = clip.frame_at(1.0);
     assert!((f.fick_radians[1].x.to_degrees() - 20.0).abs() < 1e-4);
     assert!(f.head_rotation.is_normalized());
+}
+
+/// The Live Link sample rewritten as a 30 fps take: every other frame, its frame number halved (the
+/// fraction kept), as Live Link Face writes a take whose timecode runs at 30 fps.
+fn live_link_at_30_fps(text: &str) -> String {
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for row in lines.step_by(2) {
+        let (timecode, rest) = row.split_once(',').unwrap();
+        let (hms, frame) = timecode.rsplit_once(':').unwrap();
+        let (whole, fraction) = frame.split_once('.').unwrap();
+        let half = whole.parse::<u32>().unwrap() / 2;
+        out.push_str(&format!("{hms}:{half:02}.{fraction},{rest}\n"));
+    }
+    out
+}
+
+#[test]
+fn live_link_frame_rate_is_detected_from_the_timecodes() {
+    let text = data("capture/livelink-jmtechart/MySlate_3_Jason_Millers_iPhone.csv");
+    let rec = parse_live_link_csv(&text, &LiveLinkOptions::default()).unwrap();
+    assert_eq!(rec.fps, 60.0);
+    assert!(rec.warnings.is_empty(), "{:?}", rec.warnings);
+    // Regression: a 30 fps take was read at 60 fps, silently, and played at double speed in half the time.
+    let slow = live_link_at_30_fps(&text);
+    let rec30 = parse_live_link_csv(&slow, &LiveLinkOptions::default()).unwrap();
+    assert_eq!((rec30.fps, rec30.frames.len()), (30.0, 164));
+    // As long as the 60 fps take, to within a frame at 30 fps (the sub-frame fractions were kept as written).
+    assert!((rec30.duration_s() - rec.duration_s()).abs() < 1.0 / 30.0, "{}", rec30.duration_s());
+    // The option overrides the detection.
+    let forced = LiveLinkOptions { fps: Some(60.0), ..LiveLinkOptions::default() };
+    let rec_forced = parse_live_link_csv(&slow, &forced).unwrap();
+    let step = |r: &super::FaceRecording| r.frames[2].t_s - r.frames[1].t_s;
+    assert_eq!(rec_forced.fps, 60.0);
+    // 1e-3 s: the kept sub-frame fractions move a step by up to a millisecond.
+    assert!((step(&rec30) - 1.0 / 30.0).abs() < 1e-3 && (step(&rec_forced) - 1.0 / 60.0).abs() < 1e-3);
+    check_error(
+        parse_live_link_csv(&text, &LiveLinkOptions { fps: Some(0.0), ..LiveLinkOptions::default() }),
+        ImportErrorKind::OutOfRange,
+        1,
+        1,
+        "not a positive number",
+    );
+    // A take shorter than a second cannot tell: 60 assumed, with a warning.
+    let short: String = text.lines().take(20).map(|l| format!("{l}\n")).collect();
+    let rec_short = parse_live_link_csv(&short, &LiveLinkOptions::default()).unwrap();
+    assert_eq!(rec_short.fps, 60.0);
+    assert!(rec_short.warnings[0].message.contains("--timecode-fps"), "{:?}", rec_short.warnings);
+}
+
+#[test]
+fn live_link_takes_with_a_bom_past_midnight_or_cut_off_import() {
+    let text = data("capture/livelink-jmtechart/MySlate_3_Jason_Millers_iPhone.csv");
+    let o = LiveLinkOptions::default();
+    let rec = parse_live_link_csv(&text, &o).unwrap();
+    // A UTF-8 byte-order mark before the header (Excel writes one).
+    let bom = parse_live_link_csv(&format!("\u{feff}{text}"), &o).unwrap();
+    assert_eq!(bom.frames, rec.frames);
+    // The take's timecodes moved to just before midnight (its first frame at 23:59:58): frames after
+    // 00:00:00 follow on, the times are those of the original.
+    let rows: Vec<&str> = text.lines().collect();
+    let mut moved = format!("{}\n", rows[0]);
+    for row in &rows[1..] {
+        let (timecode, rest) = row.split_once(',').unwrap();
+        let parts: Vec<&str> = timecode.split(':').collect();
+        let second: u32 = parts[1].parse::<u32>().unwrap() * 60 + parts[2].parse::<u32>().unwrap();
+        let s = (second + 86_398 - (32 * 60 + 9)) % 86_400;
+        moved.push_str(&format!("{:02}:{:02}:{:02}:{},{rest}\n", s / 3600, s / 60 % 60, s % 60, parts[3]));
+    }
+    assert!(moved.contains("\n00:00:00:"), "the moved take must cross midnight");
+    let night = parse_live_link_csv(&moved, &o).unwrap();
+    assert_eq!(night.frames.len(), rec.frames.len());
+    for (a, b) in night.frames.iter().zip(&rec.frames) {
+        // 1e-9 s: the same differences of seconds of the day, a day apart.
+        assert!((a.t_s - b.t_s).abs() < 1e-9, "{} against {}", a.t_s, b.t_s);
+    }
+    // A last line cut off mid-way (the recorder stopped while writing): dropped with a warning.
+    let cut = format!("{text}{}", &rows[5][..40]);
+    let rec_cut = parse_live_link_csv(&cut, &o).unwrap();
+    assert_eq!(rec_cut.frames, rec.frames);
+    assert_eq!(rec_cut.warnings.len(), 1, "{:?}", rec_cut.warnings);
+    assert_eq!(rec_cut.warnings[0].line, rows.len() + 1);
+    assert!(rec_cut.warnings[0].to_string().contains("cut off"), "{}", rec_cut.warnings[0]);
+    // The same short line in the middle still refuses the file.
+    let middle = format!("{}\n{}\n{}", rows[0], &rows[5][..40], rows[1..].join("\n"));
+    check_error(parse_live_link_csv(&middle, &o), ImportErrorKind::FieldCount, 2, 41, "fields where the header");
+}
+
+#[test]
+fn tracker_drops_a_junk_last_sample_with_a_warning() {
+    let o = TrackerOptions::default();
+    let good = format!("{LUND_HEAD}0,512,384,1\n2,520,384,1\n");
+    let rec = parse_tracker(&good, &o).unwrap();
+    // A final junk row with time 0, then a line cut off without a line break: both dropped.
+    for (junk, says) in [("0,0,0,0\n", "not after the previous"), ("4,51", "fields where the header")] {
+        let r = parse_tracker(&format!("{good}{junk}"), &o).unwrap();
+        assert_eq!(r.samples, rec.samples);
+        assert_eq!(r.warnings.len(), 1);
+        assert_eq!(r.warnings[0].line, 5);
+        assert!(r.warnings[0].message.contains(says), "{}", r.warnings[0]);
+    }
+    // Time 0 anywhere but last is still an error.
+    check_error(
+        parse_tracker(&format!("{good}0,0,0,0\n6,520,384,1\n"), &o),
+        ImportErrorKind::NotIncreasing,
+        5,
+        1,
+        "sort the samples by time",
+    );
+}
+
+#[test]
+fn error_messages_quote_at_most_a_few_hundred_characters() {
+    // Regression: a 50 MB one-line file gave a 52 MB error message. 8 MB here: the bound is the same.
+    let huge = "x".repeat(8 << 20);
+    let checks = [
+        parse_live_link_csv(&huge, &LiveLinkOptions::default()).unwrap_err(),
+        parse_live_link_csv(&format!("Timecode,{huge},BlendShapeCount,{huge}\n"), &LiveLinkOptions::default())
+            .unwrap_err(),
+        parse_tracker(&format!("t_ms,x_deg,y_deg\n0,{huge},1\n"), &TrackerOptions::default()).unwrap_err(),
+        parse_tracker(&format!("t_ms,x_deg,y_deg\n0,1,1\n{huge},1,1\n2,1,1\n"), &TrackerOptions::default())
+            .unwrap_err(),
+    ];
+    for e in checks {
+        let text = e.to_string();
+        // 200 characters of excerpt, its "... (N more characters)" and the message around it.
+        assert!(text.len() < 600, "{} bytes: {}", text.len(), &text[..600]);
+        assert!(text.contains("more characters"), "{text}");
+    }
 }

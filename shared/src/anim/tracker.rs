@@ -32,13 +32,18 @@
 //! the Lund files mark tracking loss), or when it carries the blink label. Gaps up to
 //! [`TrackerOptions::max_interpolated_gap_s`] are interpolated linearly; longer ones are held at the last
 //! valid gaze or blanked (primary gaze), see [`LongGapPolicy`]. Runs of blink labels become blinks.
+//!
+//! # Damaged ends
+//!
+//! A last line that does not read (a junk sample with time 0 after the recording, or a line cut off
+//! mid-way) is dropped with a warning in [`GazeRecording::warnings`]; anywhere else it refuses the file.
 
 use glam::{Vec2, Vec3};
 
 use super::binocular::EyeGeometry;
 use super::blink::{BlinkModel, BlinkShape};
-use super::csv;
-use super::error::{ImportError, ImportErrorKind};
+use super::csv::{self, excerpt};
+use super::error::{ImportError, ImportErrorKind, ImportWarning};
 use super::{AnimFrame, Animator};
 use crate::gaze::Eye;
 
@@ -193,6 +198,8 @@ pub struct GazeRecording {
     pub geometry: Option<ScreenGeometry>,
     /// The character's eyes the targets were computed for.
     pub eyes: EyeGeometry,
+    /// What the importer put right (a dropped last line).
+    pub warnings: Vec<ImportWarning>,
 }
 
 impl GazeRecording {
@@ -342,6 +349,14 @@ impl<'a> TrackerColumns<'a> {
     }
 }
 
+impl TrackerColumns<'_> {
+    /// Whether data line `line` has the time 0 (a junk sample some recorders append after the last).
+    fn has_time_zero(&self, line: &str) -> bool {
+        let f = csv::split(line, self.delimiter);
+        f.get(self.time_idx).and_then(|t| t.text.parse::<f64>().ok()) == Some(0.0)
+    }
+}
+
 /// Which gaze columns are read and the screen that turns them into targets: the second step of
 /// [`parse_tracker`].
 struct GazeColumns {
@@ -478,7 +493,7 @@ impl<'c, 'a> SampleReader<'c, 'a> {
                 f[i].column,
                 format!(
                     "time {} is not after the previous sample's; sort the samples by time and drop duplicates",
-                    f[i].text
+                    excerpt(f[i].text)
                 ),
             ));
         }
@@ -496,7 +511,7 @@ impl<'c, 'a> SampleReader<'c, 'a> {
                 ImportErrorKind::NotANumber,
                 line_no,
                 f[i].column,
-                format!("label is \"{}\", not an integer; write the label as a whole number", f[i].text),
+                format!("label is \"{}\", not an integer; write the label as a whole number", excerpt(f[i].text)),
             )
         })?;
         Ok(v == blink)
@@ -597,12 +612,28 @@ pub fn parse_tracker(text: &str, options: &TrackerOptions) -> Result<GazeRecordi
     let gaze = GazeColumns::choose(&columns, &comments, options)?;
     let mut reader = SampleReader::new(&columns, &gaze, options);
     let mut raw: Vec<RawSample> = Vec::with_capacity(lines.len());
-    for &(line_no, line) in &lines[1..] {
-        raw.push(reader.read(line_no, line)?);
+    let mut warnings = Vec::new();
+    for (k, &(line_no, line)) in lines.iter().enumerate().skip(1) {
+        match reader.read(line_no, line) {
+            Ok(sample) => raw.push(sample),
+            // The last line after at least one good one: a junk sample (time 0) or a cut-off line.
+            Err(e)
+                if k + 1 == lines.len()
+                    && !raw.is_empty()
+                    && (columns.has_time_zero(line)
+                        || csv::is_cut_off(text, line, columns.delimiter, columns.fields.len())) =>
+            {
+                warnings.push(ImportWarning {
+                    line: line_no,
+                    message: format!("the last line does not read ({}); dropped it", e.message()),
+                })
+            }
+            Err(e) => return Err(e),
+        }
     }
     check_has_gaze(&raw, lines.last().map_or(1, |l| l.0))?;
     let blinks = blink_runs(&raw);
     let primary_mm = options.eyes.cyclopean_mm() + Vec3::new(0.0, 0.0, gaze.screen.distance_mm);
     let samples = fill_gaps(&raw, primary_mm, options);
-    Ok(GazeRecording { samples, blinks, geometry: gaze.geometry, eyes: options.eyes })
+    Ok(GazeRecording { samples, blinks, geometry: gaze.geometry, eyes: options.eyes, warnings })
 }
