@@ -20,6 +20,20 @@ const SURROUND_DELTAS: [usize; 2] = [3, 4];
 /// variations are not perceivable at very low luminance").
 const HUE_MIN_INTENSITY: f32 = 0.1;
 
+/// Weights of the conspicuity maps in S, indexed by [`Channel`] (intensity, colour, orientation, flicker,
+/// motion). The static three are fitted on the Lund 2013 stills: the best mean AUC-Judd of a 0.1 grid over
+/// their simplex is 0.2 intensity, 0.8 colour, 0 orientation (`cargo test -p gazeskin-shared --test saliency
+/// -- --nocapture`, BENCHMARKS.md; each image's own fit also beats equal weights on the other image), scaled
+/// here to sum to 3 so that on video the static channels keep the 3 : 2 share against flicker and motion of
+/// Itti et al. 2003's equal weights. Flicker and motion are not fitted: there are no video recordings to fit
+/// them on (on one video colour was found to work against prediction; these weights are for stills).
+pub const CHANNEL_WEIGHTS: [f32; 5] = [0.6, 2.4, 0.0, 1.0, 1.0];
+
+/// Width of the border over which S is faded to zero, as a fraction of each side: the pyramid's surrounds
+/// wrap and clamp there, which put winners on the frame's edge, and viewers rarely look at the outer tenth of
+/// an image (the central bias of scene viewing, Tatler 2007, J Vision 7(14)).
+pub const BORDER_FRAC: f32 = 0.1;
+
 /// How the bytes of a frame are laid out (8-bit sRGB values, rows top to bottom, no padding).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PixelFormat {
@@ -258,6 +272,10 @@ pub struct SaliencyEngine {
     partial: Plane,
     /// Conspicuity maps after N(.), indexed by [`Channel`].
     conspicuity: [Plane; 5],
+    /// Weight of each conspicuity map in S, by [`Channel`].
+    weights: [f32; 5],
+    /// Per map cell, the border fade S is multiplied by.
+    border: Vec<f32>,
     map: SaliencyMap,
     has_previous: bool,
 }
@@ -324,6 +342,8 @@ impl SaliencyEngine {
             },
             partial: Plane::new(w4, h4),
             conspicuity: std::array::from_fn(|_| Plane::new(w4, h4)),
+            weights: CHANNEL_WEIGHTS,
+            border: border_fade(w4, h4, width, height, BORDER_FRAC),
             map: SaliencyMap { plane: Plane::new(w4, h4), frame_width: width, frame_height: height, level: MAP_LEVEL },
             has_previous: false,
         })
@@ -365,6 +385,22 @@ impl SaliencyEngine {
             let p = &self.conspicuity[channel.idx()];
             MapView::from_parts(&p.data, p.width, p.height)
         })
+    }
+
+    /// The weight of each channel in S, indexed by [`Channel`] ([`CHANNEL_WEIGHTS`] unless set).
+    pub fn channel_weights(&self) -> [f32; 5] {
+        self.weights
+    }
+
+    /// Sets the weight of each channel in S (non-negative; indexed by [`Channel`]); from the next frame on.
+    pub fn set_channel_weights(&mut self, weights: [f32; 5]) {
+        self.weights = weights.map(|w| if w.is_finite() { w.max(0.0) } else { 0.0 });
+    }
+
+    /// Sets the width of the border fade as a fraction of each side (0 for none; [`BORDER_FRAC`] unless set).
+    pub fn set_border_frac(&mut self, frac: f32) {
+        let (w, h) = (self.map.width(), self.map.height());
+        self.border = border_fade(w, h, self.width, self.height, if frac.is_finite() { frac } else { 0.0 });
     }
 
     /// Forgets the previous frame: the next frame's flicker and motion are zero (use at a scene cut).
@@ -498,9 +534,9 @@ impl SaliencyEngine {
         std::mem::swap(&mut self.even, &mut self.prev_even);
     }
 
-    /// The saliency map: N(.) of each channel in use, averaged.
+    /// The saliency map: N(.) of each channel in use, their weighted mean, faded at the border.
     fn combine_channels(&mut self) {
-        let mut n_channels = 3.0;
+        let mut total_weight = 0.0;
         let s = &mut self.map.plane.data;
         s.fill(0.0);
         for (idx, c) in self.conspicuity.iter_mut().enumerate() {
@@ -512,13 +548,13 @@ impl SaliencyEngine {
             if !on {
                 continue;
             }
-            if idx >= 3 {
-                n_channels += 1.0;
-            }
             normalize(c);
-            s.iter_mut().zip(&c.data).for_each(|(s, v)| *s += v);
+            let w = self.weights[idx];
+            total_weight += w;
+            s.iter_mut().zip(&c.data).for_each(|(s, v)| *s += w * v);
         }
-        s.iter_mut().for_each(|v| *v /= n_channels);
+        let inv = if total_weight > 0.0 { 1.0 / total_weight } else { 0.0 };
+        s.iter_mut().zip(&self.border).for_each(|(v, b)| *v *= inv * b);
     }
 
     /// Level 0 of the intensity and colour-opponency pyramids from the frame (Itti et al. 1998, section 2.1).
@@ -549,6 +585,22 @@ impl SaliencyEngine {
             *by = blue - yellow;
         }
     }
+}
+
+/// Per cell of a `w x h` map of a `frame_w x frame_h` frame, the border fade: along each axis a smoothstep
+/// from 0 at the frame's edge to 1 at `frac` of the side in, the two axes multiplied (1 everywhere for
+/// `frac` 0).
+fn border_fade(w: usize, h: usize, frame_w: usize, frame_h: usize, frac: f32) -> Vec<f32> {
+    let ramp = |cell: usize, frame: usize| -> f32 {
+        if frac <= 0.0 {
+            return 1.0;
+        }
+        // The cell's centre in normalized coordinates, as `SaliencyMap::cell_center_norm` puts it.
+        let x = (cell as f32 + 0.5) * (1usize << MAP_LEVEL) as f32 / frame.max(1) as f32;
+        let t = (x.min(1.0 - x) / frac).clamp(0.0, 1.0);
+        t * t * (3.0 - 2.0 * t)
+    };
+    (0..w * h).map(|i| ramp(i % w, frame_w) * ramp(i / w, frame_h)).collect()
 }
 
 /// Adds N(cs) at scale 4 for the six (c, s) pairs of one feature pyramid into `acc` (the across-scale

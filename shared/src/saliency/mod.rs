@@ -47,15 +47,22 @@ pub mod fixations;
 pub mod metrics;
 mod normalize;
 mod plane;
+pub mod scanpath;
+mod target;
 mod wta;
 
 #[cfg(test)]
 mod tests;
 
-pub use engine::{Channel, MAP_LEVEL, MAX_LEVELS, PixelFormat, SaliencyConfig, SaliencyEngine, SaliencyMap};
+pub use engine::{
+    BORDER_FRAC, CHANNEL_WEIGHTS, Channel, MAP_LEVEL, MAX_LEVELS, PixelFormat, SaliencyConfig, SaliencyEngine,
+    SaliencyMap,
+};
 pub use error::{SaliencyError, SaliencyErrorKind};
 pub use fixations::{DetectedFixation, GazeSample, IvtConfig, detect_fixations_ivt};
 pub use metrics::{MapView, auc_judd, auc_shuffled, nss};
+pub use scanpath::{ScanPathStats, ViewingGeometry, mean_distance_deg};
+pub use target::SaliencyTarget;
 pub use wta::{Fixation, FixationPlanner, PlannerConfig};
 
 /// Shortest frame side the engine takes, in pixels: scale 4 then holds 2 pixels and the pyramid 6 levels.

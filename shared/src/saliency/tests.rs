@@ -139,20 +139,127 @@ fn inhibition_of_return_moves_the_next_fixation_away() {
     let px = frame(w, h, &[(red, 16.0, [230, 20, 20]), (blue, 10.0, [30, 60, 220])], &[]);
     let mut engine = SaliencyEngine::new(w, h, SaliencyConfig::STILL).unwrap();
     let map = engine.process(&px, PixelFormat::Rgb8).unwrap();
-    let mut planner = FixationPlanner::new(PlannerConfig::default());
+    let config = PlannerConfig::winner_take_all();
+    let mut planner = FixationPlanner::new(config);
     let frame_px = Vec2::new(w as f32, h as f32);
     let first = planner.next_fixation(map, 0.0);
     let second = planner.next_fixation(map, first.dwell_s);
-    let radius_px = h as f32 / 6.0;
     let (p1, p2) = (first.position_norm * frame_px, second.position_norm * frame_px);
     assert!(p1.distance(red) <= 16.0 + 16.0, "first at {p1}");
-    assert!(p2.distance(p1) > radius_px, "second at {p2}, first at {p1}: inside the IOR disc");
     assert!(p2.distance(blue) <= 10.0 + 16.0, "second at {p2}, blue disc at {blue}");
     assert!((first.relative_saliency - 1.0).abs() < 1e-6 && second.relative_saliency < 1.0);
-    assert!(first.dwell_s > second.dwell_s && second.dwell_s >= PlannerConfig::default().min_dwell_s);
+    assert!(first.dwell_s >= config.dwell_range_s[0] && first.dwell_s <= config.dwell_range_s[1]);
     // Ten time constants later the inhibition has decayed (to e^-10) and the red disc wins again.
-    let later = planner.next_fixation(map, second.onset_s + 10.0 * PlannerConfig::default().ior_time_constant_s);
+    let later = planner.next_fixation(map, second.onset_s + 10.0 * config.ior_time_constant_s);
     assert!((later.position_norm * frame_px).distance(p1) < 1.0, "{later:?}");
+}
+
+/// A map of `w x h` cells, zero but for equal peaks at `cells`.
+fn peaks(w: usize, h: usize, cells: &[(usize, usize)]) -> SaliencyMap {
+    let mut values = vec![0.0; w * h];
+    for &(x, y) in cells {
+        values[y * w + x] = 1.0;
+    }
+    SaliencyMap::try_from_values(values, w, h, 4).unwrap()
+}
+
+#[test]
+fn the_last_five_places_stay_inhibited() {
+    // Six equal peaks far apart (the grid spans 43.6 degrees, the peaks 8 or more apart, four sigmas).
+    let cells = [(2, 2), (8, 2), (14, 2), (2, 8), (8, 8), (14, 8)];
+    let map = peaks(17, 11, &cells);
+    let visit = |memory: usize, n: usize| -> Vec<(usize, usize)> {
+        let config =
+            PlannerConfig { ior_memory: memory, ior_time_constant_s: 100.0, ..PlannerConfig::winner_take_all() };
+        let mut planner = FixationPlanner::new(config);
+        (0..n)
+            .map(|k| {
+                let c = map.norm_to_cell(planner.next_fixation(&map, k as f64 * 0.3).position_norm).round();
+                (c.x as usize, c.y as usize)
+            })
+            .collect()
+    };
+    // Memory of five (Snyder and Kingstone 2000): six different places, then back to the first, whose tag
+    // the sixth pushed out.
+    let five = visit(5, 7);
+    let mut distinct = five[..6].to_vec();
+    distinct.sort();
+    distinct.dedup();
+    assert_eq!(distinct.len(), 6, "{five:?}");
+    assert_eq!(five[6], five[0], "{five:?}");
+    // Itti's single tag cycles between two places.
+    let one = visit(1, 6);
+    assert_eq!((one[0], one[1]), (one[2], one[3]), "{one:?}");
+}
+
+#[test]
+fn short_saccades_are_preferred() {
+    // A flat map: only the amplitude prior, the inhibition and the centre bias shape the path.
+    let map = SaliencyMap::try_from_values(vec![1.0; 40 * 30], 40, 30, 4).unwrap();
+    let median_amplitude = |scale: f32| -> f32 {
+        let config =
+            PlannerConfig { amplitude_scale_deg: scale, centre_bias_sigma_deg: 0.0, ..PlannerConfig::default() };
+        let mut planner = FixationPlanner::new(config);
+        let deg = Vec2::new(config.frame_width_deg, config.frame_width_deg * 0.75);
+        let path: Vec<Vec2> = (0..400).map(|k| planner.next_fixation(&map, k as f64 * 0.3).position_norm).collect();
+        let mut a: Vec<f32> = path.windows(2).map(|p| ((p[1] - p[0]) * deg).length()).collect();
+        a.sort_by(f32::total_cmp);
+        a[a.len() / 2]
+    };
+    let (with, without) = (median_amplitude(3.0), median_amplitude(0.0));
+    // Drawn with priority^3, the prior is exp(-3 A / 3) over the ring area 2 pi A dA: gamma of shape 2 and
+    // scale 1 degree, median 1.7; the inhibition of the place just left (sigma 2 degrees) removes most of
+    // what lies within 2 to 3 degrees, which leaves a median of 3 to 5.
+    assert!((3.0..=5.0).contains(&with), "median {with} degrees with the prior");
+    assert!(without > 1.5 * with, "median {without} degrees without the prior, {with} with");
+}
+
+#[test]
+fn the_map_fades_to_zero_at_the_border() {
+    // A red disc on the left edge and one in the middle: the edge one is faded out, the middle one not.
+    let (w, h) = (320, 240);
+    let edge = Vec2::new(6.0, 120.0);
+    let middle = Vec2::new(200.0, 120.0);
+    let px = frame(w, h, &[(edge, 14.0, [220, 30, 30]), (middle, 14.0, [220, 30, 30])], &[]);
+    let mut engine = SaliencyEngine::new(w, h, SaliencyConfig::STILL).unwrap();
+    let faded = engine.process(&px, PixelFormat::Rgb8).unwrap().clone();
+    engine.set_border_frac(0.0);
+    let plain = engine.process(&px, PixelFormat::Rgb8).unwrap().clone();
+    let at = |m: &SaliencyMap, p: Vec2| m.sample_norm(p / Vec2::new(w as f32, h as f32));
+    // Without the fade the edge disc stands out as much as the middle one (within a factor of 2).
+    assert!(at(&plain, edge) > 0.5 * at(&plain, middle), "{} {}", at(&plain, edge), at(&plain, middle));
+    // With it the first column of cells (centres 8 px in, 0.025 of the width) keeps the smoothstep at a
+    // quarter of the fade's width, 0.16.
+    assert!(at(&faded, edge) < 0.2 * at(&faded, middle), "{} {}", at(&faded, edge), at(&faded, middle));
+    let row = faded.height() / 2;
+    assert!(faded.values()[row * faded.width()] < 0.17 * faded.values().iter().copied().fold(0.0, f32::max));
+    // The winner is the middle disc (within its radius plus a cell).
+    assert!(argmax_px(&faded).distance(middle) < 30.0, "winner at {}", argmax_px(&faded));
+}
+
+#[test]
+fn a_moving_salient_target_is_followed() {
+    let (w, h) = (256, 192);
+    let disc = |k: usize| Vec2::new(40.0 + 4.0 * k as f32, 96.0);
+    let track = |follow: bool| -> f32 {
+        let mut engine = SaliencyEngine::new(w, h, SaliencyConfig::VIDEO).unwrap();
+        let mut target = SaliencyTarget::new(PlannerConfig { seed: 3, ..PlannerConfig::default() }, follow);
+        let mut errors = Vec::new();
+        for k in 0..40 {
+            let px = frame(w, h, &[(disc(k), 12.0, [240, 240, 240])], &[]);
+            let map = engine.process(&px, PixelFormat::Rgb8).unwrap();
+            let p = target.update(map, k as f64 / 30.0) * Vec2::new(w as f32, h as f32);
+            if k >= 5 {
+                errors.push(p.distance(disc(k)));
+            }
+        }
+        errors.iter().sum::<f32>() / errors.len() as f32
+    };
+    let (followed, jumped) = (track(true), track(false));
+    // The disc moves 4 px (0.7 degrees) a frame, 20 deg/s at 30 fps, within pursuit's reach. Followed, the
+    // target stays on it (within its radius plus a cell); picked anew only every dwell, it falls behind.
+    assert!(followed < 12.0 + 16.0, "mean error {followed} px following");
+    assert!(followed < 0.6 * jumped, "mean error {followed} px following, {jumped} px without");
 }
 
 #[test]
@@ -170,7 +277,7 @@ fn the_winner_is_refined_between_cells() {
     values[5 + 1] = 1.0;
     values[5 + 2] = 1.0;
     let map = SaliencyMap::try_from_values(values, 5, 3, 4).unwrap();
-    let f = FixationPlanner::new(PlannerConfig::default()).next_fixation(&map, 0.0);
+    let f = FixationPlanner::new(PlannerConfig::winner_take_all()).next_fixation(&map, 0.0);
     let cell = map.norm_to_cell(f.position_norm);
     // 1e-5: cell arithmetic in f32.
     assert!((cell.x - 1.5).abs() < 1e-5 && (cell.y - 1.0).abs() < 1e-5, "{cell}");
