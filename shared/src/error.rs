@@ -51,3 +51,24 @@ impl fmt::Display for FormatError {
 }
 
 impl std::error::Error for FormatError {}
+
+/// `text` for an error message about untrusted input: itself when it has at most `max_chars` characters,
+/// else its first `max_chars` followed by how many more there were, so that a sender cannot make a message
+/// (and the response or log line that carries it) as long as their upload.
+pub fn excerpt(text: &str, max_chars: usize) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(max_chars) {
+        None => text.into(),
+        Some((cut, _)) => format!("{}... ({} more characters)", &text[..cut], text[cut..].chars().count()).into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::excerpt;
+
+    #[test]
+    fn excerpt_keeps_short_text_and_cuts_long_text_at_a_char_boundary() {
+        assert_eq!(excerpt("magic", 8), "magic");
+        assert_eq!(excerpt("\u{e9}\u{e9}\u{e9}", 2), "\u{e9}\u{e9}... (1 more characters)");
+    }
+}

@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{FormatError, FormatErrorKind};
+use crate::error::{FormatError, FormatErrorKind, excerpt};
 use crate::model::SubjectModel;
 
 /// The magic value at the top of every model document.
@@ -22,6 +22,12 @@ pub const MODEL_FORMAT_VERSION: u32 = 1;
 
 /// Deepest nesting the decoder follows; the model needs 6, the default of rmp-serde is 1024.
 const MAX_DEPTH: usize = 32;
+
+/// Most characters of a wrong magic value an error quotes: the real ones have 14 to 16.
+const MAX_QUOTED_MAGIC_CHARS: usize = 64;
+
+/// Most characters of the decoder's own message an error quotes: serde quotes wrong strings whole.
+const MAX_DETAIL_CHARS: usize = 300;
 
 /// What kind of document: its magic, version and how to talk about it in messages.
 #[derive(Clone, Copy, Debug)]
@@ -138,7 +144,10 @@ pub fn decode_document<T: serde::de::DeserializeOwned>(kind: &DocumentKind, byte
             };
             return Err(FormatError::new(
                 FormatErrorKind::NotAModel,
-                format!("not a gazeskin {noun}: magic is {other:?}, expected {magic:?}; {hint}"),
+                format!(
+                    "not a gazeskin {noun}: magic is {:?}, expected {magic:?}; {hint}",
+                    excerpt(other, MAX_QUOTED_MAGIC_CHARS)
+                ),
             ));
         }
         None => {
@@ -174,7 +183,7 @@ pub fn decode_document<T: serde::de::DeserializeOwned>(kind: &DocumentKind, byte
         };
         FormatError::new(
             FormatErrorKind::Malformed,
-            format!("{noun} document {what}: {}; download or export it again", e.detail()),
+            format!("{noun} document {what}: {}; download or export it again", excerpt(e.detail(), MAX_DETAIL_CHARS)),
         )
     })?;
     Ok(env.model)

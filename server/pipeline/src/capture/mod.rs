@@ -28,6 +28,7 @@ pub mod tracking;
 
 use serde::{Deserialize, Serialize};
 
+use gazeskin_shared::error::excerpt;
 use gazeskin_shared::gaze::{GAZE_LAYOUT_VERSION, GAZE_LEN};
 use gazeskin_shared::model::{CONTROL_POINTS_RANGE, EyeGeometry, MAX_VERTICES, SkinMesh, TriMesh};
 use gazeskin_shared::{ModelingCamera, SubjectModel};
@@ -45,6 +46,10 @@ pub const MAX_FRAMES: usize = 100_000;
 /// times a head's width and far beyond the modeling camera's 600 mm. A finite but absurd value (1e30 mm)
 /// would be fitted and baked into a model no renderer can show; it is refused up front instead.
 pub const MAX_COORD_MM: f32 = 1.0e4;
+
+/// Most characters of untrusted text (a wrong magic, the decoder's own message, which quotes wrong strings
+/// whole) an error quotes.
+const MAX_QUOTED_CHARS: usize = 300;
 
 /// What the subject was asked to do in a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -154,8 +159,11 @@ impl CaptureSet {
                 ),
             ));
         }
-        // Reuse the model's checks for the shared geometry by building a throw-away shell around it.
-        let shell = self.geometry_shell();
+        self.check_skin_shapes()?;
+        // Reuse the model's checks for the shared geometry by building a throw-away shell around it: without
+        // the full model, whose zero matrices (2 n_vertices x (8 n_control_points + 6)) would cost 150 times
+        // the skin's own arrays; the skull it would carry is checked by `check_skull`.
+        let shell = self.reduced_shell();
         shell.validate().map_err(|e| {
             let kind = match e.kind() {
                 gazeskin_shared::FormatErrorKind::NonFinite => CaptureErrorKind::NonFinite,
@@ -212,7 +220,10 @@ impl CaptureSet {
         if self.magic != CAPTURE_MAGIC {
             return Err(err(
                 CaptureErrorKind::NotACapture,
-                format!("not a capture set: magic is {:?}, expected {CAPTURE_MAGIC:?}", self.magic),
+                format!(
+                    "not a capture set: magic is {:?}, expected {CAPTURE_MAGIC:?}",
+                    excerpt(&self.magic, MAX_QUOTED_CHARS)
+                ),
             ));
         }
         if self.format_version != CAPTURE_FORMAT_VERSION {
@@ -237,9 +248,54 @@ impl CaptureSet {
         Ok(())
     }
 
-    /// The skull maps need a surface: at least three vertices and one triangle.
+    /// The skin's arrays against its declared vertex count, before anything is allocated for that count.
+    fn check_skin_shapes(&self) -> Result<(), CaptureError> {
+        let (s, n) = (&self.skin, self.n_vertices());
+        for (what, got, per_vertex) in
+            [("rest_u", s.rest_u.len(), 2), ("rest_x_mm", s.rest_x_mm.len(), 3), ("atlas_uv", s.atlas_uv.len(), 2)]
+        {
+            if got != per_vertex * n {
+                return Err(err(
+                    CaptureErrorKind::Shape,
+                    format!(
+                        "capture set field skin.{what}: has {got} values, skin.n_vertices = {n} needs {}; \
+                         n_vertices must be the number of tracked skin vertices",
+                        per_vertex * n
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The skull maps need a surface: at least three vertices and one triangle, whole vertices and triangles,
+    /// finite positions and indices in range.
     fn check_skull(&self) -> Result<(), CaptureError> {
-        let (n_v, n_t) = (self.skull.positions_mm.len() / 3, self.skull.triangles.len() / 3);
+        let (p, t) = (&self.skull.positions_mm, &self.skull.triangles);
+        if !p.len().is_multiple_of(3) || !t.len().is_multiple_of(3) {
+            return Err(err(
+                CaptureErrorKind::Shape,
+                format!(
+                    "capture set skull has {} position values and {} triangle indices; both must be multiples of 3 \
+                     (x, y, z per vertex, three vertex indices per triangle)",
+                    p.len(),
+                    t.len()
+                ),
+            ));
+        }
+        if let Some(j) = p.iter().position(|v| !v.is_finite()) {
+            return Err(err(
+                CaptureErrorKind::NonFinite,
+                format!("capture set skull.positions_mm[{j}] is {}; every position must be finite", p[j]),
+            ));
+        }
+        let (n_v, n_t) = (p.len() / 3, t.len() / 3);
+        if let Some(j) = t.iter().position(|&i| i as usize >= n_v) {
+            return Err(err(
+                CaptureErrorKind::OutOfRange,
+                format!("capture set skull.triangles[{j}] is {}, out of range for {n_v} skull vertices", t[j]),
+            ));
+        }
         if n_v < 3 || n_t == 0 {
             return Err(err(
                 CaptureErrorKind::Shape,
@@ -288,17 +344,32 @@ impl CaptureSet {
         Ok(())
     }
 
-    /// A model with this capture's geometry and empty (zero) linear models, used to check the geometry with
-    /// the model's own validation and as the starting point of a fit.
+    /// A model with this capture's geometry and empty (zero) linear models, the starting point of a fit.
     pub(crate) fn geometry_shell(&self) -> SubjectModel {
         use gazeskin_shared::Matrix;
-        use gazeskin_shared::model::{
-            APERTURE_INPUTS, ApertureModel, FitReport, FullModel, LidShapeModel, ReducedModel, SkinMotionModel,
-        };
+        use gazeskin_shared::model::{FullModel, LidShapeModel, SkinMotionModel};
         let n_u = 2 * self.n_vertices();
         // Out-of-range counts are reported by `validate`; the shell stays well-formed regardless.
         let n_cp = self.n_control_points.clamp(*CONTROL_POINTS_RANGE.start(), *CONTROL_POINTS_RANGE.end());
         let n_l = 4 * n_cp as usize * 2;
+        SubjectModel {
+            full: Some(FullModel {
+                lids: LidShapeModel { n_control_points: n_cp, l0: vec![0.0; n_l], l: Matrix::zeros(n_l, GAZE_LEN) },
+                skin_motion: SkinMotionModel {
+                    u_c: vec![0.0; n_u],
+                    m: Matrix::zeros(n_u, n_l + gazeskin_shared::model::SKIN_AU_INPUTS),
+                },
+                skull: self.skull.clone(),
+            }),
+            ..self.reduced_shell()
+        }
+    }
+
+    /// [`Self::geometry_shell`] without the full model: what `validate` checks the geometry with.
+    fn reduced_shell(&self) -> SubjectModel {
+        use gazeskin_shared::Matrix;
+        use gazeskin_shared::model::{APERTURE_INPUTS, ApertureModel, FitReport, ReducedModel};
+        let n_u = 2 * self.n_vertices();
         SubjectModel {
             name: self.subject.clone(),
             gaze_layout_version: self.gaze_layout_version,
@@ -308,14 +379,7 @@ impl CaptureSet {
             lid_skin_thickness_mm: self.lid_skin_thickness_mm,
             aperture: ApertureModel { eyes: [Matrix::zeros(2, APERTURE_INPUTS), Matrix::zeros(2, APERTURE_INPUTS)] },
             reduced: ReducedModel { u0: vec![0.0; n_u], u: Matrix::zeros(n_u, 1), w: Matrix::zeros(1, GAZE_LEN) },
-            full: Some(FullModel {
-                lids: LidShapeModel { n_control_points: n_cp, l0: vec![0.0; n_l], l: Matrix::zeros(n_l, GAZE_LEN) },
-                skin_motion: SkinMotionModel {
-                    u_c: vec![0.0; n_u],
-                    m: Matrix::zeros(n_u, n_l + gazeskin_shared::model::SKIN_AU_INPUTS),
-                },
-                skull: self.skull.clone(),
-            }),
+            full: None,
             report: FitReport::default(),
         }
     }
@@ -346,7 +410,12 @@ pub fn decode_capture(bytes: &[u8]) -> Result<CaptureSet, CaptureError> {
         Some(b'{') => serde_json::from_slice(bytes).map_err(|e| {
             err(
                 CaptureErrorKind::NotACapture,
-                format!("capture set JSON is not valid at line {} column {}: {e}", e.line(), e.column()),
+                format!(
+                    "capture set JSON is not valid at line {} column {}: {}",
+                    e.line(),
+                    e.column(),
+                    excerpt(&e.to_string(), MAX_QUOTED_CHARS)
+                ),
             )
         })?,
         Some(_) => {
@@ -356,8 +425,9 @@ pub fn decode_capture(bytes: &[u8]) -> Result<CaptureSet, CaptureError> {
                 err(
                     CaptureErrorKind::NotACapture,
                     format!(
-                        "capture set MessagePack is truncated or corrupt ({e}); send the whole .gzc file written \
-                         by `gazeskin capture`"
+                        "capture set MessagePack is truncated or corrupt ({}); send the whole .gzc file written \
+                         by `gazeskin capture`",
+                        excerpt(&e.to_string(), MAX_QUOTED_CHARS)
                     ),
                 )
             })?;

@@ -1,6 +1,7 @@
 //! OBJ import: caps counted before parsing, the file's own vertex numbering kept (a pre-scan of positions and
 //! face corners), tobj for the faces, texture coordinates and normals, cross-checked corner for corner.
 
+use gazeskin_shared::error::excerpt;
 use glam::{Vec2, Vec3};
 
 use super::*;
@@ -114,6 +115,9 @@ pub(crate) fn parse_vertex(mut words: std::str::SplitWhitespace<'_>, line_no: us
     Ok(Vec3::from_array(xyz))
 }
 
+/// Most characters of a corner or index an error quotes (an upload's face line can be megabytes long).
+const MAX_QUOTED_CHARS: usize = 64;
+
 /// One face corner `v`, `v/vt`, `v//vn` or `v/vt/vn`: returns the 0-based position index after checking that every
 /// index refers to an element defined above the face (which also keeps tobj's index arithmetic from overflowing).
 pub(crate) fn parse_corner(corner: &str, counts: [usize; 3], line_no: usize) -> Result<u32, MeshError> {
@@ -127,7 +131,8 @@ pub(crate) fn parse_corner(corner: &str, counts: [usize; 3], line_no: usize) -> 
             return fail(
                 MeshErrorKind::NotAMesh,
                 format!(
-                    "the face on line {line_no} has a corner '{corner}' with more than three indices; hint: a corner is v, v/vt, v//vn or v/vt/vn"
+                    "the face on line {line_no} has a corner '{}' with more than three indices; hint: a corner is v, v/vt, v//vn or v/vt/vn",
+                    excerpt(corner, MAX_QUOTED_CHARS)
                 ),
             );
         };
@@ -136,7 +141,8 @@ pub(crate) fn parse_corner(corner: &str, counts: [usize; 3], line_no: usize) -> 
             return fail(
                 MeshErrorKind::BadIndex,
                 format!(
-                    "the face on line {line_no} has a {what} index '{field}' that is not an integer; hint: re-export the mesh"
+                    "the face on line {line_no} has a {what} index '{}' that is not an integer; hint: re-export the mesh",
+                    excerpt(field, MAX_QUOTED_CHARS)
                 ),
             );
         };
@@ -172,7 +178,8 @@ pub(crate) fn parse_corner(corner: &str, counts: [usize; 3], line_no: usize) -> 
         MeshError::new(
             MeshErrorKind::BadIndex,
             format!(
-                "the face on line {line_no} has a corner '{corner}' without a vertex index; hint: re-export the mesh"
+                "the face on line {line_no} has a corner '{}' without a vertex index; hint: re-export the mesh",
+                excerpt(corner, MAX_QUOTED_CHARS)
             ),
         )
     })

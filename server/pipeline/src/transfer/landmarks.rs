@@ -4,6 +4,7 @@
 use glam::Vec3;
 use serde::Deserialize;
 
+use gazeskin_shared::error::excerpt;
 use gazeskin_shared::model::Lid;
 
 use super::{TransferError, TransferErrorKind, err};
@@ -90,9 +91,11 @@ impl Landmarks {
             err(
                 TransferErrorKind::BadLandmarks,
                 format!(
-                    "landmarks JSON is not valid at line {} column {}: {e}; {LANDMARKS_HINT}",
+                    "landmarks JSON is not valid at line {} column {}: {}; {LANDMARKS_HINT}",
                     e.line(),
-                    e.column()
+                    e.column(),
+                    // serde quotes unknown field names and wrong strings whole.
+                    excerpt(&e.to_string(), 300)
                 ),
             )
         })?;
