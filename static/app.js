@@ -45,16 +45,18 @@ async function downloadAll(files, onProgress) {
   return out;
 }
 
-async function waitForTargets() {
+// The subject's characters, once `wanted` is among them or no job is still building it (then any character).
+async function waitForTargets(wanted) {
   for (;;) {
     // Ask only for what exists (a 404 would show as a console error while the server still builds).
     const { subjects } = await getJson("/api/subjects");
-    if (subjects.some((s) => s.id === subjectId)) {
-      const { targets } = await getJson(`/api/subjects/${subjectId}/targets`);
-      if (targets.length) return targets;
-    }
     const { jobs } = await getJson("/api/jobs");
     const running = jobs.filter((j) => j.state === "queued" || j.state === "running");
+    if (subjects.some((s) => s.id === subjectId)) {
+      const { targets } = await getJson(`/api/subjects/${subjectId}/targets`);
+      const building = running.some((j) => j.subject_id === wanted);
+      if (targets.some((t) => t.id === wanted) || (targets.length && !building)) return targets;
+    }
     if (!running.length) throw new Error(`subject ${subjectId} has no character; upload one (see the README)`);
     const j = running[0];
     $("loading-text").textContent = `the server is building ${j.subject_id}: ${j.stage}`;
@@ -293,7 +295,9 @@ async function main() {
   app.set_framing($("framing").value);
   $("framing").addEventListener("change", () => app.set_framing($("framing").value));
   $("backend").textContent = state.backend;
-  const targets = await waitForTargets();
+  // The ICT-FaceKit face first; `?target=ID` picks another character.
+  const wanted = params.get("target") || "face";
+  const targets = await waitForTargets(wanted);
   const select = $("target");
   for (const t of targets) {
     const o = document.createElement("option");
@@ -301,7 +305,7 @@ async function main() {
     o.textContent = t.name || t.id;
     select.appendChild(o);
   }
-  const first = targets.find((t) => t.id === (params.get("target") || "head")) || targets[0];
+  const first = targets.find((t) => t.id === wanted) || targets[0];
   select.value = first.id;
   await loadTarget(app, first.id);
   select.addEventListener("change", () => loadTarget(app, select.value).catch(fail));
@@ -324,6 +328,20 @@ async function main() {
     let n = 0;
     for (let k = 0; k < x.length; k += 4) if (x[k] === r && x[k + 1] === g && x[k + 2] === b) n++;
     return n;
+  };
+  // Mean colour of a snap over a box of canvas pixels, [r, g, b] in 0..255.
+  state.meanColor = (name, x0, y0, x1, y1) => {
+    const x = snaps.get(name);
+    const sum = [0, 0, 0];
+    let n = 0;
+    for (let j = Math.max(0, Math.round(y0)); j <= Math.min(canvas.height - 1, Math.round(y1)); j++) {
+      for (let i = Math.max(0, Math.round(x0)); i <= Math.min(canvas.width - 1, Math.round(x1)); i++) {
+        const k = 4 * (j * canvas.width + i);
+        for (let c = 0; c < 3; c++) sum[c] += x[k + c];
+        n++;
+      }
+    }
+    return sum.map((v) => v / Math.max(n, 1));
   };
   state.compare = (a, b, tolerance = 3) => {
     const [x, y] = [snaps.get(a), snaps.get(b)];

@@ -81,8 +81,8 @@ struct SourceArgs {
     /// Subject id.
     #[arg(long, default_value = "default")]
     subject: String,
-    /// Target id (a character bound to the subject).
-    #[arg(long, default_value = "head")]
+    /// Target id (a character bound to the subject): `face` the ICT-FaceKit face, `head` the procedural head.
+    #[arg(long, default_value = "face")]
     target: String,
 }
 

@@ -119,6 +119,9 @@ struct ServeArgs {
     /// Do not bind the default head (target `head`) to the default subject.
     #[arg(long)]
     no_default_head: bool,
+    /// Do not bind the ICT-FaceKit face (target `face`) to the default subject.
+    #[arg(long)]
+    no_default_face: bool,
 }
 
 fn main() -> Result<()> {
@@ -181,6 +184,7 @@ fn serve_config(args: ServeArgs) -> ServerConfig {
     config.build.bake.resolution = args.texture_resolution;
     config.default_subject = !args.no_default_subject;
     config.default_head = !args.no_default_head;
+    config.default_face = !args.no_default_face;
     config
 }
 

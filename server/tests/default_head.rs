@@ -1,5 +1,5 @@
 //! The default head over HTTP: the server binds it to the default subject on first start, serves it with its
-//! albedo, and does not rebuild it on the next start.
+//! albedo, and does not rebuild it on the next start; the ICT-FaceKit face likewise.
 
 use std::time::Duration;
 
@@ -7,6 +7,7 @@ use reqwest::StatusCode;
 use reqwest::header;
 
 use gazeskin_pipeline::character::HeadConfig;
+use gazeskin_pipeline::character::ict::FaceConfig;
 
 use crate::support::{TestServer, client, wait_default, wait_job};
 
@@ -84,5 +85,42 @@ async fn the_server_binds_the_default_head_on_first_start_and_keeps_it() {
     let still: serde_json::Value =
         c.get(server.url("/api/subjects/default/targets/head")).send().await.unwrap().json().await.unwrap();
     assert_eq!(still["created_unix_ms"], meta["created_unix_ms"]);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn the_server_binds_the_ict_face_on_first_start_with_its_own_eyeballs_and_an_albedo() {
+    let server = TestServer::start("face", |c| {
+        c.default_face = true;
+        c.face = FaceConfig { albedo_size: 256, seed: 1 };
+    })
+    .await;
+    wait_default(&server).await;
+    let c = client();
+    let job = loop {
+        let jobs: serde_json::Value = c.get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
+        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == "face") {
+            break j["id"].as_str().unwrap().to_string();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    let done = wait_job(&server, &job, Duration::from_secs(300)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+
+    let meta: serde_json::Value =
+        c.get(server.url("/api/subjects/default/targets/face")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(meta["name"], "ICT-FaceKit face");
+    assert_eq!(meta["n_vertices"], 26719);
+    // Its own eyeballs, aligned by its eye-corner landmarks, its lash strips found.
+    assert_eq!(meta["report"]["globes"], "mesh eyeballs", "{meta}");
+    assert_eq!(meta["report"]["alignment"], "landmarks", "{meta}");
+    assert!(meta["report"]["n_lash_vertices"].as_u64().unwrap() > 1000, "{meta}");
+    let png = c.get(server.url("/api/subjects/default/targets/face/files/albedo.png")).send().await.unwrap();
+    assert_eq!(png.status(), StatusCode::OK);
+    let img = image::load_from_memory(&png.bytes().await.unwrap()).unwrap();
+    assert_eq!((img.width(), img.height()), (256, 256));
+    let model = c.get(server.url("/api/subjects/default/targets/face/model")).send().await.unwrap();
+    let target = gazeskin_shared::target::decode_target(&model.bytes().await.unwrap()).unwrap();
+    assert_eq!(target.mesh.uvs.len(), 2 * target.n_vertices());
     server.stop().await;
 }

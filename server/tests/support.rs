@@ -48,6 +48,7 @@ pub(crate) fn test_config(data: &std::path::Path) -> ServerConfig {
     // The default head's transfer adds seconds to every start with the default subject; the tests that want
     // it (`character.rs`) turn it on.
     config.default_head = false;
+    config.default_face = false;
     config
 }
 

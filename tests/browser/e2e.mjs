@@ -62,7 +62,7 @@ const moveTo = async (fx, fy) => {
 try {
   const t0 = Date.now();
   // The checks below read the eye region: the page opens close up on it (its first view is the whole face).
-  await page.goto(`${base}/?backend=${backend}&framing=eyes`);
+  await page.goto(`${base}/?backend=${backend}&framing=eyes&target=head`);
   await page.waitForFunction(() => window.gazeskin && (window.gazeskin.ready || window.gazeskin.errors.length), null, { timeout: 300000 });
   const st = await page.evaluate(() => ({ ready: window.gazeskin.ready, errors: window.gazeskin.errors, backend: window.gazeskin.backend, bytes: window.gazeskin.downloadBytes }));
   check(st.ready, `page loaded and the download completed (${st.bytes} bytes in ${Date.now() - t0} ms, backend ${st.backend}) ${st.errors.join("; ")}`);
@@ -161,6 +161,32 @@ try {
     `the glabella's wrinkles change ${wr.inside} pixels in the eye region and ${wr.outside} outside it`);
   check(consoleErrors.length === 0, `no console errors (${consoleErrors.join(" | ")})`);
 
+  // A first visit without parameters (a second tab) shows the ICT-FaceKit face, whole, with its painted
+  // albedo: lips redder than the cheek, brows darker than the forehead.
+  const tab = await context.newPage();
+  await tab.goto(`${base}/?backend=${backend}`);
+  await tab.waitForFunction(() => window.gazeskin && (window.gazeskin.ready || window.gazeskin.errors.length), null, { timeout: 300000 });
+  const tabFrames = await tab.evaluate(() => window.gazeskin.frames);
+  await tab.waitForFunction((s) => window.gazeskin.frames >= s, tabFrames + 5, { timeout: 60000 });
+  await tab.evaluate(() => window.gazeskin.snap("face"));
+  await tab.locator("#face").screenshot({ path: path.join(artifacts, `${backend}-face.png`) });
+  const face = await tab.evaluate(() => {
+    const g = window.gazeskin;
+    const e = g.app.eye_pixels();
+    const span = Math.abs(e[2] - e[0]);
+    const [cx, cy] = [(e[0] + e[2]) / 2, (e[1] + e[3]) / 2];
+    const box = (x, y, w, h) => g.meanColor("face", x - w, y - h, x + w, y + h);
+    return { target: document.getElementById("target").value, span, errors: g.errors,
+      lips: box(cx, cy + 1.1 * span, 0.12 * span, 0.02 * span), cheek: box(e[0], cy + 0.6 * span, 0.05 * span, 0.05 * span),
+      brow: box(e[0], cy - 0.42 * span, 0.08 * span, 0.02 * span), forehead: box(cx, cy - 0.7 * span, 0.1 * span, 0.04 * span) };
+  });
+  await tab.close();
+  const red = (c) => c[0] / Math.max(c[1], 1);
+  const lum = (c) => c[0] + c[1] + c[2];
+  const rgb = (c) => c.map((v) => v.toFixed(0)).join(",");
+  check(face.target === "face" && face.errors.length === 0 && red(face.lips) > 1.08 * red(face.cheek) && lum(face.brow) < 0.85 * lum(face.forehead),
+    `the first visit shows ${face.target}: lips ${rgb(face.lips)} against cheek ${rgb(face.cheek)}, brow ${rgb(face.brow)} against forehead ${rgb(face.forehead)} (eyes ${face.span.toFixed(0)} px apart) ${face.errors.join("; ")}`);
+
   // The server goes away; the page keeps animating offline.
   process.kill(serverPid, "SIGTERM");
   let down = false;
@@ -226,6 +252,7 @@ try {
   check(map.length === 2 && map[0] > 0, `the saliency map is shown (${map.join("x")})`);
   const errs = await page.evaluate(() => window.gazeskin.errors);
   check(errs.length === 0, `no errors while offline (${errs.join(" | ")})`);
+
 } catch (e) {
   check(false, `exception: ${e.stack || e}`);
   await page.screenshot({ path: path.join(artifacts, `${backend}-failure.png`) }).catch(() => {});

@@ -39,6 +39,7 @@ use crate::store::{Repository, SubjectRecord, new_id, validate_id};
 use gazeskin_pipeline::capture::actor::ActorConfig;
 use gazeskin_pipeline::capture::decode_capture;
 
+use crate::jobs::target::TargetSource;
 use crate::jobs::{CaptureSource, JobManager};
 use artifacts::{Caching, serve_blob};
 use error::{AppError, json_error};
@@ -49,6 +50,9 @@ pub const DEFAULT_SUBJECT: &str = "default";
 
 /// Id of the built-in default head, a target of the default subject (`character.rs`).
 pub const DEFAULT_HEAD: &str = "head";
+
+/// Id of the built-in ICT-FaceKit face, the character the page shows first.
+pub const DEFAULT_FACE: &str = "face";
 
 /// Limits and deadlines of the server.
 #[derive(Clone, Debug)]
@@ -124,6 +128,10 @@ pub struct ServerConfig {
     pub default_head: bool,
     /// Resolution and texture size of the default head.
     pub head: gazeskin_pipeline::character::HeadConfig,
+    /// With `default_subject`: also bind the ICT-FaceKit face (target [`DEFAULT_FACE`]) to it when missing.
+    pub default_face: bool,
+    /// Texture size of the ICT-FaceKit face.
+    pub face: gazeskin_pipeline::character::ict::FaceConfig,
 }
 
 impl ServerConfig {
@@ -138,6 +146,8 @@ impl ServerConfig {
             default_subject: true,
             default_head: true,
             head: gazeskin_pipeline::character::HeadConfig::default(),
+            default_face: true,
+            face: gazeskin_pipeline::character::ict::FaceConfig::default(),
         }
     }
 }
@@ -726,15 +736,47 @@ pub fn open_state(config: &ServerConfig) -> anyhow::Result<AppState> {
             .map_err(|e| anyhow::anyhow!("cannot start the default subject's build: {e:?}"))?;
         subject_job = Some(job.id);
     }
+    let mut builtins = Vec::new();
+    // The face first: the page shows it first.
+    if config.default_subject && config.default_face && state.repo.target(DEFAULT_FACE)?.is_none() {
+        let name = gazeskin_pipeline::character::ict::ICT_FACE_NAME;
+        builtins.push((DEFAULT_FACE, name, Builtin::Face(config.face.clone())));
+    }
     if config.default_subject && config.default_head && state.repo.target(DEFAULT_HEAD)?.is_none() {
-        spawn_default_head(state.clone(), subject_job, config.head.clone());
+        let name = gazeskin_pipeline::character::DEFAULT_HEAD_NAME;
+        builtins.push((DEFAULT_HEAD, name, Builtin::Head(config.head.clone())));
+    }
+    if !builtins.is_empty() {
+        spawn_builtin_characters(state.clone(), subject_job, builtins);
     }
     Ok(state)
 }
 
-/// Binds the default head to the default subject once the subject exists (after `after_job`, its build, when
-/// this start runs one): a transfer job like an upload's, started when a job slot is free.
-fn spawn_default_head(state: AppState, after_job: Option<String>, head: gazeskin_pipeline::character::HeadConfig) {
+/// A built-in character, generated inside its transfer job.
+#[derive(Clone, Debug)]
+enum Builtin {
+    /// The procedural head of the virtual actor.
+    Head(gazeskin_pipeline::character::HeadConfig),
+    /// The ICT-FaceKit face.
+    Face(gazeskin_pipeline::character::ict::FaceConfig),
+}
+
+impl Builtin {
+    fn source(&self) -> TargetSource {
+        match self {
+            Builtin::Head(head) => TargetSource::DefaultHead(ActorConfig::default(), head.clone()),
+            Builtin::Face(face) => TargetSource::IctFace(face.clone()),
+        }
+    }
+}
+
+/// Binds the built-in characters to the default subject once the subject exists (after `after_job`, its build,
+/// when this start runs one): transfer jobs like an upload's, each started when a job slot is free.
+fn spawn_builtin_characters(
+    state: AppState,
+    after_job: Option<String>,
+    characters: Vec<(&'static str, &'static str, Builtin)>,
+) {
     tokio::spawn(async move {
         if let Some(id) = after_job
             && let Some(mut rx) = state.jobs.subscribe(&id)
@@ -742,33 +784,38 @@ fn spawn_default_head(state: AppState, after_job: Option<String>, head: gazeskin
         {
             return;
         }
-        loop {
-            let subject = match state.cache.subject(DEFAULT_SUBJECT).await {
-                Ok(Some(s)) => s,
-                Ok(None) => {
-                    tracing::warn!("the default subject was not built; the default head is not bound");
-                    return;
-                }
-                Err(e) => {
-                    tracing::warn!(error = ?e, "cannot read the default subject; the default head is not bound");
-                    return;
-                }
-            };
-            let source = crate::jobs::target::TargetSource::DefaultHead(ActorConfig::default(), head.clone());
-            let name = gazeskin_pipeline::character::DEFAULT_HEAD_NAME.to_string();
-            match targets::start_transfer(&state, &subject, DEFAULT_HEAD.to_string(), name, source) {
-                Ok(job) => {
-                    tracing::info!(job = %job.id, "binding the default head to the default subject");
-                    return;
-                }
-                Err(AppError::Busy { .. }) => tokio::time::sleep(Duration::from_millis(500)).await,
-                Err(e) => {
-                    tracing::warn!(error = ?e, "cannot start the default head's transfer");
-                    return;
-                }
+        let subject = match state.cache.subject(DEFAULT_SUBJECT).await {
+            Ok(Some(s)) => s,
+            Ok(None) => {
+                tracing::warn!("the default subject was not built; the built-in characters are not bound");
+                return;
             }
+            Err(e) => {
+                tracing::warn!(error = ?e, "cannot read the default subject; the built-in characters are not bound");
+                return;
+            }
+        };
+        for (id, name, character) in characters {
+            start_builtin(&state, &subject, id, name, &character).await;
         }
     });
+}
+
+/// Starts the transfer of one built-in character, waiting for a free job slot.
+async fn start_builtin(state: &AppState, subject: &SubjectRecord, id: &str, name: &str, character: &Builtin) {
+    loop {
+        match targets::start_transfer(state, subject, id.to_string(), name.to_string(), character.source()) {
+            Ok(job) => {
+                tracing::info!(job = %job.id, target = id, "binding a built-in character to the default subject");
+                return;
+            }
+            Err(AppError::Busy { .. }) => tokio::time::sleep(Duration::from_millis(500)).await,
+            Err(e) => {
+                tracing::warn!(error = ?e, target = id, "cannot start a built-in character's transfer");
+                return;
+            }
+        }
+    }
 }
 
 /// Serves `state` on `listener` until `shutdown` resolves, then cancels jobs and drains within the grace.

@@ -7,6 +7,7 @@ use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{FormatError, decode_model};
 
 use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
+use gazeskin_pipeline::character::ict::{FaceConfig, ict_face};
 use gazeskin_pipeline::character::{CharacterError, HeadConfig, default_head};
 use gazeskin_pipeline::mesh::TargetMesh;
 use gazeskin_pipeline::progress::{Cancelled, Progress};
@@ -38,6 +39,9 @@ pub enum TargetSource {
     /// The built-in default head of the virtual actor (`gazeskin_pipeline::character`), generated inside the
     /// job; it brings its own landmarks and an albedo texture.
     DefaultHead(ActorConfig, HeadConfig),
+    /// The built-in ICT-FaceKit face (`gazeskin_pipeline::character::ict`), generated inside the job with its
+    /// landmarks and albedo.
+    IctFace(FaceConfig),
 }
 
 /// One target build.
@@ -139,6 +143,11 @@ pub fn build_target(
                 .map_err(|e| TargetBuildError::SubjectModel(format!("virtual actor settings: {e}")))?;
             let head = default_head(&actor, &head_config)?;
             (head.mesh, Some(head.landmarks), Some((head.albedo_png, head.albedo_info)))
+        }
+        TargetSource::IctFace(face_config) => {
+            progress.step("generate", 0.02)?;
+            let face = ict_face(&face_config)?;
+            (face.mesh, Some(face.landmarks), Some((face.albedo_png, face.albedo_info)))
         }
     };
     let request = TransferRequest {

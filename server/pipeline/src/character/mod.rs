@@ -57,6 +57,8 @@ use crate::geometry::{face_normal_sums, gauss, polygon_contains, smoothstep};
 use crate::mesh::{Part, TargetMesh, Units};
 use crate::transfer::{EyeCorners, LandmarkSpec, Landmarks, LidMargins};
 
+pub mod ict;
+
 /// Settings of the default head.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HeadConfig {
@@ -1082,19 +1084,23 @@ fn paint_albedo(
             });
         }
     });
-    let mut png = Vec::new();
-    {
-        use image::ImageEncoder;
-        let encoder = image::codecs::png::PngEncoder::new_with_quality(
-            &mut png,
-            image::codecs::png::CompressionType::Fast,
-            image::codecs::png::FilterType::Adaptive,
-        );
-        encoder
-            .write_image(&pixels, w as u32, h as u32, image::ExtendedColorType::Rgb8)
-            .map_err(|e| CharacterError::internal(format!("albedo png: {e}")))?;
-    }
+    let png = encode_rgb_png(&pixels, w as u32, h as u32)?;
     Ok((png, TextureInfo::albedo(w as u32, h as u32)))
+}
+
+/// An 8-bit RGB image (rows top first) as a PNG.
+fn encode_rgb_png(pixels: &[u8], w: u32, h: u32) -> Result<Vec<u8>, CharacterError> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    let encoder = image::codecs::png::PngEncoder::new_with_quality(
+        &mut png,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    encoder
+        .write_image(pixels, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| CharacterError::internal(format!("albedo png: {e}")))?;
+    Ok(png)
 }
 
 fn threads() -> usize {
