@@ -4,11 +4,12 @@
 //! Face recording, and saliency of a video or image (winner-take-all fixations fed to the saccade model).
 
 use gazeskin_shared::anim::{
-    AnimFrame, Animator, DriverConfig, FacePlayer, GazeDriver, KeyframeClip, KeyframePlayer, LiveLinkOptions,
-    RecordingPlayer, TrackerOptions, parse_keyframes, parse_live_link_csv, parse_tracker,
+    AnimFrame, Animator, BlinkContext, DriverConfig, FacePlayer, GazeDriver, ImportWarning, KeyframeClip,
+    KeyframePlayer, LiveLinkOptions, RecordingPlayer, TrackerOptions, parse_keyframes, parse_live_link_csv,
+    parse_tracker,
 };
 use gazeskin_shared::model::ApertureModel;
-use gazeskin_shared::saliency::{FixationPlanner, PixelFormat, PlannerConfig, SaliencyConfig, SaliencyEngine};
+use gazeskin_shared::saliency::{PixelFormat, PlannerConfig, SaliencyConfig, SaliencyEngine, SaliencyTarget};
 use gazeskin_shared::{ActionUnit, Gaze};
 use glam::{Quat, Vec2, Vec3};
 
@@ -36,12 +37,10 @@ pub enum Source {
     Saliency(Box<SaliencyState>),
 }
 
-/// The saliency driver's engine, planner and current fixation.
+/// The saliency driver's engine and target (the planner's fixations, pursuit of moving targets on video).
 pub struct SaliencyState {
     engine: SaliencyEngine,
-    planner: FixationPlanner,
-    next_fixation_s: f64,
-    fixation_norm: Vec2,
+    target: SaliencyTarget,
     aspect: f32,
 }
 
@@ -92,21 +91,35 @@ impl Drive {
         Ok(())
     }
 
-    /// An eye-tracker recording (CSV/TSV).
-    pub fn tracker(&mut self, text: &str) -> Result<(), DriveError> {
+    /// An eye-tracker recording (CSV/TSV); returns what the importer put right (a dropped last line).
+    pub fn tracker(&mut self, text: &str) -> Result<Vec<ImportWarning>, DriveError> {
         let mut rec =
             parse_tracker(text, &TrackerOptions::default()).map_err(|e| DriveError(format!("recording: {e}")))?;
         rec.eyes = self.eyes.config().geometry;
+        let warnings = std::mem::take(&mut rec.warnings);
         self.source = Source::Tracker(rec.player(), rec);
-        Ok(())
+        Ok(warnings)
     }
 
-    /// A Live Link Face CSV recording.
-    pub fn live_link(&mut self, text: &str) -> Result<(), DriveError> {
-        let rec = parse_live_link_csv(text, &LiveLinkOptions::default())
-            .map_err(|e| DriveError(format!("Live Link recording: {e}")))?;
+    /// A Live Link Face CSV recording, its frame rate detected from the timecodes.
+    pub fn live_link(&mut self, text: &str) -> Result<Vec<ImportWarning>, DriveError> {
+        self.live_link_at(text, None)
+    }
+
+    /// A Live Link Face CSV recording whose timecodes count `timecode_fps` frames a second (`None`: detected);
+    /// returns what the importer put right (an assumed rate, a dropped last line).
+    pub fn live_link_at(&mut self, text: &str, timecode_fps: Option<f64>) -> Result<Vec<ImportWarning>, DriveError> {
+        let options = LiveLinkOptions { fps: timecode_fps, ..LiveLinkOptions::default() };
+        let rec = parse_live_link_csv(text, &options).map_err(|e| {
+            DriveError(format!("Live Link recording: {e} (the command line sets the rate with --timecode-fps)"))
+        })?;
         self.source = Source::LiveLink(rec.player(), rec.duration_s());
-        Ok(())
+        Ok(rec.warnings)
+    }
+
+    /// The spontaneous blink rate of `context` for the procedural eyes (interactive and saliency drivers).
+    pub fn set_blink_context(&mut self, context: BlinkContext) {
+        self.eyes.set_blink_context(context);
     }
 
     /// The saliency driver for frames of `width x height` (video: with flicker and motion channels).
@@ -114,29 +127,26 @@ impl Drive {
         let config = if video { SaliencyConfig::VIDEO } else { SaliencyConfig::STILL };
         let engine = SaliencyEngine::new(width as usize, height as usize, config)
             .map_err(|e| DriveError(format!("saliency: {e}")))?;
+        // The screen as the character sees it; on video a salient target that moves is pursued.
+        let frame_width_deg = 2.0 * (0.5 * SALIENCY_SCREEN_WIDTH_MM / SALIENCY_SCREEN_DISTANCE_MM).atan().to_degrees();
+        let planner = PlannerConfig { frame_width_deg, ..PlannerConfig::default() };
         self.source = Source::Saliency(Box::new(SaliencyState {
             engine,
-            planner: FixationPlanner::new(PlannerConfig::default()),
-            next_fixation_s: 0.0,
-            fixation_norm: Vec2::splat(0.5),
+            target: SaliencyTarget::new(planner, video),
             aspect: width as f32 / height.max(1) as f32,
         }));
         Ok(())
     }
 
     /// Feeds one RGBA8 frame to the saliency driver at time `t_s`; when the dwell on the current fixation is
-    /// over, the next winner (with inhibition of return) becomes the eyes' target.
+    /// over, the next fixation (`SaliencyTarget`) becomes the eyes' target, and on video the target follows a
+    /// salient spot that moves.
     pub fn saliency_frame(&mut self, rgba: &[u8], t_s: f64) -> Result<(), DriveError> {
         let Source::Saliency(s) = &mut self.source else {
             return Err(DriveError("the saliency driver is not active; choose a video or image first".into()));
         };
         let map = s.engine.process(rgba, PixelFormat::Rgba8).map_err(|e| DriveError(format!("saliency: {e}")))?;
-        if t_s >= s.next_fixation_s {
-            let f = s.planner.next_fixation(map, t_s);
-            s.fixation_norm = f.position_norm;
-            // The dwell plus the saccade's own time; the saccade model adds its latency.
-            s.next_fixation_s = t_s + f.dwell_s + 0.05;
-        }
+        s.target.update(map, t_s);
         Ok(())
     }
 
@@ -152,7 +162,7 @@ impl Drive {
     /// The current saliency fixation in normalized image coordinates (x right, y down).
     pub fn saliency_fixation(&self) -> Option<Vec2> {
         let Source::Saliency(s) = &self.source else { return None };
-        Some(s.fixation_norm)
+        Some(s.target.position_norm())
     }
 
     /// The keyframe clip, if a cut-scene plays.
@@ -200,7 +210,7 @@ impl Drive {
                 *self.eyes.advance(dt)
             }
             Source::Saliency(s) => {
-                let p = s.fixation_norm;
+                let p = s.target.position_norm();
                 let width = SALIENCY_SCREEN_WIDTH_MM;
                 let height = width / s.aspect.max(0.1);
                 let target = Vec3::new((p.x - 0.5) * width, (0.5 - p.y) * height, SALIENCY_SCREEN_DISTANCE_MM);

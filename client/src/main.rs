@@ -16,6 +16,7 @@ use gazeskin_client::renderer::{
 };
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
 use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
+use gazeskin_shared::anim::BlinkContext;
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{ActionUnit, Expression, decode_model};
@@ -212,9 +213,18 @@ struct RenderArgs {
     #[arg(long)]
     driver: Option<String>,
     /// The driver's input: keyframe JSON, tracker CSV/TSV, Live Link CSV, or for saliency an image or a
-    /// directory of PNG frames.
+    /// directory of frames (PNG or JPEG).
     #[arg(long)]
     input: Option<PathBuf>,
+    /// Frames per second of a saliency frame directory: it plays at its own rate, whatever --fps renders at.
+    #[arg(long, default_value_t = 30.0)]
+    input_fps: f64,
+    /// Frames per second of a Live Link take's timecodes; default: detected from them.
+    #[arg(long)]
+    timecode_fps: Option<f64>,
+    /// What the character is doing, which sets its blink rate: rest, conversation, reading or screen-work.
+    #[arg(long, default_value = "rest")]
+    blink_context: String,
     /// Frames per second of a driver sequence.
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
@@ -251,6 +261,12 @@ struct DriverJob {
     fps: f64,
     /// Default: the recording's or clip's length, else 5 s.
     duration_s: Option<f64>,
+    /// Frame rate of a saliency frame directory.
+    input_fps: f64,
+    /// Frame rate of a Live Link take's timecodes (`None`: detected).
+    timecode_fps: Option<f64>,
+    /// The procedural eyes' blink rate.
+    blink_context: BlinkContext,
 }
 
 /// What `render` draws.
@@ -338,11 +354,26 @@ impl RenderConfig {
             controls.expression = Some((e, args.intensity));
         }
         let job = match &args.driver {
-            Some(name) => Job::Driver(DriverJob {
-                kind: DriverKind::try_from_args(name, args.input)?,
-                fps: args.fps,
-                duration_s: args.duration_s,
-            }),
+            Some(name) => {
+                if !(args.input_fps.is_finite() && args.input_fps > 0.0) {
+                    bail!("--input-fps {} is not a frame rate; give the frames per second, e.g. 25", args.input_fps);
+                }
+                if let Some(f) = args.timecode_fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
+                    bail!("--timecode-fps {f} is not a frame rate; give the take's frames per second, e.g. 30");
+                }
+                let blink_context = BlinkContext::try_from_name(&args.blink_context).with_context(|| {
+                    let names: Vec<_> = BlinkContext::ALL.iter().map(|c| c.name()).collect();
+                    format!("unknown --blink-context {}; use one of {}", args.blink_context, names.join(", "))
+                })?;
+                Job::Driver(DriverJob {
+                    kind: DriverKind::try_from_args(name, args.input)?,
+                    fps: args.fps,
+                    duration_s: args.duration_s,
+                    input_fps: args.input_fps,
+                    timecode_fps: args.timecode_fps,
+                    blink_context,
+                })
+            }
             None if args.frames == 0 => Job::Still,
             None if args.output.extension().is_some_and(|e| e == "png") => {
                 bail!("--frames writes a sequence: give a directory as --output, not {}", args.output.display())
@@ -405,21 +436,26 @@ fn render_driver(
     let read = |path: &Path| std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()));
     let mut controls = config.controls.clone();
     let mut drive = Drive::new(centres, 1);
+    drive.set_blink_context(job.blink_context);
     let mut frames_in = None;
+    let mut warnings = Vec::new();
     match &job.kind {
         DriverKind::Interactive => {
             controls.fixation_mm =
                 Controls::look_at_angles(config.horizontal_deg.to_radians(), config.vertical_deg.to_radians(), 600.0);
         }
         DriverKind::Cutscene(path) => drive.cutscene(&read(path)?)?,
-        DriverKind::Tracker(path) => drive.tracker(&read(path)?)?,
-        DriverKind::LiveLink(path) => drive.live_link(&read(path)?)?,
+        DriverKind::Tracker(path) => warnings = drive.tracker(&read(path)?)?,
+        DriverKind::LiveLink(path) => warnings = drive.live_link_at(&read(path)?, job.timecode_fps)?,
         DriverKind::Saliency(path) => {
-            let f = SaliencyFrames::open(path)?;
+            let f = SaliencyFrames::open(path, job.input_fps)?;
             let (w, h) = f.size();
             drive.saliency(w, h, path.is_dir())?;
             frames_in = Some(f);
         }
+    }
+    for w in &warnings {
+        eprintln!("warning: {}: {w}", job.kind.name());
     }
     let sequence = SequenceConfig {
         fps: job.fps,

@@ -197,7 +197,7 @@ fn drivers_render_to_png_sequences() {
     let png = dir.join("disc.png");
     std::fs::create_dir_all(&dir).unwrap();
     img.save(&png).unwrap();
-    let mut frames = SaliencyFrames::open(&png).unwrap();
+    let mut frames = SaliencyFrames::open(&png, 10.0).unwrap();
     let (w, hgt) = frames.size();
     let mut drive = Drive::new(centres, 1);
     drive.saliency(w, hgt, false).unwrap();

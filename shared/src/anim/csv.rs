@@ -14,12 +14,9 @@ pub(super) struct Field<'a> {
 pub(super) const MAX_EXCERPT_CHARS: usize = 200;
 
 /// `text` for an error message: itself when it has at most [`MAX_EXCERPT_CHARS`] characters, else its
-/// first ones followed by how many more there are.
+/// first ones followed by how many more there are ([`crate::error::excerpt`]).
 pub(super) fn excerpt(text: &str) -> std::borrow::Cow<'_, str> {
-    match text.char_indices().nth(MAX_EXCERPT_CHARS) {
-        None => text.into(),
-        Some((cut, _)) => format!("{}... ({} more characters)", &text[..cut], text[cut..].chars().count()).into(),
-    }
+    crate::error::excerpt(text, MAX_EXCERPT_CHARS)
 }
 
 /// Non-empty, non-comment lines (`#` starts a comment line) with their 1-based numbers; comment lines
