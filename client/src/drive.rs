@@ -3,6 +3,7 @@
 //! procedural eyes of `gazeskin_shared::anim`), a keyframed cut-scene, an eye-tracker recording, a Live Link
 //! Face recording, and saliency of a video or image (winner-take-all fixations fed to the saccade model).
 
+use gazeskin_shared::anim::tracker::ScreenGeometry;
 use gazeskin_shared::anim::{
     AnimFrame, Animator, BlinkContext, DriverConfig, FacePlayer, GazeDriver, ImportWarning, KeyframeClip,
     KeyframePlayer, LiveLinkOptions, RecordingPlayer, TrackerOptions, parse_keyframes, parse_live_link_csv,
@@ -93,8 +94,13 @@ impl Drive {
 
     /// An eye-tracker recording (CSV/TSV); returns what the importer put right (a dropped last line).
     pub fn tracker(&mut self, text: &str) -> Result<Vec<ImportWarning>, DriveError> {
-        let mut rec =
-            parse_tracker(text, &TrackerOptions::default()).map_err(|e| DriveError(format!("recording: {e}")))?;
+        self.tracker_on(text, None)
+    }
+
+    /// An eye-tracker recording made on `screen` (`None`: from the file's comment line, else degrees).
+    pub fn tracker_on(&mut self, text: &str, screen: Option<ScreenGeometry>) -> Result<Vec<ImportWarning>, DriveError> {
+        let options = TrackerOptions { geometry: screen, ..TrackerOptions::default() };
+        let mut rec = parse_tracker(text, &options).map_err(|e| DriveError(format!("recording: {e}")))?;
         rec.eyes = self.eyes.config().geometry;
         let warnings = std::mem::take(&mut rec.warnings);
         self.source = Source::Tracker(rec.player(), rec);
@@ -103,16 +109,13 @@ impl Drive {
 
     /// A Live Link Face CSV recording, its frame rate detected from the timecodes.
     pub fn live_link(&mut self, text: &str) -> Result<Vec<ImportWarning>, DriveError> {
-        self.live_link_at(text, None)
+        self.live_link_with(text, &LiveLinkOptions::default())
     }
 
-    /// A Live Link Face CSV recording whose timecodes count `timecode_fps` frames a second (`None`: detected);
-    /// returns what the importer put right (an assumed rate, a dropped last line).
-    pub fn live_link_at(&mut self, text: &str, timecode_fps: Option<f64>) -> Result<Vec<ImportWarning>, DriveError> {
-        let options = LiveLinkOptions { fps: timecode_fps, ..LiveLinkOptions::default() };
-        let rec = parse_live_link_csv(text, &options).map_err(|e| {
-            DriveError(format!("Live Link recording: {e} (the command line sets the rate with --timecode-fps)"))
-        })?;
+    /// A Live Link Face CSV recording read with `options` (timecode rate, blink thresholds); returns what the
+    /// importer put right (an assumed rate, a dropped last line).
+    pub fn live_link_with(&mut self, text: &str, options: &LiveLinkOptions) -> Result<Vec<ImportWarning>, DriveError> {
+        let rec = parse_live_link_csv(text, options).map_err(|e| DriveError(format!("Live Link recording: {e}")))?;
         self.source = Source::LiveLink(rec.player(), rec.duration_s());
         Ok(rec.warnings)
     }

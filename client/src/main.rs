@@ -16,7 +16,8 @@ use gazeskin_client::renderer::{
 };
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
 use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
-use gazeskin_shared::anim::BlinkContext;
+use gazeskin_shared::anim::tracker::ScreenGeometry;
+use gazeskin_shared::anim::{BlinkContext, LiveLinkOptions};
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{ActionUnit, Expression, decode_model};
@@ -31,7 +32,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a still, a horizontal gaze sweep (--frames) or a driver (--driver) as a PNG sequence.
-    Render(RenderArgs),
+    Render(Box<RenderArgs>),
     /// Render the standard poses (rest, gaze +-25 horizontal and +-20 vertical, closing 0.5 and 0, surprise,
     /// AU4) zoomed on the eyes into one contact sheet, and print each pose's roles figures.
     Sheet(SheetArgs),
@@ -222,6 +223,16 @@ struct RenderArgs {
     /// Frames per second of a Live Link take's timecodes; default: detected from them.
     #[arg(long)]
     timecode_fps: Option<f64>,
+    /// Live Link: the EyeBlink value of an open eye (the lids start closing above it).
+    #[arg(long, default_value_t = LiveLinkOptions::default().blink_open_at)]
+    blink_open_at: f32,
+    /// Live Link: the EyeBlink value of a closed eye (ARKit rarely reports 1).
+    #[arg(long, default_value_t = LiveLinkOptions::default().blink_closed_at)]
+    blink_closed_at: f32,
+    /// The screen an eye-tracker recording in pixels was made on, e.g. "1024x768 px, 0.38x0.30 m, viewing
+    /// distance 0.67 m" (default: the file's "# screen ..." comment line).
+    #[arg(long)]
+    screen_geometry: Option<String>,
     /// What the character is doing, which sets its blink rate: rest, conversation, reading or screen-work.
     #[arg(long, default_value = "rest")]
     blink_context: String,
@@ -263,8 +274,10 @@ struct DriverJob {
     duration_s: Option<f64>,
     /// Frame rate of a saliency frame directory.
     input_fps: f64,
-    /// Frame rate of a Live Link take's timecodes (`None`: detected).
-    timecode_fps: Option<f64>,
+    /// How a Live Link take is read (timecode rate, blink thresholds).
+    live_link: LiveLinkOptions,
+    /// The screen of an eye-tracker recording (`None`: from the file).
+    screen: Option<ScreenGeometry>,
     /// The procedural eyes' blink rate.
     blink_context: BlinkContext,
 }
@@ -361,6 +374,21 @@ impl RenderConfig {
                 if let Some(f) = args.timecode_fps.filter(|f| !(f.is_finite() && *f > 0.0)) {
                     bail!("--timecode-fps {f} is not a frame rate; give the take's frames per second, e.g. 30");
                 }
+                let screen = match &args.screen_geometry {
+                    None => None,
+                    Some(g) => Some(ScreenGeometry::try_from_comment(&format!("screen {g}")).with_context(|| {
+                        format!(
+                            "--screen-geometry \"{g}\": write WxH px, AxB m (or cm, mm), viewing distance D m, e.g. \
+                             \"1024x768 px, 0.38x0.30 m, viewing distance 0.67 m\""
+                        )
+                    })?),
+                };
+                let live_link = LiveLinkOptions {
+                    fps: args.timecode_fps,
+                    blink_open_at: args.blink_open_at,
+                    blink_closed_at: args.blink_closed_at,
+                    ..LiveLinkOptions::default()
+                };
                 let blink_context = BlinkContext::try_from_name(&args.blink_context).with_context(|| {
                     let names: Vec<_> = BlinkContext::ALL.iter().map(|c| c.name()).collect();
                     format!("unknown --blink-context {}; use one of {}", args.blink_context, names.join(", "))
@@ -370,7 +398,8 @@ impl RenderConfig {
                     fps: args.fps,
                     duration_s: args.duration_s,
                     input_fps: args.input_fps,
-                    timecode_fps: args.timecode_fps,
+                    live_link,
+                    screen,
                     blink_context,
                 })
             }
@@ -445,8 +474,8 @@ fn render_driver(
                 Controls::look_at_angles(config.horizontal_deg.to_radians(), config.vertical_deg.to_radians(), 600.0);
         }
         DriverKind::Cutscene(path) => drive.cutscene(&read(path)?)?,
-        DriverKind::Tracker(path) => warnings = drive.tracker(&read(path)?)?,
-        DriverKind::LiveLink(path) => warnings = drive.live_link_at(&read(path)?, job.timecode_fps)?,
+        DriverKind::Tracker(path) => warnings = drive.tracker_on(&read(path)?, job.screen)?,
+        DriverKind::LiveLink(path) => warnings = drive.live_link_with(&read(path)?, &job.live_link)?,
         DriverKind::Saliency(path) => {
             let f = SaliencyFrames::open(path, job.input_fps)?;
             let (w, h) = f.size();
@@ -562,7 +591,7 @@ fn sheet(args: SheetArgs) -> Result<()> {
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Render(args) => render(&RenderConfig::try_from_args(args)?),
+        Command::Render(args) => render(&RenderConfig::try_from_args(*args)?),
         Command::Sheet(args) => sheet(args),
     }
 }

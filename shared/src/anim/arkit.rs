@@ -487,6 +487,19 @@ pub fn parse_live_link_csv(text: &str, options: &LiveLinkOptions) -> Result<Face
         ));
     };
     let header = LiveLinkHeader::read(header_no, header)?;
+    let (open, closed) = (options.blink_open_at, options.blink_closed_at);
+    if !(0.0 <= open && open < closed && closed <= 1.0) {
+        return Err(ImportError::new(
+            ImportErrorKind::OutOfRange,
+            header.line_no,
+            1,
+            format!(
+                "the blink thresholds are open at {open} and closed at {closed}; they need 0 <= open < closed <= 1 \
+                 (LiveLinkOptions::blink_open_at and blink_closed_at, --blink-open-at and --blink-closed-at on the \
+                 command line)"
+            ),
+        ));
+    }
     let mut warnings = Vec::new();
     let mut rows = Vec::with_capacity(lines.len());
     for (k, &(line_no, line)) in lines.iter().enumerate().skip(1) {

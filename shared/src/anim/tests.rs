@@ -828,6 +828,14 @@ fn malformed_live_link_files_are_rejected_with_line_and_column() {
         "has frame 61 at 60 frames per second",
     );
     check_error(p(&row.replace("00:00:01", "24:00:01")), OutOfRange, 2, 1, "hours below 24");
+    let swapped = LiveLinkOptions { blink_open_at: 0.8, blink_closed_at: 0.1, ..LiveLinkOptions::default() };
+    check_error(
+        parse_live_link_csv(&format!("{head}\n{row}\n"), &swapped),
+        OutOfRange,
+        1,
+        1,
+        "--blink-open-at and --blink-closed-at",
+    );
     check_error(p(&format!("{row}\n{row}")), NotIncreasing, 3, 1, "recording order");
     check_error(p(&row.replacen(",2,", ",two,", 1)), NotANumber, 2, 17, "BlendShapeCount is \"two\"");
     check_error(p(&row.replacen("0.1,0.1", "0.1,1.7", 1)), OutOfRange, 2, 23, "EyeBlinkRight is 1.7");

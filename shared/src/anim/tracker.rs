@@ -401,7 +401,8 @@ impl GazeColumns {
                     ImportErrorKind::MissingColumn,
                     header_no,
                     1,
-                    "gaze in pixels needs the screen geometry; pass TrackerOptions::geometry or add a comment line \
+                    "gaze in pixels needs the screen geometry; pass TrackerOptions::geometry (--screen-geometry on the \
+                     command line) or add a comment line \
                      \"# screen 1024x768 px, 0.38x0.30 m, viewing distance 0.67 m\"",
                 ));
             }
