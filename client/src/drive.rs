@@ -223,7 +223,11 @@ impl Drive {
             }
             Source::Cutscene(player, _) => player.frame_at(t_s),
             Source::Tracker(player, rec) => player.frame_at(t_s.rem_euclid(rec.duration_s().max(1e-3))),
-            Source::LiveLink(player, d) => player.frame_at(t_s.rem_euclid(d.max(1e-3))),
+            Source::LiveLink(player, d) => {
+                // Each rendered frame shows what the take did over its length (short blinks included).
+                player.set_output_frame_s(dt as f64);
+                player.frame_at(t_s.rem_euclid(d.max(1e-3)))
+            }
         };
         for (c, u) in frame.closing.iter_mut().zip(controls.closing) {
             *c = (*c * u.clamp(0.0, 1.0)).clamp(0.0, 1.0);

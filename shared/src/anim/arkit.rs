@@ -144,9 +144,28 @@ impl FaceRecording {
         out
     }
 
+    /// The frame at `t_s` for an output frame lasting `frame_s` seconds: [`FaceRecording::frame_at`], but
+    /// each eye's closing factor is the smallest the recording reaches within `frame_s / 2` of `t_s`. ARKit
+    /// blinks can last one or two frames at 60 fps (17 to 33 ms); sampled at 30 fps they would fall between
+    /// output frames and be lost, while the minimum shows them as one closed frame.
+    pub fn frame_over(&self, t_s: f64, frame_s: f64) -> AnimFrame {
+        let mut out = self.frame_at(t_s);
+        let half = 0.5 * frame_s.max(0.0);
+        let f = &self.frames;
+        let (lo, hi) = (f.partition_point(|x| x.t_s < t_s - half), f.partition_point(|x| x.t_s <= t_s + half));
+        let edges = [self.frame_at(t_s - half), self.frame_at(t_s + half)];
+        for e in 0..2 {
+            let inside = f[lo..hi].iter().map(|x| x.closing[e]);
+            let c = inside.chain(edges.iter().map(|x| x.closing[e])).fold(out.closing[e], f32::min);
+            out.closing[e] = c;
+            out.lower_lid_medial[e] = 1.0 - c;
+        }
+        out
+    }
+
     /// A player of this recording.
     pub fn player(&self) -> FacePlayer {
-        FacePlayer { recording: self.clone() }
+        FacePlayer { recording: self.clone(), output_frame_s: 0.0 }
     }
 }
 
@@ -155,11 +174,24 @@ impl FaceRecording {
 pub struct FacePlayer {
     /// The recording.
     pub recording: FaceRecording,
+    output_frame_s: f64,
+}
+
+impl FacePlayer {
+    /// The length of the frames the player is sampled for, in seconds (0, the default: instants); see
+    /// [`FaceRecording::frame_over`].
+    pub fn set_output_frame_s(&mut self, frame_s: f64) {
+        self.output_frame_s = if frame_s.is_finite() { frame_s.max(0.0) } else { 0.0 };
+    }
 }
 
 impl Animator for FacePlayer {
     fn frame_at(&mut self, t_s: f64) -> AnimFrame {
-        self.recording.frame_at(t_s)
+        if self.output_frame_s > 0.0 {
+            self.recording.frame_over(t_s, self.output_frame_s)
+        } else {
+            self.recording.frame_at(t_s)
+        }
     }
 }
 

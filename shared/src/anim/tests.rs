@@ -951,6 +951,31 @@ fn live_link_takes_with_a_bom_past_midnight_or_cut_off_import() {
 }
 
 #[test]
+fn a_one_frame_blink_survives_a_30_fps_render() {
+    // 60 fps, eyes open but for one closed frame at 0.5 s (17 ms: ARKit's shortest blinks).
+    let head = "Timecode,BlendShapeCount,EyeBlinkLeft,EyeBlinkRight,LeftEyeYaw,LeftEyePitch,RightEyeYaw,RightEyePitch";
+    let mut text = format!("{head}\n");
+    for k in 0..60 {
+        let blink = if k == 30 { 0.9 } else { 0.05 };
+        text.push_str(&format!("00:00:01:{k:02}.000,2,{blink},{blink},0,0,0,0\n"));
+    }
+    let rec = parse_live_link_csv(&text, &LiveLinkOptions::default()).unwrap();
+    // A 30 fps render whose frames fall 8 ms either side of the closed frame (0.492 s, 0.525 s).
+    let times: Vec<f64> = (0..30).map(|k| 0.0253 + k as f64 / 30.0).collect();
+    let least = |f: &dyn Fn(f64) -> f32| times.iter().map(|&t| f(t)).fold(1.0f32, f32::min);
+    // Sampled at instants, the render never gets below half closed: the blink is lost.
+    let instants = least(&|t| rec.frame_at(t).closing[0]);
+    assert!(instants > 0.4, "{instants}");
+    // Over each output frame's 33 ms, the closed frame shows (c = 0 at EyeBlink 0.9, above closed_at).
+    let mut player = rec.player();
+    player.set_output_frame_s(1.0 / 30.0);
+    let over = least(&|t| player.clone().frame_at(t).closing[0]);
+    assert_eq!(over, 0.0);
+    // Open stretches stay open.
+    assert_eq!(player.frame_at(0.1).closing, [1.0, 1.0]);
+}
+
+#[test]
 fn tracker_drops_a_junk_last_sample_with_a_warning() {
     let o = TrackerOptions::default();
     let good = format!("{LUND_HEAD}0,512,384,1\n2,520,384,1\n");
