@@ -24,7 +24,12 @@
 //! - The eye-rotation columns are crossed: in Live Link Face exports `LeftEye*` move with the `*Right`
 //!   blend shapes (in the sample `LeftEyeYaw` correlates -0.9997 with `EyeLookInRight - EyeLookOutRight` and
 //!   0.98 with the left eye's), so `LeftEye*` drive the right eye and `RightEye*` the left
-//!   ([`EyeColumns::Crossed`], the default; [`EyeColumns::AsNamed`] takes the names at their word).
+//!   ([`EyeColumns::Crossed`], the default; [`EyeColumns::AsNamed`] takes the names at their word). Both
+//!   eyes turn together most of the time, so that alone cannot tell the eyes apart; vergence can: in the
+//!   sample `LeftEyeYaw - RightEyeYaw` correlates +0.98 with the sum of both eyes' `EyeLookOut - EyeLookIn`
+//!   (both eyes turning out), which with + yaw toward the subject's right (the conjugate part, +0.9997) is
+//!   what the crossed reading predicts and the opposite of the names'. One take from one studio; another
+//!   studio's export may differ, which is what [`EyeColumns::AsNamed`] is for.
 //! - Signs: + yaw turns the eye toward the subject's right and + pitch looks down (FACTS), so the Fick angles
 //!   are `horizontal = -yaw`, `vertical = -pitch`. Torsion comes from Listing's law: ARKit's eye roll is the
 //!   false torsion of its own Euler order (in the sample roll = sin(yaw) tan(pitch) to six digits), not a torsion

@@ -950,6 +950,40 @@ fn live_link_takes_with_a_bom_past_midnight_or_cut_off_import() {
     check_error(parse_live_link_csv(&middle, &o), ImportErrorKind::FieldCount, 2, 41, "fields where the header");
 }
 
+/// Pearson correlation of two series.
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let (ma, mb) = (mean(a), mean(b));
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let var = |x: &[f64], m: f64| x.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+    cov / (var(a, ma) * var(b, mb)).sqrt()
+}
+
+#[test]
+fn live_link_rotation_columns_are_the_other_eye_by_vergence() {
+    // Both eyes turning out (the look-out minus look-in shapes of both) must spread the character's eyes:
+    // the left (+X) eye's horizontal angle up, the right's down. The eyes move together most of the time,
+    // so only this difference tells which column is which eye.
+    let text = data("capture/livelink-jmtechart/MySlate_3_Jason_Millers_iPhone.csv");
+    let lines: Vec<&str> = text.lines().collect();
+    let names: Vec<&str> = lines[0].split(',').collect();
+    let value = |row: &str, n: &str| {
+        row.split(',').nth(names.iter().position(|x| *x == n).unwrap()).unwrap().parse::<f64>().unwrap()
+    };
+    let out = |r: &str, side: &str| value(r, &format!("EyeLookOut{side}")) - value(r, &format!("EyeLookIn{side}"));
+    let divergence: Vec<f64> = lines[1..].iter().map(|r| out(r, "Left") + out(r, "Right")).collect();
+    let spread = |columns: super::arkit::EyeColumns| -> f64 {
+        let o = LiveLinkOptions { eye_columns: columns, ..LiveLinkOptions::default() };
+        let rec = parse_live_link_csv(&text, &o).unwrap();
+        let h: Vec<f64> = rec.frames.iter().map(|f| (f.fick_radians[0].x - f.fick_radians[1].x) as f64).collect();
+        correlation(&h, &divergence)
+    };
+    let (crossed, as_named) = (spread(super::arkit::EyeColumns::Crossed), spread(super::arkit::EyeColumns::AsNamed));
+    println!("eyes' spread against both looking out: crossed {crossed:.3}, as named {as_named:.3}");
+    // 0.9: the sample gives 0.98; a wrong mapping gives the same magnitude with the other sign.
+    assert!(crossed > 0.9 && as_named < -0.9, "crossed {crossed}, as named {as_named}");
+}
+
 #[test]
 fn a_one_frame_blink_survives_a_30_fps_render() {
     // 60 fps, eyes open but for one closed frame at 0.5 s (17 ms: ARKit's shortest blinks).
