@@ -20,6 +20,14 @@ pub struct SaliencyFrames {
     current: Option<(usize, Vec<u8>)>,
 }
 
+/// Width video frames are scaled to, in pixels: the benchmarked size, well within a 30 fps frame on one core
+/// (BENCHMARKS.md, "Saliency").
+const VIDEO_WIDTH_PX: u32 = 360;
+
+/// Widest a still is processed at, in pixels: on the Lund 2013 stills 720 px keeps the map's AUC-Judd of the
+/// full 1024 px (0.762 against 0.758 mean; 360 px loses 0.03, BENCHMARKS.md), at 19 ms a frame.
+const STILL_MAX_WIDTH_PX: u32 = 720;
+
 /// File endings of the frames a directory holds (compared ignoring case).
 const FRAME_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
@@ -41,7 +49,8 @@ fn load_rgba(path: &Path, size: Option<(u32, u32)>) -> Result<(u32, u32, Vec<u8>
 
 impl SaliencyFrames {
     /// Frames from an image file or a directory of images (PNG or JPEG) that plays at `fps` frames per
-    /// second, scaled to 360 pixels wide (the benchmarked size).
+    /// second. A directory's frames are scaled to 360 pixels wide; a still to its own width within 360 to
+    /// 720 pixels.
     pub fn open(path: &Path, fps: f64) -> Result<SaliencyFrames, SequenceError> {
         let is_frame = |p: &Path| {
             p.extension()
@@ -66,8 +75,8 @@ impl SaliencyFrames {
             ))
         })?;
         let (w, h, _) = load_rgba(first, None)?;
-        let width = 360;
-        let height = ((360.0 * h as f32 / w.max(1) as f32).round() as u32).max(32);
+        let width = if path.is_dir() { VIDEO_WIDTH_PX } else { w.clamp(VIDEO_WIDTH_PX, STILL_MAX_WIDTH_PX) };
+        let height = ((width as f32 * h as f32 / w.max(1) as f32).round() as u32).max(32);
         Ok(SaliencyFrames { frames, fps, width, height, current: None })
     }
 
@@ -169,6 +178,12 @@ mod tests {
             let px = frames.frame_at(t_s).unwrap()[0] as i32;
             // JPEG's quantization of a flat frame: a few levels at most.
             assert!((px - level).abs() <= 3, "{t_s} s: level {px}, want {level}");
+        }
+        // A still keeps its own width within 360 to 720 px (a wide one is scaled down, a small one up).
+        for (w, h, want) in [(1024, 768, (720, 540)), (500, 250, (500, 250)), (128, 96, (360, 270))] {
+            let still = dir.join(format!("still_{w}.jpg"));
+            image::RgbImage::from_pixel(w, h, image::Rgb([90; 3])).save(&still).unwrap();
+            assert_eq!(SaliencyFrames::open(&still, 30.0).unwrap().size(), want);
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
