@@ -1,5 +1,6 @@
 //! Durable storage: content-addressed immutable blobs plus subject and job metadata, behind one small
-//! [`ObjectStore`] interface (a local directory today, an S3-compatible object store later).
+//! [`ObjectStore`] interface: a local directory ([`LocalDirStore`]) or an S3-compatible bucket
+//! ([`s3::S3Store`]), chosen by [`StoreConfig`].
 //!
 //! Layout of the store (keys, not paths):
 //! - `blobs/<sha256>` the raw bytes, `blobs/<sha256>.gz` and `blobs/<sha256>.br` precompressed variants;
@@ -11,7 +12,14 @@
 //! "`blobs/<hash>` exists" implies "every variant it had exists". A crash at any point leaves the old state
 //! or the new one; blobs that no committed subject names are removed by [`Repository::open`].
 //!
-//! Everything here is synchronous; the HTTP layer calls it through `tokio::task::spawn_blocking`.
+//! Everything here is synchronous; the HTTP layer calls it through `tokio::task::spawn_blocking` (the S3
+//! store bridges to its async client on its own threads: see [`s3`]).
+//!
+//! **Shared stores.** Several server processes may use one S3 bucket at once ([`ObjectStore::is_shared`]).
+//! There a repository never deletes a blob a record does not name yet (another replica's job may be about to
+//! commit it) and never fails another process's jobs on open: the orphan sweep and the restart recovery
+//! run only on stores that one process owns. Orphans on a shared store (blobs of jobs that failed) cost only
+//! space; a bucket lifecycle rule or an offline sweep with every replica stopped removes them.
 
 use std::collections::{BTreeSet, HashMap};
 use std::fmt;
@@ -26,6 +34,8 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 pub mod fsutil;
+pub mod moto;
+pub mod s3;
 
 use fsutil::{write_atomic, write_new};
 
@@ -217,7 +227,7 @@ pub fn now_unix_ms() -> u64 {
 // ---------------------------------------------------------------------------------------------------------
 // The object store interface and its local-directory implementation
 
-/// The one small interface an S3-compatible store could implement later. Every write is atomic (readers
+/// The one small interface of a store ([`LocalDirStore`], [`s3::S3Store`]). Every write is atomic (readers
 /// see the old object or the whole new one) and durable when it returns.
 pub trait ObjectStore: Send + Sync + fmt::Debug + 'static {
     /// Writes `bytes` under `key`, replacing what was there.
@@ -233,6 +243,39 @@ pub trait ObjectStore: Send + Sync + fmt::Debug + 'static {
     fn list(&self, prefix: &str) -> Result<Vec<Key>, StorageError>;
     /// Removes the object under `key`; an absent key is fine.
     fn delete(&self, key: &Key) -> Result<(), StorageError>;
+    /// Whether other processes may use this store at the same time (an S3 bucket behind several replicas):
+    /// then nothing in it is deleted or rewritten on the grounds that this process does not know it.
+    fn is_shared(&self) -> bool {
+        false
+    }
+}
+
+/// Which store a server opens.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum StoreConfig {
+    /// A [`LocalDirStore`] in the server's data directory (the default).
+    #[default]
+    LocalDir,
+    /// An [`s3::S3Store`] (`--store s3://BUCKET/PREFIX`).
+    S3(s3::S3Config),
+}
+
+impl StoreConfig {
+    /// Opens the store: the local one in `data_dir`, or the bucket.
+    pub fn open(&self, data_dir: &Path) -> Result<Arc<dyn ObjectStore>, StorageError> {
+        Ok(match self {
+            StoreConfig::LocalDir => Arc::new(LocalDirStore::open(data_dir)?),
+            StoreConfig::S3(config) => Arc::new(s3::S3Store::open(config)?),
+        })
+    }
+
+    /// Where the store is, for messages: the directory or `s3://BUCKET/PREFIX`.
+    pub fn describe(&self, data_dir: &Path) -> String {
+        match self {
+            StoreConfig::LocalDir => format!("data directory {}", data_dir.display()),
+            StoreConfig::S3(config) => format!("store {}", config.url()),
+        }
+    }
 }
 
 /// Number of lock stripes in [`LocalDirStore`]; writes to keys in different stripes run in parallel.
@@ -639,7 +682,8 @@ pub struct Repository {
 /// [`BlobStage::commit_subject`] or [`BlobStage::commit_target`] commits the record that names them. A stage
 /// dropped without a commit (the job was cancelled or failed, or the commit failed) deletes the blobs it
 /// stored that nothing else holds or names, so a cancelled or failed job leaves no artifacts; a crash in
-/// between leaves them to the orphan sweep of [`Repository::open`].
+/// between leaves them to the orphan sweep of [`Repository::open`]. On a shared store both are skipped and
+/// such blobs stay (see the module docs).
 #[derive(Debug)]
 pub struct BlobStage<'a> {
     repo: &'a Repository,
@@ -691,6 +735,12 @@ const SUBJECTS_PREFIX: &str = "subjects/";
 const TARGETS_PREFIX: &str = "targets/";
 const JOBS_PREFIX: &str = "jobs/";
 const BLOBS_PREFIX: &str = "blobs/";
+/// Claims of the jobs running on a shared store: `claims/<kind>/<id>` holds the id of the job making `id`.
+const CLAIMS_PREFIX: &str = "claims/";
+/// A claim whose job has not updated its record for this long is taken over: the jobs write their record
+/// at every stage boundary, and a replica that died stops writing. 10 minutes is well over the longest
+/// stage of a default build or transfer; taking over a live job's claim is safe (see [`Repository::claim`]).
+const CLAIM_STALE_MS: u64 = 10 * 60 * 1000;
 
 /// Parses a `GAZESKIN_FAULT` value.
 fn parse_fault(value: &str) -> Option<(FaultPoint, FaultAction)> {
@@ -766,6 +816,8 @@ impl Repository {
     /// Opens the repository on `store` and recovers from a crash: every queued or running job becomes
     /// failed with [`INTERRUPTED_MESSAGE`] (written back durably), blobs that no committed subject names are
     /// removed, and metadata that cannot be parsed is reported and skipped (never deleted, never fatal).
+    /// On a shared store ([`ObjectStore::is_shared`]) jobs and blobs are left as they are (see the module
+    /// docs).
     pub fn open(store: Arc<dyn ObjectStore>) -> Result<(Repository, RecoveryReport), StorageError> {
         let repo = Repository { store, fault: None, staged: Arc::default() };
         let mut report = RecoveryReport::default();
@@ -782,9 +834,11 @@ impl Repository {
             tracing::warn!(%key, "skipping a metadata record that cannot be read; repair or remove it by hand");
         }
 
+        let shared = repo.store.is_shared();
         let now = now_unix_ms();
         for mut job in jobs {
-            if job.state.is_terminal() {
+            // On a shared store a job that is not finished may be running on another replica.
+            if job.state.is_terminal() || shared {
                 continue;
             }
             job.state = JobState::Failed;
@@ -794,7 +848,11 @@ impl Repository {
             report.interrupted_jobs.push(job.id);
         }
 
-        if subjects_unreadable {
+        if shared {
+            tracing::info!(
+                "shared store: leaving unfinished jobs and unreferenced blobs to the replicas that own them"
+            );
+        } else if subjects_unreadable {
             tracing::warn!("keeping unreferenced blobs: a subject record cannot be read and may name them");
         } else {
             report.orphan_blobs_removed = repo.remove_orphan_blobs(&subjects)?;
@@ -868,7 +926,9 @@ impl Repository {
                 }
             }
         }
-        if free.is_empty() {
+        // On a shared store another replica's stage may hold the same blob (same bytes, same hash) and be
+        // about to commit a record naming it: deleting it could leave that record naming a missing blob.
+        if free.is_empty() || self.store.is_shared() {
             return Ok(());
         }
         let (subjects, bad_subjects) = self.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
@@ -1055,13 +1115,59 @@ impl Repository {
     }
 
     /// Writes a job record atomically, replacing an earlier record of the same id.
+    ///
+    /// On a shared store, the first write of a job (state [`JobState::Queued`]) also claims what the job
+    /// makes (`claims/<kind>/<subject_id>`, a conditional create), so that of two replicas starting jobs for
+    /// one id at the same moment the second fails here with [`StorageErrorKind::Exists`] (409), its record
+    /// removed, instead of running the whole job to fail at its commit. The claim only answers early: a
+    /// record's own conditional create stays what keeps ids unique (see [`Repository::claim`]).
     pub fn put_job(&self, job: &JobRecord) -> Result<(), StorageError> {
         validate_id(&job.id)?;
         if let Some(subject_id) = &job.subject_id {
             validate_id(subject_id)?;
         }
         self.check_fault(FaultPoint::BeforeJobUpdate)?;
-        self.write_job(job)
+        self.write_job(job)?;
+        if job.state == JobState::Queued
+            && self.store.is_shared()
+            && let Some(resource) = &job.subject_id
+            && let Err(e) = self.claim(&job.kind, resource, &job.id)
+        {
+            if let Err(d) = self.store.delete(&Self::record_key(JOBS_PREFIX, &job.id)?) {
+                tracing::warn!(error = %d, job = %job.id, "cannot remove the record of a job that did not start");
+            }
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// Claims `resource` for job `job_id`: created when there is no claim, taken over when the claiming job
+    /// has ended, is gone, or has not written its record for [`CLAIM_STALE_MS`] (its replica may have
+    /// died); otherwise [`StorageErrorKind::Exists`]. Two replicas taking over one stale claim at once may
+    /// both start: then the record's conditional create lets one of them commit.
+    fn claim(&self, kind: &str, resource: &str, job_id: &str) -> Result<(), StorageError> {
+        let key = Key::new(&format!("{CLAIMS_PREFIX}{kind}/{resource}"))?;
+        if self.store.put_if_absent(&key, job_id.as_bytes())? {
+            return Ok(());
+        }
+        let holder = self.store.get(&key)?.map(|b| String::from_utf8_lossy(&b).into_owned()).unwrap_or_default();
+        // The holder wrote its record before its claim, so a live holder's record is there to read.
+        let live = validate_id(&holder)
+            .is_ok()
+            .then(|| self.job(&holder).ok().flatten())
+            .flatten()
+            .filter(|j| !j.state.is_terminal() && now_unix_ms().saturating_sub(j.updated_unix_ms) < CLAIM_STALE_MS);
+        if live.is_some() {
+            let what = kind.rsplit('_').next().unwrap_or(kind);
+            return Err(StorageError::new(
+                StorageErrorKind::Exists,
+                format!(
+                    "{what} {resource:?} is being made by job {holder} on this or another server; wait for it \
+                     to end (GET /api/jobs/{holder}) or choose another id"
+                ),
+            ));
+        }
+        self.store.put(&key, job_id.as_bytes())
     }
 
     fn write_job(&self, job: &JobRecord) -> Result<(), StorageError> {
@@ -1199,6 +1305,47 @@ mod tests {
         Repository::open(Arc::new(store)).unwrap()
     }
 
+    /// Where a conformance test's repository lives: a fresh directory, or a fresh bucket (under a prefix)
+    /// on the test process's moto server.
+    enum Fixture {
+        Local(TempDir),
+        S3(crate::store::s3::S3Config),
+    }
+
+    impl Fixture {
+        fn local(name: &str) -> Fixture {
+            Fixture::Local(TempDir::new(name))
+        }
+
+        /// Fails the test, saying how to install moto, when moto is missing: the S3 tests never skip.
+        fn s3(name: &str) -> Fixture {
+            let moto = crate::store::moto::Moto::shared().unwrap_or_else(|e| panic!("{e}"));
+            Fixture::S3(moto.new_bucket(name, "gazeskin/test").unwrap_or_else(|e| panic!("{e}")))
+        }
+
+        /// A new store on the fixture's place (each call: another process would open its own).
+        fn store(&self) -> Arc<dyn ObjectStore> {
+            match self {
+                Fixture::Local(dir) => Arc::new(LocalDirStore::open(&dir.0).unwrap()),
+                Fixture::S3(config) => Arc::new(crate::store::s3::S3Store::open(config).unwrap()),
+            }
+        }
+
+        fn open(&self) -> (Repository, RecoveryReport) {
+            Repository::open(self.store()).unwrap()
+        }
+
+        fn shared(&self) -> bool {
+            self.store().is_shared()
+        }
+
+        /// The keys under `dir/`, without `dir/`, sorted.
+        fn names(&self, dir: &str) -> Vec<String> {
+            let prefix = format!("{dir}/");
+            self.store().list(&prefix).unwrap().iter().map(|k| k.as_str()[prefix.len()..].to_owned()).collect()
+        }
+    }
+
     /// Files under `dir/sub`, sorted, temporary files included.
     fn files_in(dir: &TempDir, sub: &str) -> Vec<String> {
         let mut names: Vec<String> = match fs::read_dir(dir.0.join(sub)) {
@@ -1259,10 +1406,8 @@ mod tests {
         assert!(!err.message.ends_with('.'), "message ends with a period: {:?}", err.message);
     }
 
-    #[test]
-    fn blob_round_trip_and_same_bytes_twice_is_one_file() {
-        let dir = TempDir::new("blob");
-        let (repo, _) = open(&dir);
+    fn blob_round_trip_and_same_bytes_twice_is_one_file(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let bytes = incompressible(3000);
         let a = repo.put_blob(&bytes, "application/octet-stream").unwrap();
         let b = repo.put_blob(&bytes, "application/octet-stream").unwrap();
@@ -1274,14 +1419,12 @@ mod tests {
         assert_eq!(repo.blob(&a.hash, Encoding::Identity).unwrap().unwrap(), bytes);
         assert_eq!(repo.blob_len(&a.hash, Encoding::Identity).unwrap(), Some(3000));
         assert_eq!(repo.blob(&a.hash, Encoding::Gzip).unwrap(), None);
-        assert_eq!(files_in(&dir, "blobs"), vec![a.hash.clone()]);
+        assert_eq!(fx.names("blobs"), vec![a.hash.clone()]);
         assert_eq!(a.etag(Encoding::Identity), format!("\"{}\"", a.hash));
     }
 
-    #[test]
-    fn a_put_asked_to_stop_stores_nothing_and_says_cancelled() {
-        let dir = TempDir::new("stopped");
-        let (repo, _) = open(&dir);
+    fn a_put_asked_to_stop_stores_nothing_and_says_cancelled(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let bytes = compressible();
         // Stops on the second check: one piece of the compression runs, the next check stops it.
         let checks = std::cell::Cell::new(0);
@@ -1297,10 +1440,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn compressed_variants_decode_to_the_original() {
-        let dir = TempDir::new("variants");
-        let (repo, _) = open(&dir);
+    fn compressed_variants_decode_to_the_original(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let bytes = compressible();
         let blob = repo.put_blob(&bytes, "application/json").unwrap();
         assert_eq!(blob.encodings, vec![Encoding::Brotli, Encoding::Gzip]);
@@ -1320,18 +1461,16 @@ mod tests {
         assert_eq!(repo.put_blob(&bytes, "application/json").unwrap(), blob);
         let mut expected = vec![blob.hash.clone(), format!("{}.br", blob.hash), format!("{}.gz", blob.hash)];
         expected.sort();
-        assert_eq!(files_in(&dir, "blobs"), expected);
+        assert_eq!(fx.names("blobs"), expected);
     }
 
-    #[test]
-    fn small_blob_has_no_variants() {
-        let dir = TempDir::new("small");
-        let (repo, _) = open(&dir);
+    fn small_blob_has_no_variants(fx: &Fixture) {
+        let (repo, _) = fx.open();
         // 1023 bytes: one below the threshold, and compressible, so only the size keeps variants away.
         let bytes = vec![b'a'; 1023];
         let blob = repo.put_blob(&bytes, "text/plain").unwrap();
         assert!(blob.encodings.is_empty());
-        assert_eq!(files_in(&dir, "blobs"), vec![blob.hash]);
+        assert_eq!(fx.names("blobs"), vec![blob.hash]);
     }
 
     #[test]
@@ -1368,10 +1507,8 @@ mod tests {
         check_err(validate_id("x y"), StorageErrorKind::InvalidId, "ids are 1 to 64 characters");
     }
 
-    #[test]
-    fn blob_hash_is_validated_before_the_store_is_touched() {
-        let dir = TempDir::new("hash");
-        let (repo, _) = open(&dir);
+    fn blob_hash_is_validated_before_the_store_is_touched(fx: &Fixture) {
+        let (repo, _) = fx.open();
         for bad in ["../../etc/passwd", "ABC", &"A".repeat(64), &"0".repeat(63), &"0".repeat(65)] {
             check_err(repo.blob(bad, Encoding::Identity), StorageErrorKind::InvalidKey, "64 lowercase hex digits");
             check_err(repo.blob_len(bad, Encoding::Gzip), StorageErrorKind::InvalidKey, "invalid blob hash");
@@ -1403,22 +1540,26 @@ mod tests {
         }
     }
 
-    #[test]
-    fn an_uncommitted_stage_removes_its_blobs_and_only_those() {
-        let dir = TempDir::new("stage");
-        let (repo, _) = open(&dir);
+    fn an_uncommitted_stage_removes_its_blobs_and_only_those(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let kept = subject(&repo, "s-kept", 1, &compressible());
         repo.commit_subject(&kept).unwrap();
-        let before = files_in(&dir, "blobs");
+        let before = fx.names("blobs");
         {
             // A cancelled job: a new blob (with its variants) and one a committed subject already names.
             let mut stage = repo.stage();
             let mine = stage.put(&b"cancelled job's bytes ".repeat(100), "text/plain").unwrap();
             assert!(!mine.encodings.is_empty());
             stage.put(&compressible(), "application/octet-stream").unwrap();
-            assert!(files_in(&dir, "blobs").len() > before.len());
+            assert!(fx.names("blobs").len() > before.len());
         }
-        assert_eq!(files_in(&dir, "blobs"), before, "the committed subject's blob stays, the job's are gone");
+        let after_drop = fx.names("blobs");
+        if fx.shared() {
+            // Another replica's job may hold the same bytes: a shared store deletes nothing uncommitted.
+            assert!(after_drop.len() > before.len() && before.iter().all(|b| after_drop.contains(b)));
+        } else {
+            assert_eq!(after_drop, before, "the committed subject's blob stays, the job's are gone");
+        }
         assert_eq!(repo.blob(&kept.artifacts[0].blob.hash, Encoding::Identity).unwrap().unwrap(), compressible());
 
         // A failed commit (here an injected fault right before the record write) leaves nothing either.
@@ -1426,30 +1567,31 @@ mod tests {
         let mut stage = faulty.stage();
         let blob = stage.put(&incompressible(3000), "application/octet-stream").unwrap();
         check_err(stage.commit_subject(&record_of("s-failed", blob)), StorageErrorKind::Injected, "injected");
-        assert_eq!(files_in(&dir, "blobs"), before);
+        if fx.shared() {
+            assert!(fx.names("blobs").len() > after_drop.len(), "the failed commit's blob stays too");
+        } else {
+            assert_eq!(fx.names("blobs"), before);
+        }
         assert_eq!(faulty.subject("s-failed").unwrap(), None);
     }
 
-    #[test]
-    fn a_record_is_created_once_and_a_second_commit_of_its_id_replaces_nothing() {
-        let dir = TempDir::new("create-once");
-        let (repo, _) = open(&dir);
+    fn a_record_is_created_once_and_a_second_commit_of_its_id_replaces_nothing(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let first = subject(&repo, "s-once", 1, &compressible());
         repo.commit_subject(&first).unwrap();
         let second = subject(&repo, "s-once", 2, &incompressible(1500));
         check_err(repo.commit_subject(&second), StorageErrorKind::Exists, "choose another id");
         assert_eq!(repo.subject("s-once").unwrap().as_ref(), Some(&first));
-        // The loser's blobs were never named by a record: the next start removes them.
+        // The loser's blobs were never named by a record: the next start removes them (on a store this
+        // process owns; a shared store leaves them).
         drop(repo);
-        let (repo, report) = open(&dir);
-        assert_eq!(report.orphan_blobs_removed, 1);
+        let (repo, report) = fx.open();
+        assert_eq!(report.orphan_blobs_removed, if fx.shared() { 0 } else { 1 });
         assert_eq!(repo.subject("s-once").unwrap().as_ref(), Some(&first));
     }
 
-    #[test]
-    fn a_blob_two_stages_hold_survives_the_one_that_gives_up() {
-        let dir = TempDir::new("stage-shared");
-        let (repo, _) = open(&dir);
+    fn a_blob_two_stages_hold_survives_the_one_that_gives_up(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let bytes = incompressible(2000);
         let mut winner = repo.stage();
         let mut loser = repo.stage();
@@ -1466,14 +1608,12 @@ mod tests {
         assert!(repo.staged_map().is_empty());
         // And the next start's sweep agrees that nothing is orphaned.
         drop(repo);
-        let (_, report) = open(&dir);
+        let (_, report) = fx.open();
         assert_eq!(report.orphan_blobs_removed, 0);
     }
 
-    #[test]
-    fn crash_between_blobs_and_metadata_keeps_the_old_state() {
-        let dir = TempDir::new("crash");
-        let (repo, _) = open(&dir);
+    fn crash_between_blobs_and_metadata_keeps_the_old_state(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let old = subject(&repo, "s-old", 1, &compressible());
         repo.commit_subject(&old).unwrap();
 
@@ -1483,13 +1623,14 @@ mod tests {
         assert!(repo.blob_len(&new.artifacts[0].blob.hash, Encoding::Identity).unwrap().is_some());
         drop(repo);
 
-        let (repo, report) = open(&dir);
+        let (repo, report) = fx.open();
         assert_eq!(report.subjects, 1);
-        assert_eq!(report.orphan_blobs_removed, 1, "the new subject's one blob");
+        assert_eq!(report.orphan_blobs_removed, if fx.shared() { 0 } else { 1 }, "the new subject's one blob");
         assert!(report.corrupt_records.is_empty());
         assert_eq!(repo.subjects().unwrap(), vec![old.clone()]);
         assert_eq!(repo.subject("s-new").unwrap(), None);
-        assert_eq!(repo.blob_len(&new.artifacts[0].blob.hash, Encoding::Identity).unwrap(), None);
+        let orphan = repo.blob_len(&new.artifacts[0].blob.hash, Encoding::Identity).unwrap();
+        assert_eq!(orphan, if fx.shared() { Some(2000) } else { None });
         let old_blob = &old.artifacts[0].blob;
         assert_eq!(repo.blob(&old_blob.hash, Encoding::Identity).unwrap().unwrap(), compressible());
         for &encoding in &old_blob.encodings {
@@ -1497,7 +1638,7 @@ mod tests {
         }
 
         // A second restart has nothing left to repair.
-        let (_, report) = open(&dir);
+        let (_, report) = fx.open();
         assert_eq!(report, RecoveryReport { subjects: 1, ..RecoveryReport::default() });
     }
 
@@ -1523,17 +1664,22 @@ mod tests {
         assert_eq!(listed, vec![format!("blobs/{}", blob.hash)]);
     }
 
-    #[test]
-    fn interrupted_jobs_fail_on_restart() {
-        let dir = TempDir::new("jobs");
-        let (repo, _) = open(&dir);
+    fn interrupted_jobs_fail_on_restart(fx: &Fixture) {
+        let (repo, _) = fx.open();
         repo.put_job(&job("j-running", JobState::Running)).unwrap();
         repo.put_job(&job("j-queued", JobState::Queued)).unwrap();
         let done = JobRecord { fraction: 1.0, ..job("j-done", JobState::Succeeded) };
         repo.put_job(&done).unwrap();
         drop(repo);
 
-        let (repo, report) = open(&dir);
+        let (repo, report) = fx.open();
+        if fx.shared() {
+            // They may be running on another replica: a shared store's open leaves every job as it is.
+            assert!(report.interrupted_jobs.is_empty());
+            assert_eq!(repo.job("j-running").unwrap().unwrap(), job("j-running", JobState::Running));
+            assert_eq!(repo.job("j-done").unwrap().unwrap(), done);
+            return;
+        }
         let mut interrupted = report.interrupted_jobs.clone();
         interrupted.sort();
         assert_eq!(interrupted, vec!["j-queued".to_owned(), "j-running".to_owned()]);
@@ -1547,14 +1693,12 @@ mod tests {
         assert_eq!(repo.jobs().unwrap().len(), 3);
 
         // The rewrite was durable: the next restart finds nothing to interrupt.
-        let (_, report) = open(&dir);
+        let (_, report) = fx.open();
         assert!(report.interrupted_jobs.is_empty());
     }
 
-    #[test]
-    fn job_fault_fails_before_writing() {
-        let dir = TempDir::new("jobfault");
-        let (repo, _) = open(&dir);
+    fn job_fault_fails_before_writing(fx: &Fixture) {
+        let (repo, _) = fx.open();
         repo.put_job(&job("j-1", JobState::Running)).unwrap();
         let repo = repo.with_fault(FaultPoint::BeforeJobUpdate, FaultAction::Error);
         check_err(repo.put_job(&job("j-1", JobState::Succeeded)), StorageErrorKind::Injected, "injected fault");
@@ -1562,43 +1706,41 @@ mod tests {
         check_err(repo.put_job(&job("J", JobState::Queued)), StorageErrorKind::InvalidId, "invalid id 'J'");
     }
 
-    #[test]
-    fn corrupt_subject_is_reported_and_skipped() {
-        let dir = TempDir::new("corrupt");
-        let (repo, _) = open(&dir);
+    fn corrupt_subject_is_reported_and_skipped(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let good = subject(&repo, "s-good", 1, b"good");
         repo.commit_subject(&good).unwrap();
         // A blob no readable subject names: it may belong to the corrupt one, so it must survive.
         let maybe_theirs = repo.put_blob(b"theirs", "text/plain").unwrap();
         drop(repo);
         let garbage: &[u8] = b"\x00\xff not json {";
-        fs::write(dir.0.join("subjects").join("s-bad.json"), garbage).unwrap();
+        let store = fx.store();
+        let bad_key = Key::new("subjects/s-bad.json").unwrap();
+        store.put(&bad_key, garbage).unwrap();
         // Valid JSON under the wrong name is corrupt too.
         let mut other = good.clone();
         other.id = "s-other".into();
-        fs::write(dir.0.join("subjects").join("s-wrong.json"), serde_json::to_vec(&other).unwrap()).unwrap();
+        store.put(&Key::new("subjects/s-wrong.json").unwrap(), &serde_json::to_vec(&other).unwrap()).unwrap();
 
-        let (repo, report) = open(&dir);
+        let (repo, report) = fx.open();
         assert_eq!(report.subjects, 1);
         assert_eq!(report.corrupt_records, vec!["subjects/s-bad.json".to_owned(), "subjects/s-wrong.json".to_owned()]);
         assert_eq!(report.orphan_blobs_removed, 0);
         assert!(repo.blob_len(&maybe_theirs.hash, Encoding::Identity).unwrap().is_some());
         assert_eq!(repo.subjects().unwrap(), vec![good]);
         check_err(repo.subject("s-bad"), StorageErrorKind::Corrupt, "corrupt record subjects/s-bad.json");
-        assert_eq!(fs::read(dir.0.join("subjects").join("s-bad.json")).unwrap(), garbage, "never deleted");
+        assert_eq!(store.get(&bad_key).unwrap().unwrap(), garbage, "never deleted");
     }
 
-    #[test]
-    fn commit_with_missing_blob_writes_nothing() {
-        let dir = TempDir::new("missing");
-        let (repo, _) = open(&dir);
+    fn commit_with_missing_blob_writes_nothing(fx: &Fixture) {
+        let (repo, _) = fx.open();
         let mut record = subject(&repo, "s-1", 1, b"present");
         record.artifacts.push(ArtifactRef {
             name: "texture.png".into(),
             blob: BlobRef { hash: "0".repeat(64), bytes: 10, media_type: "image/png".into(), encodings: Vec::new() },
         });
         check_err(repo.commit_subject(&record), StorageErrorKind::MissingBlob, "texture.png");
-        assert!(files_in(&dir, "subjects").is_empty());
+        assert!(fx.names("subjects").is_empty());
         assert_eq!(repo.subject("s-1").unwrap(), None);
 
         record.artifacts.pop();
@@ -1610,13 +1752,11 @@ mod tests {
         record.artifacts[0].blob.bytes -= 1;
         record.id = "S/1".into();
         check_err(repo.commit_subject(&record), StorageErrorKind::InvalidId, "invalid id");
-        assert!(files_in(&dir, "subjects").is_empty());
+        assert!(fx.names("subjects").is_empty());
     }
 
-    #[test]
-    fn subjects_are_sorted_by_creation_then_id() {
-        let dir = TempDir::new("sorted");
-        let (repo, _) = open(&dir);
+    fn subjects_are_sorted_by_creation_then_id(fx: &Fixture) {
+        let (repo, _) = fx.open();
         for (id, created) in [("s-c", 5), ("s-b", 1), ("s-a", 5)] {
             repo.commit_subject(&subject(&repo, id, created, id.as_bytes())).unwrap();
         }
@@ -1624,10 +1764,8 @@ mod tests {
         assert_eq!(ids, vec!["s-b", "s-a", "s-c"]);
     }
 
-    #[test]
-    fn store_list_delete_and_prefix_checks() {
-        let dir = TempDir::new("store");
-        let store = LocalDirStore::open(&dir.0).unwrap();
+    fn store_list_delete_and_prefix_checks(fx: &Fixture) {
+        let store = fx.store();
         let k = |s: &str| Key::new(s).unwrap();
         assert!(store.put_if_absent(&k("a/b/c"), b"1").unwrap());
         assert!(!store.put_if_absent(&k("a/b/c"), b"2").unwrap());
@@ -1646,6 +1784,95 @@ mod tests {
         assert_eq!(store.get(&k("a/b/c")).unwrap(), None);
         assert_eq!(store.len(&k("a/b")).unwrap(), None, "a directory is not an object");
     }
+
+    /// Two stores on one place (two replicas on one bucket) creating one key at the same moment: exactly
+    /// one create succeeds, and the object holds its bytes.
+    fn two_stores_racing_on_one_key_create_it_once(fx: &Fixture) {
+        let stores = [fx.store(), fx.store()];
+        let key = Key::new("subjects/s-raced.json").unwrap();
+        // 8 writers, 4 per store: enough to overlap on 2 cores and against moto's threads.
+        let wins: Vec<(usize, bool)> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..8)
+                .map(|i| {
+                    let (store, key) = (&stores[i % 2], &key);
+                    scope.spawn(move || (i, store.put_if_absent(key, format!("writer {i}").as_bytes()).unwrap()))
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let winners: Vec<usize> = wins.iter().filter(|(_, won)| *won).map(|(i, _)| *i).collect();
+        assert_eq!(winners.len(), 1, "{wins:?}");
+        let stored = stores[1].get(&key).unwrap().unwrap();
+        assert_eq!(stored, format!("writer {}", winners[0]).as_bytes());
+    }
+
+    /// On a shared store a queued job claims its product: a second job for it is refused (and its record
+    /// removed) while the first is live, and allowed once the first has ended. One process's store needs no
+    /// claim (the job manager reserves ids in memory).
+    fn a_queued_job_claims_its_product_on_a_shared_store(fx: &Fixture) {
+        let (repo, _) = fx.open();
+        let for_subject = |id: &str, state| JobRecord {
+            kind: "build_subject".into(),
+            subject_id: Some("s-x".into()),
+            updated_unix_ms: now_unix_ms(),
+            ..job(id, state)
+        };
+        repo.put_job(&for_subject("j-1", JobState::Queued)).unwrap();
+        let second = repo.put_job(&for_subject("j-2", JobState::Queued));
+        if fx.shared() {
+            check_err(second, StorageErrorKind::Exists, "subject \"s-x\" is being made by job j-1");
+            assert_eq!(repo.job("j-2").unwrap(), None, "the refused job's record is removed");
+        } else {
+            second.unwrap();
+        }
+        // A stage boundary is not a new claim; the end of the job frees the id.
+        repo.put_job(&for_subject("j-1", JobState::Running)).unwrap();
+        repo.put_job(&JobRecord { error: Some("failed".into()), ..for_subject("j-1", JobState::Failed) }).unwrap();
+        repo.put_job(&for_subject("j-3", JobState::Queued)).unwrap();
+        if fx.shared() {
+            // A claim whose job stopped writing long ago (its replica died) is taken over too.
+            let stale = JobRecord {
+                updated_unix_ms: now_unix_ms() - CLAIM_STALE_MS - 1,
+                ..for_subject("j-3", JobState::Running)
+            };
+            repo.put_job(&stale).unwrap();
+            repo.put_job(&for_subject("j-4", JobState::Queued)).unwrap();
+            check_err(repo.put_job(&for_subject("j-5", JobState::Queued)), StorageErrorKind::Exists, "job j-4");
+        }
+    }
+
+    /// Runs each conformance test above on both backends: `store::tests::local::NAME` on a fresh
+    /// directory, `store::tests::s3::NAME` on a fresh bucket of the test process's moto server.
+    macro_rules! on_both_backends {
+        ($($name:ident),* $(,)?) => {
+            mod local {
+                $(#[test] fn $name() { super::$name(&super::Fixture::local(stringify!($name))) })*
+            }
+            mod s3 {
+                $(#[test] fn $name() { super::$name(&super::Fixture::s3(stringify!($name))) })*
+            }
+        };
+    }
+
+    on_both_backends!(
+        blob_round_trip_and_same_bytes_twice_is_one_file,
+        a_put_asked_to_stop_stores_nothing_and_says_cancelled,
+        compressed_variants_decode_to_the_original,
+        small_blob_has_no_variants,
+        blob_hash_is_validated_before_the_store_is_touched,
+        an_uncommitted_stage_removes_its_blobs_and_only_those,
+        a_record_is_created_once_and_a_second_commit_of_its_id_replaces_nothing,
+        a_blob_two_stages_hold_survives_the_one_that_gives_up,
+        crash_between_blobs_and_metadata_keeps_the_old_state,
+        interrupted_jobs_fail_on_restart,
+        job_fault_fails_before_writing,
+        corrupt_subject_is_reported_and_skipped,
+        commit_with_missing_blob_writes_nothing,
+        subjects_are_sorted_by_creation_then_id,
+        store_list_delete_and_prefix_checks,
+        two_stores_racing_on_one_key_create_it_once,
+        a_queued_job_claims_its_product_on_a_shared_store,
+    );
 
     #[test]
     fn fault_env_values_parse() {
