@@ -83,6 +83,12 @@ struct ServeArgs {
     /// Data directory (subjects, artifacts, jobs); created when missing.
     #[arg(long, env = "GAZESKIN_DATA_DIR", default_value = "data")]
     data_dir: PathBuf,
+    /// Store subjects, targets, jobs and blobs in an S3-compatible bucket, `s3://BUCKET/PREFIX`, instead of
+    /// the data directory (which then holds only staged uploads); configured by the standard AWS variables
+    /// (AWS_ENDPOINT_URL, AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, AWS_REGION, AWS_ALLOW_HTTP). Several
+    /// servers may share one bucket.
+    #[arg(long, env = "GAZESKIN_STORE", value_parser = parse_store)]
+    store: Option<gazeskin_server::store::s3::S3Config>,
     /// Directory of the browser client's files served at `/`.
     #[arg(long, env = "GAZESKIN_STATIC_DIR")]
     static_dir: Option<PathBuf>,
@@ -169,6 +175,9 @@ fn serve_config(args: ServeArgs) -> ServerConfig {
     let mut config = ServerConfig::new();
     config.addr = args.addr;
     config.data_dir = args.data_dir;
+    if let Some(s3) = args.store {
+        config.store = gazeskin_server::store::StoreConfig::S3(s3);
+    }
     if let Some(dir) = args.static_dir {
         config.static_dir = dir;
     }
@@ -186,6 +195,11 @@ fn serve_config(args: ServeArgs) -> ServerConfig {
     config.default_head = !args.no_default_head;
     config.default_face = !args.no_default_face;
     config
+}
+
+/// `--store`: an `s3://BUCKET/PREFIX` url.
+fn parse_store(s: &str) -> Result<gazeskin_server::store::s3::S3Config, String> {
+    gazeskin_server::store::s3::S3Config::from_url(s).map_err(|e| e.message)
 }
 
 fn parse_ridge(s: &str) -> Result<Ridge> {

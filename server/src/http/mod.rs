@@ -35,7 +35,7 @@ use tower_http::timeout::{RequestBodyDeadlineLayer, TimeoutLayer};
 use tower_http::trace::TraceLayer;
 
 use crate::jobs::subject::{BuildConfig, REDUCED_MODEL};
-use crate::store::{Repository, SubjectRecord, new_id, validate_id};
+use crate::store::{Repository, StoreConfig, SubjectRecord, new_id, validate_id};
 use gazeskin_pipeline::capture::actor::ActorConfig;
 use gazeskin_pipeline::capture::decode_capture;
 
@@ -114,8 +114,11 @@ impl Default for Limits {
 pub struct ServerConfig {
     /// Address to listen on.
     pub addr: SocketAddr,
-    /// Data directory (created when missing).
+    /// Data directory (created when missing): the store with [`StoreConfig::LocalDir`], and the staged
+    /// uploads with any store.
     pub data_dir: PathBuf,
+    /// Where subjects, targets, jobs and blobs are stored.
+    pub store: StoreConfig,
     /// Directory of the browser client's static files.
     pub static_dir: PathBuf,
     /// Limits and deadlines.
@@ -140,6 +143,7 @@ impl ServerConfig {
         ServerConfig {
             addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             data_dir: PathBuf::from("data"),
+            store: StoreConfig::LocalDir,
             static_dir: PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../static")),
             limits: Limits::default(),
             build: BuildConfig::default(),
@@ -702,12 +706,12 @@ async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Re
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
 }
 
-/// Opens the data directory, recovers interrupted jobs, and starts the default subject's build if needed.
+/// Opens the store (`config.store`), recovers interrupted jobs, and starts the default subject's build if needed.
 pub fn open_state(config: &ServerConfig) -> anyhow::Result<AppState> {
     use anyhow::Context;
-    let store = crate::store::LocalDirStore::open(&config.data_dir)
-        .with_context(|| format!("cannot open data directory {}", config.data_dir.display()))?;
-    let (repo, recovery) = Repository::open(Arc::new(store)).context("cannot read the data directory")?;
+    let place = config.store.describe(&config.data_dir);
+    let store = config.store.open(&config.data_dir).with_context(|| format!("cannot open {place}"))?;
+    let (repo, recovery) = Repository::open(store).with_context(|| format!("cannot read the {place}"))?;
     let repo = match Repository::fault_from_env() {
         Some((point, action)) => {
             tracing::warn!(?point, ?action, "fault injection enabled (GAZESKIN_FAULT; tests only)");
