@@ -7,4 +7,5 @@ mod default_head;
 mod hardening;
 mod http;
 mod readme;
+mod s3;
 mod support;

@@ -203,6 +203,7 @@ fn e2e() -> Result<(u64, u64), String> {
 
 fn test() -> Result<(), String> {
     system::ensure_packages()?;
+    system::ensure_moto()?;
     ensure_wasm_target()?;
     let mut c = cargo();
     c.args(["build", "-p", "gazeskin-shared", "--target", "wasm32-unknown-unknown", "--release"]);

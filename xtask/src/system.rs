@@ -1,6 +1,7 @@
 //! The Debian packages the suite needs (Chromium for the browser test, Mesa's lavapipe/llvmpipe for the GPU
 //! tests, curl for the README's commands, Node.js and npm to drive the browser), installed with apt when they
-//! are missing and this runs as root; otherwise a message says what to install.
+//! are missing and this runs as root; otherwise a message says what to install. Also moto's S3 server (from
+//! PyPI, with pip) for the tests of the S3 store.
 
 use std::process::Command;
 
@@ -67,4 +68,32 @@ pub(crate) fn ensure_packages() -> Result<(), String> {
         .status()
         .map_err(|e| format!("cannot run apt-get: {e}"))?;
     if status.success() { Ok(()) } else { Err(format!("apt-get install failed ({status}); run: {command}")) }
+}
+
+/// What the S3 store's tests need: moto's S3 server (the tests start it; they fail without it).
+const MOTO: &str = "moto[server]";
+
+fn moto_installed() -> bool {
+    Command::new("python3").args(["-c", "import moto.server"]).output().is_ok_and(|o| o.status.success())
+}
+
+/// Installs moto's S3 server with pip when `python3 -c "import moto.server"` fails; else fails with the
+/// command to run. Debian's Python refuses pip outside a virtual environment (PEP 668) unless told
+/// `--break-system-packages`, which is tried second.
+pub(crate) fn ensure_moto() -> Result<(), String> {
+    if moto_installed() {
+        return Ok(());
+    }
+    let command = format!("python3 -m pip install \"{MOTO}\"");
+    eprintln!("xtask: installing {MOTO} (pip, once) for the S3 store's tests");
+    for extra in [&[][..], &["--break-system-packages"][..]] {
+        let status = Command::new("python3").args(["-m", "pip", "install", "--quiet"]).args(extra).arg(MOTO).status();
+        if status.is_ok_and(|s| s.success()) && moto_installed() {
+            return Ok(());
+        }
+    }
+    Err(format!(
+        "the S3 store's tests need moto's S3 server and pip could not install it; run: {command} \
+         (with pip from the Debian package python3-pip)"
+    ))
 }

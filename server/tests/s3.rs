@@ -1,0 +1,168 @@
+//! Servers on an S3 bucket: replicas sharing one bucket on moto's S3 server (loopback), and what
+//! `gazeskin serve --store` says when the bucket or its credentials are wrong.
+//!
+//! moto is required: without it these tests fail with the command that installs it, they never skip.
+
+use std::process::Command;
+use std::time::Duration;
+
+use gazeskin_server::http::ServerConfig;
+use gazeskin_server::store::StoreConfig;
+use gazeskin_server::store::moto::Moto;
+use gazeskin_server::store::s3::S3Config;
+use reqwest::{StatusCode, header};
+
+use crate::http::check_error;
+use crate::support::{TestServer, client, small_capture_bytes, wait_job};
+
+fn moto() -> &'static Moto {
+    Moto::shared().unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A fresh bucket on moto, under prefix `gazeskin`.
+fn bucket(name: &str) -> S3Config {
+    moto().new_bucket(name, "gazeskin").unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A replica on `s3`: its own scratch data directory (staged uploads), no built-in subject or characters.
+async fn replica(name: &str, s3: &S3Config) -> TestServer {
+    let s3 = s3.clone();
+    TestServer::start(name, move |c: &mut ServerConfig| {
+        c.store = StoreConfig::S3(s3);
+        c.default_subject = false;
+    })
+    .await
+}
+
+/// Posts a small capture set as subject `id`.
+async fn upload_subject(server: &TestServer, id: &str, seed: u64) -> reqwest::Response {
+    client()
+        .post(server.url(&format!("/api/subjects?id={id}")))
+        .header(header::CONTENT_TYPE, "application/msgpack")
+        .body(small_capture_bytes(seed))
+        .send()
+        .await
+        .unwrap()
+}
+
+async fn get_bytes(server: &TestServer, path: &str) -> (StatusCode, Vec<u8>) {
+    let resp = client().get(server.url(path)).send().await.unwrap();
+    (resp.status(), resp.bytes().await.unwrap().to_vec())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_subject_built_on_one_replica_is_served_byte_identical_by_another() {
+    let s3 = bucket("replicas");
+    let a = replica("s3-replica-a", &s3).await;
+    let b = replica("s3-replica-b", &s3).await;
+
+    let resp = upload_subject(&a, "shared", 11).await;
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    let job_id = job["job"]["id"].as_str().unwrap().to_owned();
+    let done = wait_job(&a, &job_id, Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    // The job's final record is in the bucket: the other replica answers for it too.
+    let (status, seen) = get_bytes(&b, &format!("/api/jobs/{job_id}")).await;
+    assert_eq!(status, StatusCode::OK);
+    let seen: serde_json::Value = serde_json::from_slice(&seen).unwrap();
+    assert_eq!((seen["state"].as_str(), seen["fraction"].as_f64()), (Some("succeeded"), Some(1.0)), "{seen}");
+
+    let (status, meta_a) = get_bytes(&a, "/api/subjects/shared").await;
+    assert_eq!(status, StatusCode::OK);
+    let (status, meta_b) = get_bytes(&b, "/api/subjects/shared").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(meta_a, meta_b, "one record, read by both");
+    let meta: serde_json::Value = serde_json::from_slice(&meta_b).unwrap();
+    let artifacts = meta["artifacts"].as_array().unwrap();
+    assert!(artifacts.len() >= 2, "a model and its maps: {meta}");
+    for artifact in artifacts {
+        let url = artifact["url"].as_str().unwrap();
+        let (status_a, bytes_a) = get_bytes(&a, url).await;
+        let (status_b, bytes_b) = get_bytes(&b, url).await;
+        assert_eq!((status_a, status_b), (StatusCode::OK, StatusCode::OK), "{url}");
+        assert!(!bytes_b.is_empty(), "{url}");
+        assert!(
+            bytes_a == bytes_b,
+            "{url}: {} bytes from the builder, {} from the other",
+            bytes_a.len(),
+            bytes_b.len()
+        );
+    }
+    // And the precompressed variant, from the replica that did not write it.
+    let model =
+        client().get(b.url("/api/subjects/shared/model")).header(header::ACCEPT_ENCODING, "br").send().await.unwrap();
+    assert_eq!(model.status(), StatusCode::OK);
+    assert_eq!(model.headers()[header::CONTENT_ENCODING], "br");
+    a.stop().await;
+    b.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_replicas_racing_on_one_id_give_one_202_and_one_409() {
+    let s3 = bucket("race");
+    let a = replica("s3-race-a", &s3).await;
+    let b = replica("s3-race-b", &s3).await;
+    let (ra, rb) = tokio::join!(upload_subject(&a, "twin", 3), upload_subject(&b, "twin", 4));
+    let mut statuses = [ra.status(), rb.status()];
+    statuses.sort();
+    assert_eq!(statuses, [StatusCode::ACCEPTED, StatusCode::CONFLICT]);
+    let (winner, won, lost) = if ra.status() == StatusCode::ACCEPTED { (&a, ra, rb) } else { (&b, rb, ra) };
+    let job: serde_json::Value = won.json().await.unwrap();
+    let job_id = job["job"]["id"].as_str().unwrap();
+    // The loser learns which job holds the id, wherever it runs.
+    check_error(lost, StatusCode::CONFLICT, "conflict", &format!("\"twin\" is being made by job {job_id}")).await;
+    let done = wait_job(winner, job_id, Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    // Once committed, both replicas refuse the id.
+    for server in [&a, &b] {
+        assert_eq!(upload_subject(server, "twin", 5).await.status(), StatusCode::CONFLICT);
+    }
+    a.stop().await;
+    b.stop().await;
+}
+
+/// Runs `gazeskin serve --store <url>` with only the given AWS variables; its stderr once it exits.
+fn serve_fails(store: &str, env: &[(&str, String)]) -> String {
+    let data = std::env::temp_dir().join(format!("gazeskin-s3-cli-{}", std::process::id()));
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_gazeskin"));
+    cmd.args(["serve", "--addr", "127.0.0.1:0", "--no-default-subject", "--store", store, "--data-dir"]).arg(&data);
+    for (key, _) in std::env::vars().filter(|(k, _)| k.starts_with("AWS_")) {
+        cmd.env_remove(key);
+    }
+    cmd.envs(env.iter().map(|(k, v)| (*k, v.as_str())));
+    let out = cmd.output().expect("the binary runs");
+    assert!(!out.status.success(), "serve started on {store}");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn a_wrong_bucket_endpoint_or_credentials_stop_the_server_with_a_hint() {
+    let moto = moto();
+    let creds = || {
+        vec![
+            ("AWS_ACCESS_KEY_ID", "testing".to_owned()),
+            ("AWS_SECRET_ACCESS_KEY", "testing".to_owned()),
+            ("AWS_REGION", "us-east-1".to_owned()),
+            ("AWS_ALLOW_HTTP", "true".to_owned()),
+        ]
+    };
+
+    let mut env = creds();
+    env.push(("AWS_ENDPOINT_URL", moto.endpoint()));
+    let err = serve_fails("s3://no-such-bucket/p", &env);
+    assert!(err.contains("bucket 'no-such-bucket' does not exist") && err.contains("create it first"), "{err}");
+
+    // A port nothing listens on: bound, then closed.
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let mut env = creds();
+    env.push(("AWS_ENDPOINT_URL", format!("http://{closed}")));
+    let err = serve_fails("s3://gazeskin/p", &env);
+    assert!(err.contains(&format!("cannot reach http://{closed}")) && err.contains("AWS_ENDPOINT_URL"), "{err}");
+
+    let err = serve_fails("s3://gazeskin/p", &[("AWS_ENDPOINT_URL", moto.endpoint())]);
+    assert!(err.contains("no usable S3 credentials") && err.contains("AWS_SECRET_ACCESS_KEY"), "{err}");
+
+    let err = serve_fails("gs://gazeskin", &creds());
+    assert!(err.contains("does not begin with s3://"), "{err}");
+}
