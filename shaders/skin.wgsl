@@ -8,7 +8,8 @@
 //   globe rotations (Fick) and centres, P^-1, the view-projection, the lights, the texture domains.
 // - Textures: skull depth (r32float, mm of modeling-camera depth over u), skull normal (rgba32float, unit
 //   normal xyz), globe depth left/right (r32float, radius in mm over Fick longitude/latitude), albedo
-//   (rgba8unorm-srgb). Data textures are read with textureLoad and filtered by hand (`bilinear`), the same
+//   (rgba8unorm-srgb, mip-mapped), skin detail (rgba8unorm, mip-mapped: pore height, roughness, specular
+//   strength; binding 7, used under FLAG_DETAIL). Data textures are read with textureLoad and filtered by hand (`bilinear`), the same
 //   arithmetic as the CPU reference `gazeskin_shared::pose`, so positions agree to float rounding.
 // - Colour: lighting in linear RGB; the render target is an sRGB format (or an sRGB view), which encodes.
 // - Passes: `vs_main`/`fs_main` draw the lit skin, `vs_main`/`fs_eye` the globes, `vs_main`/`fs_lash` the
@@ -41,6 +42,11 @@ const FLAG_ROLES: u32 = 4u;
 // One sample per pixel: the lash material cuts its strands out at half coverage (with MSAA it hands the
 // coverage to alpha-to-coverage instead).
 const FLAG_CUTOUT: u32 = 8u;
+// The target has a skin detail map (binding 7): pores bump the normal, roughness and specular strength come
+// from it; without one they come from regions placed by the globes.
+const FLAG_DETAIL: u32 = 16u;
+// Height of the skin detail map's full range (mm): its pits are about a third of it deep.
+const PORE_DEPTH_MM: f32 = 0.16;
 // The skin pipeline with wrinkles where the action units fold the skin (forehead, glabella, crow's feet, under
 // the eyes); the client picks it only while an action unit is active, so frames without pay nothing
 // (software rasterizers would run the wrinkles' code under a branch that skips it).
@@ -91,6 +97,8 @@ struct Frame {
 @group(0) @binding(4) var globe_right: texture_2d<f32>;
 @group(0) @binding(5) var albedo: texture_2d<f32>;
 @group(0) @binding(6) var albedo_sampler: sampler;
+// Skin detail over the mesh's UVs (linear RGB): pore height (0.5 the surface), roughness, specular strength.
+@group(0) @binding(7) var skin_detail: texture_2d<f32>;
 
 struct VertexIn {
     @builtin(vertex_index) index: u32,
@@ -627,19 +635,58 @@ fn skin_lobes(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, intensity: f32, rough: f
     return d * vis * schlick(f0, dot(v, h)) * nl * PI * intensity;
 }
 
-// Roughness of the skin at rest position `p`, world position `world`: oilier (smoother) on the forehead and
-// the nose, wet along the lid margins where they lie on a globe, drier elsewhere.
-fn skin_roughness(p: vec3<f32>, world: vec3<f32>) -> f32 {
+// Roughness of the skin at rest position `p`, world position `world`, over `base` (the detail map's, or
+// else oilier (smoother) on the forehead and the nose, drier elsewhere): wet along the lid margins where they
+// lie on a globe.
+fn skin_roughness(p: vec3<f32>, world: vec3<f32>, base: f32) -> f32 {
     let c0 = frame.globe_center[0].xyz;
     let c1 = frame.globe_center[1].xyz;
-    let mid = 0.5 * (c0 + c1);
-    let sep = max(distance(c0, c1), 20.0);
-    let q = (p - mid) / sep;
-    let nose = (1.0 - smoothstep(0.12, 0.22, abs(q.x))) * smoothstep(0.0, 0.25, -q.y) * (1.0 - smoothstep(0.9, 1.1, -q.y));
-    let forehead = smoothstep(0.5, 0.75, q.y) * (1.0 - smoothstep(0.7, 1.0, abs(q.x)));
+    var rough = base;
+    if !has_flag(FLAG_DETAIL) {
+        let mid = 0.5 * (c0 + c1);
+        let sep = max(distance(c0, c1), 20.0);
+        let q = (p - mid) / sep;
+        let nose = (1.0 - smoothstep(0.12, 0.22, abs(q.x))) * smoothstep(0.0, 0.25, -q.y) * (1.0 - smoothstep(0.9, 1.1, -q.y));
+        let forehead = smoothstep(0.5, 0.75, q.y) * (1.0 - smoothstep(0.7, 1.0, abs(q.x)));
+        rough = mix(0.68, 0.52, max(nose, forehead));
+    }
     let off_globe = min(distance(world, c0) - frame.globe_shape[0].x, distance(world, c1) - frame.globe_shape[1].x);
     let wet = 1.0 - smoothstep(0.05, 0.4, off_globe);
-    return mix(mix(0.68, 0.52, max(nose, forehead)), 0.2, wet);
+    return mix(rough, 0.2, wet);
+}
+
+// The skin detail at a fragment: the map's texel and the pores' height gradient over the screen (mm per
+// pixel along x and y), from the map's differences in texture space carried to the screen by the UVs'
+// derivatives. Called in uniform control flow (derivatives).
+struct Detail {
+    texel: vec4<f32>,
+    dh: vec2<f32>,
+}
+
+fn skin_detail_at(uv: vec2<f32>) -> Detail {
+    let size = vec2<f32>(textureDimensions(skin_detail, 0));
+    let step = 1.0 / size;
+    let h0 = textureSample(skin_detail, albedo_sampler, uv);
+    let hu = textureSample(skin_detail, albedo_sampler, uv + vec2<f32>(step.x, 0.0)).r;
+    let hv = textureSample(skin_detail, albedo_sampler, uv + vec2<f32>(0.0, step.y)).r;
+    // The map's change per unit of texture coordinate, scaled to mm of height.
+    let grad = vec2<f32>(hu - h0.r, hv - h0.r) / step * PORE_DEPTH_MM;
+    let duv_x = dpdx(uv);
+    let duv_y = dpdy(uv);
+    return Detail(h0, vec2<f32>(dot(grad, duv_x), dot(grad, duv_y)));
+}
+
+// Normal `n` bumped by a height whose screen derivatives are `dh` at a surface whose screen derivatives are
+// `dpx`, `dpy` (Mikkelsen 2010, "Bump mapping unparametrized surfaces on the GPU").
+fn bumped(n: vec3<f32>, dpx: vec3<f32>, dpy: vec3<f32>, dh: vec2<f32>) -> vec3<f32> {
+    let r1 = cross(dpy, n);
+    let r2 = cross(n, dpx);
+    let det = dot(dpx, r1);
+    if abs(det) < 1e-12 {
+        return n;
+    }
+    let grad = sign(det) * (dh.x * r1 + dh.y * r2);
+    return normalize(abs(det) * n - grad);
 }
 
 // The skin's light at a point, split into what scatters under the surface (diffuse, albedo included) and
@@ -648,9 +695,19 @@ fn skin_roughness(p: vec3<f32>, world: vec3<f32>) -> f32 {
 // scatter.
 fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> SurfaceTargets {
     var base = vec3<f32>(0.72, 0.52, 0.43);
+    // Mesh UVs follow the OBJ convention (v up); texture rows start at the top.
+    let uv = vec2<f32>(in.uv.x, 1.0 - in.uv.y);
     if has_flag(FLAG_ALBEDO) {
-        // Mesh UVs follow the OBJ convention (v up); texture rows start at the top.
-        base = textureSample(albedo, albedo_sampler, vec2<f32>(in.uv.x, 1.0 - in.uv.y)).rgb;
+        base = textureSample(albedo, albedo_sampler, uv).rgb;
+    }
+    // Sampled here, before any branch that depends on the fragment: the bump needs derivatives.
+    var detail = Detail(vec4<f32>(0.5, 0.62, 1.0, 1.0), vec2<f32>(0.0));
+    var dpx = vec3<f32>(0.0);
+    var dpy = vec3<f32>(0.0);
+    if has_flag(FLAG_DETAIL) {
+        detail = skin_detail_at(uv);
+        dpx = dpdx(in.world);
+        dpy = dpdy(in.world);
     }
     var n = normalize(in.normal);
     if !front {
@@ -664,10 +721,15 @@ fn skin_shade(in: SurfaceOut, front: bool, view: vec3<f32>) -> SurfaceTargets {
         }
     }
     n = wrinkled(n, in.rest);
-    let rough = skin_roughness(in.rest, in.world);
-    let spec = skin_lobes(n, view, normalize(frame.key_light.xyz), frame.key_light.w, rough, 0.028)
+    var strength = 1.0;
+    if has_flag(FLAG_DETAIL) {
+        n = bumped(n, dpx, dpy, detail.dh);
+        strength = detail.texel.b;
+    }
+    let rough = skin_roughness(in.rest, in.world, detail.texel.g);
+    let spec = strength * (skin_lobes(n, view, normalize(frame.key_light.xyz), frame.key_light.w, rough, 0.028)
         + skin_lobes(n, view, normalize(frame.fill_light.xyz), frame.fill_light.w, rough, 0.028)
-        + 0.05 * schlick(0.028, dot(n, view));
+        + 0.05 * schlick(0.028, dot(n, view)));
     let d = base * diffuse(n, 0.15);
     return SurfaceTargets(vec4<f32>(vec3<f32>(spec), 1.0), vec4<f32>(d, SSS_SCALE_MM / max(distance(frame.eye_pos.xyz, in.world), 1.0)));
 }

@@ -193,6 +193,24 @@ fn changed(a: &[u8], b: &[u8], tolerance: u8) -> Vec<usize> {
     px.filter(|(_, (p, q))| p.iter().zip(q.iter()).any(|(s, t)| s.abs_diff(*t) > tolerance)).map(|(i, _)| i).collect()
 }
 
+/// Mean absolute Laplacian (levels, over the channels) of a `w`-wide RGBA image at the pixels `keep` whose four
+/// neighbours are in `keep` too: the image's fine detail there, which scattering under the skin softens.
+fn detail_energy(rgba: &[u8], w: usize, keep: &[usize]) -> f64 {
+    let set: std::collections::HashSet<usize> = keep.iter().copied().collect();
+    let inner: Vec<usize> =
+        keep.iter().copied().filter(|&i| [i - 1, i + 1, i - w, i + w].iter().all(|j| set.contains(j))).collect();
+    let at = |i: usize, c: usize| rgba[4 * i + c] as f64;
+    let sum: f64 = inner
+        .iter()
+        .map(|&i| {
+            (0..3)
+                .map(|c| (4.0 * at(i, c) - at(i - 1, c) - at(i + 1, c) - at(i - w, c) - at(i + w, c)).abs())
+                .sum::<f64>()
+        })
+        .sum();
+    sum / (3 * inner.len().max(1)) as f64
+}
+
 /// Mean absolute difference of `a` and `b` (levels) over the pixels `keep`.
 fn mean_difference(a: &[u8], b: &[u8], keep: &[usize]) -> f64 {
     let sum: u32 = keep.iter().map(|&i| (0..3).map(|c| a[4 * i + c].abs_diff(b[4 * i + c]) as u32).sum::<u32>()).sum();
@@ -241,16 +259,26 @@ fn skin_light_scatters_and_folds_on_the_skin_only() {
         mean_difference(&full, &off, &skin),
         mean_difference(&full, &half, &skin)
     );
+    // Scattering softens the skin's fine detail (lid creases, the frown's folds, brows and lips against skin):
+    // by 8.6 % here (7 % at half size), none without it. Counting changed pixels instead mostly measured the
+    // albedo's aliasing before it was mip-mapped (then 17 %, with twice the detail).
+    let skin_interior: Vec<usize> = skin.iter().copied().filter(|&i| i > 480 && i < 480 * 269).collect();
+    let (e_off, e_full, e_half) = (
+        detail_energy(&off, 480, &skin_interior),
+        detail_energy(&full, 480, &skin_interior),
+        detail_energy(&half, 480, &skin_interior),
+    );
+    eprintln!(
+        "fine detail on the skin (mean |Laplacian|): off {e_off:.3}, full {e_full:.3}, half size {e_half:.3} levels"
+    );
     assert!(
-        scattered.len() * 20 > skin.len(),
-        "the scattering changed {} of {} skin pixels",
-        scattered.len(),
-        skin.len()
+        !scattered.is_empty() && e_full < 0.95 * e_off,
+        "the scattering softens the skin's detail from {e_off:.3} to {e_full:.3} only"
     );
     assert_eq!(stray, 0, "pixels far from the skin changed with the scattering");
     // The software path (half size, 11 samples over 2 mm instead of 25 over 3) scatters too, and stays within
     // 1.5 levels of the full one on the skin (1.15 measured: softer albedo edges at brows and lips).
-    assert!(changed(&half, &off, 1).len() * 20 > skin.len(), "the half-size path scatters nothing");
+    assert!(e_half < 0.95 * e_off, "the half-size path softens the skin's detail from {e_off:.3} to {e_half:.3} only");
     let near = mean_difference(&full, &half, &skin);
     assert!(near < 1.5, "the half-size scattering differs from the full one by {near:.2} levels on the skin");
     // Wrinkles: the frown folds the skin (and nothing else); with no action unit active they change nothing.

@@ -37,33 +37,49 @@ pub struct MapFile {
 /// Name of the albedo file among a target's files.
 pub const ALBEDO_FILE: &str = "albedo.png";
 
+/// Name of the skin detail map among a target's files (`TextureKind::SkinDetail`).
+pub const SKIN_DETAIL_FILE: &str = "skin_detail.png";
+
 /// Decodes a scene from a target document, the texture infos of its description and its downloaded files
-/// by name: maps are matched to their info by file name, `albedo.png` is the albedo, other files are ignored.
+/// by name: maps are matched to their info by file name, `albedo.png` is the albedo, `skin_detail.png` the skin
+/// detail map, other files are ignored.
 pub fn decode_target_files(
     model: &[u8],
     infos: &[TextureInfo],
     files: &[(String, Vec<u8>)],
 ) -> Result<SceneAssets, AssetError> {
     let mut maps = Vec::new();
-    let mut albedo = None;
+    let (mut albedo, mut detail) = (None, None);
     for (name, bytes) in files {
         if name == ALBEDO_FILE {
             albedo = Some(bytes.as_slice());
+        } else if name == SKIN_DETAIL_FILE {
+            detail = Some(bytes.as_slice());
         } else if let Some(info) = infos.iter().find(|i| i.kind.file_name() == name) {
             maps.push(MapFile { info: info.clone(), png: bytes.clone() });
         }
     }
-    decode_scene(model, &maps, albedo)
+    decode_scene_with_detail(model, &maps, albedo, detail)
 }
 
 /// Decodes a scene from a target document, its maps (skull depth and normal, both globe maps; others are
 /// ignored) and an optional albedo PNG.
 pub fn decode_scene(model: &[u8], maps: &[MapFile], albedo_png: Option<&[u8]>) -> Result<SceneAssets, AssetError> {
+    decode_scene_with_detail(model, maps, albedo_png, None)
+}
+
+/// [`decode_scene`] with an optional skin detail map PNG (8-bit RGB, linear).
+pub fn decode_scene_with_detail(
+    model: &[u8],
+    maps: &[MapFile],
+    albedo_png: Option<&[u8]>,
+    detail_png: Option<&[u8]>,
+) -> Result<SceneAssets, AssetError> {
     let target = decode_target(model).map_err(|e| AssetError(format!("the target model: {e}")))?;
     let mut decoded = Vec::new();
     for m in maps {
         let name = m.info.kind.file_name();
-        if name == ALBEDO_FILE || !matches!(m.info.channels, 1 | 3) {
+        if name == ALBEDO_FILE || name == SKIN_DETAIL_FILE || !matches!(m.info.channels, 1 | 3) {
             continue;
         }
         let img = decode_png(name, &m.png)?;
@@ -74,12 +90,12 @@ pub fn decode_scene(model: &[u8], maps: &[MapFile], albedo_png: Option<&[u8]>) -
     let maps = PoseMaps::from_textures(decoded.iter().map(|(i, r)| (i, r.as_slice())))
         .map_err(|e| AssetError(format!("the target's maps: {e}")))?;
     let mesh = PoseMesh::new(&target, &maps).map_err(|e| AssetError(format!("the target model: {e}")))?;
-    let albedo = match albedo_png {
-        Some(png) => {
-            let img = decode_png("albedo.png", png)?.into_rgba8();
-            Some((img.width(), img.height(), img.into_raw()))
-        }
-        None => None,
+    let rgba = |name: &str, png: Option<&[u8]>| -> Result<Option<(u32, u32, Vec<u8>)>, AssetError> {
+        let Some(png) = png else { return Ok(None) };
+        let img = decode_png(name, png)?.into_rgba8();
+        Ok(Some((img.width(), img.height(), img.into_raw())))
     };
-    Ok(SceneAssets { mesh, maps, albedo })
+    let albedo = rgba(ALBEDO_FILE, albedo_png)?;
+    let detail = rgba(SKIN_DETAIL_FILE, detail_png)?;
+    Ok(SceneAssets { mesh, maps, albedo, detail })
 }

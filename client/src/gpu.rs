@@ -13,6 +13,9 @@ pub const FLAG_ROLES: u32 = 4;
 /// [`GpuFrame::flags`] bit: one sample per pixel, so the lash material cuts its strands out at half
 /// coverage instead of handing coverage to the multisampling; `FLAG_CUTOUT` in `skin.wgsl`.
 pub const FLAG_CUTOUT: u32 = 8;
+/// [`GpuFrame::flags`] bit: the target has a skin detail map (pores bump the normal, roughness and specular
+/// strength from it; without one they come from regions placed by the globes); `FLAG_DETAIL` in `skin.wgsl`.
+pub const FLAG_DETAIL: u32 = 16;
 
 /// One vertex as `skin.wgsl`'s `VertexIn` reads it (keep in sync with `skin.wgsl`).
 #[repr(C)]
@@ -230,6 +233,7 @@ mod tests {
             ("FLAG_ALBEDO".to_string(), FLAG_ALBEDO),
             ("FLAG_CUTOUT".to_string(), FLAG_CUTOUT),
             ("FLAG_DEFORMATION".to_string(), FLAG_DEFORMATION),
+            ("FLAG_DETAIL".to_string(), FLAG_DETAIL),
             ("FLAG_ROLES".to_string(), FLAG_ROLES),
         ]);
         assert_eq!(u32_consts(&module, "FLAG_"), rust_flags, "skin.wgsl's FLAG_* against gpu::FLAG_*");

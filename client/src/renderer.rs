@@ -9,7 +9,8 @@ use glam::{Mat4, Quat, Vec3};
 use wgpu::util::DeviceExt;
 
 use crate::gpu::{
-    FLAG_ALBEDO, FLAG_CUTOUT, FLAG_DEFORMATION, FLAG_ROLES, GpuFrame, texture_entry, vertex_layout, vertices,
+    FLAG_ALBEDO, FLAG_CUTOUT, FLAG_DEFORMATION, FLAG_DETAIL, FLAG_ROLES, GpuFrame, texture_entry, vertex_layout,
+    vertices,
 };
 pub use crate::passes::DEPTH_FORMAT;
 pub use crate::passes::SurfaceFormats;
@@ -195,6 +196,8 @@ pub struct SceneAssets {
     pub maps: PoseMaps,
     /// Albedo: width, height and RGBA8 sRGB texels.
     pub albedo: Option<(u32, u32, Vec<u8>)>,
+    /// Skin detail (pore height, roughness, specular strength): width, height and RGBA8 linear texels.
+    pub detail: Option<(u32, u32, Vec<u8>)>,
 }
 
 struct Uploaded {
@@ -207,7 +210,32 @@ struct Uploaded {
     /// The maps on the CPU too: the lid lines of each frame are posed here.
     maps: PoseMaps,
     has_albedo: bool,
+    /// [`FLAG_DETAIL`] when the target has a skin detail map.
+    detail_flag: u32,
     domains: [[f32; 4]; 3],
+}
+
+/// The mip levels of an RGBA8 image, level 0 first: each the 2x2 box average of the one before, halved with
+/// the floor as wgpu sizes mip levels (an odd side's last texel is left out; a side of 1 stays 1), down to 1x1.
+pub fn mip_chain(w: u32, h: u32, texels: Vec<u8>) -> Vec<(u32, u32, Vec<u8>)> {
+    let mut levels = vec![(w, h, texels)];
+    while let Some(&(lw, lh, ref prev)) = levels.last()
+        && (lw > 1 || lh > 1)
+    {
+        let (nw, nh) = ((lw / 2).max(1), (lh / 2).max(1));
+        let mut next = vec![0u8; (4 * nw * nh) as usize];
+        for y in 0..nh {
+            for x in 0..nw {
+                for c in 0..4 {
+                    let at = |xx: u32, yy: u32| prev[(4 * (yy.min(lh - 1) * lw + xx.min(lw - 1)) + c) as usize] as u32;
+                    let sum = at(2 * x, 2 * y) + at(2 * x + 1, 2 * y) + at(2 * x, 2 * y + 1) + at(2 * x + 1, 2 * y + 1);
+                    next[(4 * (y * nw + x) + c) as usize] = ((sum + 2) / 4) as u8;
+                }
+            }
+        }
+        levels.push((nw, nh, next));
+    }
+    levels
 }
 
 /// The renderer: pipelines, the uniform buffer and the uploaded target.
@@ -265,6 +293,7 @@ impl Renderer {
         }];
         entries.extend((1..=4).map(data_texture_entry));
         entries.push(texture_entry(5, wgpu::ShaderStages::FRAGMENT, true));
+        entries.push(texture_entry(7, wgpu::ShaderStages::FRAGMENT, true));
         entries.push(wgpu::BindGroupLayoutEntry {
             binding: 6,
             visibility: wgpu::ShaderStages::FRAGMENT,
@@ -290,7 +319,7 @@ impl Renderer {
             address_mode_v: wgpu::AddressMode::ClampToEdge,
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: wgpu::MipmapFilterMode::Nearest,
+            mipmap_filter: wgpu::MipmapFilterMode::Linear,
             ..Default::default()
         });
         let scatter = Scatter::new(&device, formats.diffuse, output_format);
@@ -396,9 +425,44 @@ impl Renderer {
         texture.create_view(&Default::default())
     }
 
+    /// An RGBA8 texture of `format` with its full mip chain (box-filtered on the CPU), sampled in the fragment
+    /// shader: minified, the albedo and the pores' detail would otherwise alias.
+    fn colour_texture(
+        &self,
+        label: &str,
+        format: wgpu::TextureFormat,
+        (w, h, texels): (u32, u32, Vec<u8>),
+    ) -> wgpu::TextureView {
+        let levels = mip_chain(w, h, texels);
+        let texture = self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+            mip_level_count: levels.len() as u32,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        for (level, (lw, lh, data)) in levels.iter().enumerate() {
+            self.queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &texture,
+                    mip_level: level as u32,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                data,
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(4 * lw), rows_per_image: Some(*lh) },
+                wgpu::Extent3d { width: *lw, height: *lh, depth_or_array_layers: 1 },
+            );
+        }
+        texture.create_view(&Default::default())
+    }
+
     /// Uploads a target (replacing the previous one).
     pub fn upload(&mut self, assets: SceneAssets) {
-        let SceneAssets { mesh, maps, albedo } = assets;
+        let SceneAssets { mesh, maps, albedo, detail } = assets;
         let verts = vertices(&mesh);
         let vertex_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("vertices"),
@@ -416,25 +480,14 @@ impl Renderer {
         let left = self.data_texture("globe left", &maps.globe_depth[0]);
         let right = self.data_texture("globe right", &maps.globe_depth[1]);
         let has_albedo = albedo.is_some();
-        let (w, h, texels) = albedo.unwrap_or((1, 1, vec![255; 4]));
-        let albedo = self
-            .device
-            .create_texture_with_data(
-                &self.queue,
-                &wgpu::TextureDescriptor {
-                    label: Some("albedo"),
-                    size: wgpu::Extent3d { width: w, height: h, depth_or_array_layers: 1 },
-                    mip_level_count: 1,
-                    sample_count: 1,
-                    dimension: wgpu::TextureDimension::D2,
-                    format: wgpu::TextureFormat::Rgba8UnormSrgb,
-                    usage: wgpu::TextureUsages::TEXTURE_BINDING,
-                    view_formats: &[],
-                },
-                wgpu::util::TextureDataOrder::LayerMajor,
-                &texels,
-            )
-            .create_view(&Default::default());
+        let albedo =
+            self.colour_texture("albedo", wgpu::TextureFormat::Rgba8UnormSrgb, albedo.unwrap_or((1, 1, vec![255; 4])));
+        let detail_flag = if detail.is_some() { FLAG_DETAIL } else { 0 };
+        let detail = self.colour_texture(
+            "skin detail",
+            wgpu::TextureFormat::Rgba8Unorm,
+            detail.unwrap_or((1, 1, vec![128, 158, 255, 255])),
+        );
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("frame"),
             layout: &self.layout,
@@ -446,6 +499,7 @@ impl Renderer {
                 wgpu::BindGroupEntry { binding: 4, resource: wgpu::BindingResource::TextureView(&right) },
                 wgpu::BindGroupEntry { binding: 5, resource: wgpu::BindingResource::TextureView(&albedo) },
                 wgpu::BindGroupEntry { binding: 6, resource: wgpu::BindingResource::Sampler(&self.sampler) },
+                wgpu::BindGroupEntry { binding: 7, resource: wgpu::BindingResource::TextureView(&detail) },
             ],
         });
         let domain = |m: &GridMap| [m.domain_min.x, m.domain_min.y, m.domain_max.x, m.domain_max.y];
@@ -459,6 +513,7 @@ impl Renderer {
             mesh,
             maps,
             has_albedo,
+            detail_flag,
             domains,
         });
     }
@@ -468,6 +523,7 @@ impl Renderer {
     pub fn update(&mut self, input: &FrameInput<'_>) {
         let Some(scene) = &self.scene else { return };
         self.frame = frame_uniforms((&scene.mesh, &scene.maps), scene.domains, scene.has_albedo, input);
+        self.frame.flags |= scene.detail_flag;
         if self.shading == Shading::Roles {
             self.frame.flags |= FLAG_ROLES;
         }
@@ -698,4 +754,24 @@ pub fn frame_uniforms(
 fn action_unit_uniforms(gaze: &Gaze) -> [[f32; 4]; 2] {
     let au = ActionUnit::ALL.map(|a| gaze.au(a).clamp(0.0, 1.0));
     [[au[0], au[1], au[2], au[3]], [au[4], au[5], 0.0, 0.0]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mip_chain_halves_to_one_texel_by_box_averages() {
+        // 4 x 2 texels: the left half black, the right half white (alpha 255 throughout).
+        let texels: Vec<u8> =
+            (0..8).flat_map(|i| if i % 4 < 2 { [0, 0, 0, 255] } else { [255, 255, 255, 255] }).collect();
+        let levels = mip_chain(4, 2, texels);
+        let sizes: Vec<(u32, u32)> = levels.iter().map(|(w, h, _)| (*w, *h)).collect();
+        assert_eq!(sizes, [(4, 2), (2, 1), (1, 1)]);
+        assert_eq!(levels[1].2, [0, 0, 0, 255, 255, 255, 255, 255]);
+        assert_eq!(levels[2].2, [128, 128, 128, 255]);
+        // An odd side halves with the floor, as wgpu sizes mip levels: its last texel is left out.
+        let odd = mip_chain(3, 1, vec![0, 0, 0, 0, 100, 100, 100, 100, 200, 200, 200, 200]);
+        assert_eq!(odd[1].2, [50, 50, 50, 50]);
+    }
 }

@@ -23,7 +23,7 @@ fn headless() -> Option<Headless> {
 fn synthetic_scene() -> SceneAssets {
     let (target, maps) = synthetic::target(41, 6);
     let mesh = PoseMesh::new(&target, &maps).unwrap();
-    SceneAssets { mesh, maps, albedo: None }
+    SceneAssets { mesh, maps, albedo: None, detail: None }
 }
 
 /// Gazes of the sweep: primary, left/right/up/down, oblique with torsion, closed, action units.

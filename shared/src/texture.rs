@@ -18,6 +18,10 @@
 //!   head; uploaded meshes have none). Its domain is the mesh's texture coordinates, [0, 1]^2 with v up (OBJ
 //!   convention), so row 0 is v = 1; values are reflectances 0..1 in sRGB (raw / 255). The fragment shader
 //!   samples it with the mesh's UVs, not in the vertex shader.
+//! - [`TextureKind::SkinDetail`]: the skin's surface detail over the same UVs (`skin_detail.png`), 8-bit RGB,
+//!   linear: red the height of pores and fine lines (0.5 the surface, 1 raised; the fragment shader bumps the
+//!   normal by its screen-space gradient), green the specular roughness (0..1), blue the specular strength
+//!   (cavities and pores hold less: 1 full, 0 none). Shipped with a built-in character that has one.
 
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +42,8 @@ pub enum TextureKind {
     },
     /// Colour texture over the mesh's UVs (8-bit sRGB).
     Albedo,
+    /// Pore height, roughness and specular strength over the mesh's UVs (8-bit linear RGB).
+    SkinDetail,
 }
 
 impl TextureKind {
@@ -49,13 +55,14 @@ impl TextureKind {
             TextureKind::GlobeDepth { eye: Eye::Left } => "globe_depth_left.png",
             TextureKind::GlobeDepth { eye: Eye::Right } => "globe_depth_right.png",
             TextureKind::Albedo => "albedo.png",
+            TextureKind::SkinDetail => "skin_detail.png",
         }
     }
 
     /// Channels per texel (the albedo's usual 3; it may also carry alpha, see [`TextureInfo::channels`]).
     pub fn channels(self) -> u8 {
         match self {
-            TextureKind::SkullNormal | TextureKind::Albedo => 3,
+            TextureKind::SkullNormal | TextureKind::Albedo | TextureKind::SkinDetail => 3,
             TextureKind::SkullDepth | TextureKind::GlobeDepth { .. } => 1,
         }
     }
@@ -63,7 +70,7 @@ impl TextureKind {
     /// Bits per channel: 16 for the baked maps, 8 for the albedo.
     pub fn bits_per_channel(self) -> u8 {
         match self {
-            TextureKind::Albedo => 8,
+            TextureKind::Albedo | TextureKind::SkinDetail => 8,
             TextureKind::SkullDepth | TextureKind::SkullNormal | TextureKind::GlobeDepth { .. } => 16,
         }
     }
@@ -110,6 +117,22 @@ impl TextureInfo {
             value_min: 0.0,
             value_max: 1.0,
             unit: "sRGB reflectance over the mesh's UVs (8 bits a channel, v up)".to_string(),
+        }
+    }
+
+    /// A skin detail map of `width` x `height` RGB texels over the UV square (see the module docs).
+    pub fn skin_detail(width: u32, height: u32) -> TextureInfo {
+        TextureInfo {
+            kind: TextureKind::SkinDetail,
+            width,
+            height,
+            channels: TextureKind::SkinDetail.channels(),
+            domain_min: [0.0, 0.0],
+            domain_max: [1.0, 1.0],
+            value_min: 0.0,
+            value_max: 1.0,
+            unit: "pore height (0.5 the surface), roughness, specular strength over the mesh's UVs (8 bits, linear)"
+                .to_string(),
         }
     }
 

@@ -123,7 +123,7 @@ impl From<TargetBuildError> for JobFailure {
 }
 
 /// Transfers the character of `build` onto its subject and stores the result: blobs first (the document, the
-/// target's own maps, an albedo when the character has one), then the target record. Reports load, generate,
+/// target's own maps, the character's albedo and skin detail when it has them), then the target record. Reports load, generate,
 /// the transfer's own stages and store to `progress`.
 pub fn build_target(
     repo: &Repository,
@@ -135,19 +135,21 @@ pub fn build_target(
         .blob(&build.subject_model.hash, Encoding::Identity)?
         .ok_or_else(|| TargetBuildError::SubjectModel("the blob is missing".to_string()))?;
     let model = decode_model(&bytes)?;
-    let (mesh, landmarks, albedo) = match build.source {
-        TargetSource::Upload { mesh, landmarks } => (mesh, landmarks.map(|l| *l), None),
+    // The character's own textures (albedo, skin detail) ride along with the target's baked maps.
+    let (mesh, landmarks, own_textures) = match build.source {
+        TargetSource::Upload { mesh, landmarks } => (mesh, landmarks.map(|l| *l), Vec::new()),
         TargetSource::DefaultHead(actor_config, head_config) => {
             progress.step("generate", 0.02)?;
             let actor = VirtualActor::new(actor_config)
                 .map_err(|e| TargetBuildError::SubjectModel(format!("virtual actor settings: {e}")))?;
             let head = default_head(&actor, &head_config)?;
-            (head.mesh, Some(head.landmarks), Some((head.albedo_png, head.albedo_info)))
+            (head.mesh, Some(head.landmarks), vec![(head.albedo_png, head.albedo_info)])
         }
         TargetSource::IctFace(face_config) => {
             progress.step("generate", 0.02)?;
             let face = ict_face(&face_config)?;
-            (face.mesh, Some(face.landmarks), Some((face.albedo_png, face.albedo_info)))
+            let textures = vec![(face.albedo_png, face.albedo_info), (face.detail_png, face.detail_info)];
+            (face.mesh, Some(face.landmarks), textures)
         }
     };
     let request = TransferRequest {
@@ -165,8 +167,8 @@ pub fn build_target(
     let mut stage = repo.stage();
     let mut artifacts = vec![ArtifactRef { name: TARGET_MODEL.to_string(), blob: stage.put(&doc, TARGET_MEDIA_TYPE)? }];
     let mut textures: Vec<TextureInfo> = Vec::new();
-    let albedo = albedo.iter().map(|(png, info)| (png, info));
-    for (png, info) in out.textures.iter().map(|t| (&t.png, &t.info)).chain(albedo) {
+    let own = own_textures.iter().map(|(png, info)| (png, info));
+    for (png, info) in out.textures.iter().map(|t| (&t.png, &t.info)).chain(own) {
         artifacts.push(ArtifactRef { name: info.kind.file_name().to_string(), blob: stage.put(png, "image/png")? });
         textures.push(info.clone());
     }

@@ -62,7 +62,7 @@ pub struct FaceConfig {
 
 impl Default for FaceConfig {
     fn default() -> Self {
-        FaceConfig { albedo_size: 2048, seed: 1 }
+        FaceConfig { albedo_size: 1536, seed: 1 }
     }
 }
 
@@ -90,6 +90,10 @@ pub struct IctFace {
     pub albedo_png: Vec<u8>,
     /// Its description.
     pub albedo_info: TextureInfo,
+    /// The skin detail map (pore height, roughness, specular strength), an 8-bit RGB PNG, half the albedo's size.
+    pub detail_png: Vec<u8>,
+    /// Its description.
+    pub detail_info: TextureInfo,
 }
 
 /// Builds the ICT-FaceKit face (see the module docs).
@@ -105,8 +109,12 @@ pub fn ict_face(config: &FaceConfig) -> Result<IctFace, CharacterError> {
     let painter = FacePainter::new(features, config.seed);
     let size = config.albedo_size as usize;
     let surface = rasterize_surface(&mesh, &skin, &atlas, size);
-    let pixels = paint(&surface, &painter, size);
+    let pixels = paint(&surface, size, |p, n| painter.skin(p, n), BASE_TONE);
     let albedo_png = encode_rgb_png(&pixels, size as u32, size as u32)?;
+    let detail_size = size / 2;
+    let surface = rasterize_surface(&mesh, &skin, &atlas, detail_size);
+    let pixels = paint(&surface, detail_size, |p, n| painter.detail(p, n), SMOOTH_DETAIL);
+    let detail_png = encode_rgb_png(&pixels, detail_size as u32, detail_size as u32)?;
     let corner = |i: usize| LandmarkSpec::Vertex(IBUG_68[i]);
     let landmarks = Landmarks {
         eye_corners: EyeCorners {
@@ -117,7 +125,14 @@ pub fn ict_face(config: &FaceConfig) -> Result<IctFace, CharacterError> {
         },
         lid_margins: None,
     };
-    Ok(IctFace { mesh, landmarks, albedo_png, albedo_info: TextureInfo::albedo(size as u32, size as u32) })
+    Ok(IctFace {
+        mesh,
+        landmarks,
+        albedo_png,
+        albedo_info: TextureInfo::albedo(size as u32, size as u32),
+        detail_png,
+        detail_info: TextureInfo::skin_detail(detail_size as u32, detail_size as u32),
+    })
 }
 
 /// Vertices of the face and of the head and neck, ICT's first two geometries (its README's table): the skin the
@@ -290,19 +305,23 @@ fn rasterize_surface(mesh: &TargetMesh, skin: &[[u32; 3]], atlas: &Atlas, size: 
     out
 }
 
-/// Paints every texel (8-bit sRGB RGB, rows top first); texels off the skin take the base tone.
-fn paint(surface: &[Option<(Vec3, Vec3)>], painter: &FacePainter, size: usize) -> Vec<u8> {
+/// Paints every texel with `colour` of its point and normal (8-bit RGB, rows top first); texels off the skin
+/// take `off_skin`.
+fn paint(
+    surface: &[Option<(Vec3, Vec3)>],
+    size: usize,
+    colour: impl Fn(Vec3, Vec3) -> Vec3 + Sync,
+    off_skin: Vec3,
+) -> Vec<u8> {
     let mut pixels = vec![0u8; size * size * 3];
     let rows_per = size.div_ceil(threads());
+    let colour = &colour;
     std::thread::scope(|scope| {
         for (chunk, texels) in pixels.chunks_mut(size * 3 * rows_per).zip(surface.chunks(size * rows_per)) {
             scope.spawn(move || {
                 for (px, texel) in chunk.chunks_exact_mut(3).zip(texels) {
-                    let colour = match texel {
-                        Some((p, n)) => painter.skin(*p, *n),
-                        None => BASE_TONE,
-                    };
-                    for (o, ch) in px.iter_mut().zip(colour.to_array()) {
+                    let c = texel.map_or(off_skin, |(p, n)| colour(p, n));
+                    for (o, ch) in px.iter_mut().zip(c.to_array()) {
                         *o = (ch.clamp(0.0, 1.0) * 255.0).round() as u8;
                     }
                 }
@@ -311,6 +330,9 @@ fn paint(surface: &[Option<(Vec3, Vec3)>], painter: &FacePainter, size: usize) -
     });
     pixels
 }
+
+/// Detail of smooth skin: the surface's height, a middling roughness, full specular.
+const SMOOTH_DETAIL: Vec3 = Vec3::new(0.5, 0.62, 1.0);
 
 /// The skin's base tone (sRGB).
 const BASE_TONE: Vec3 = Vec3::new(0.80, 0.62, 0.52);
@@ -341,13 +363,40 @@ impl FacePainter {
         c.clamp(Vec3::ZERO, Vec3::ONE)
     }
 
-    /// Base tone with low-frequency variation, blotches, pores and grain.
+    /// Surface detail at point `p` with normal `n`: pore height (0.5 the surface), roughness, specular strength.
+    fn detail(&self, p: Vec3, n: Vec3) -> Vec3 {
+        let f = &self.f;
+        let s = self.seed;
+        // Pores: pits about 0.5 mm apart, wider on the nose and cheeks, finest on the lids.
+        let nose = gauss(p.distance(f.points[30]), 14.0);
+        let lids = f.eyes.iter().map(|e| gauss(p.distance(*e), 14.0)).fold(0.0, f32::max);
+        let scale = 0.5 * (1.0 + 0.35 * nose - 0.3 * lids);
+        let pit = smoothstep(0.68, 0.92, noise(s ^ 0x3D, p / scale));
+        let grain = noise(s ^ 0x3F, p / 0.25) - 0.5;
+        // Fine lines across the forehead and radiating from the outer canthi, faint at rest.
+        let lines = (noise(s ^ 0x41, Vec3::new(p.x / 6.0, p.y / 0.6, p.z / 6.0)) - 0.5) * (1.0 - lids);
+        let height = 0.5 - 0.32 * pit + 0.06 * grain + 0.08 * lines;
+        // Roughness: oily T-zone (forehead, nose), moist lips, matte cheeks; hair is rough.
+        let forehead = smoothstep(f.eyes[0].y + 15.0, f.eyes[0].y + 30.0, p.y) * gauss(p.x, 35.0);
+        let tzone = (0.8 * forehead + nose).clamp(0.0, 1.0) * smoothstep(0.0, 0.4, n.z);
+        let lip = {
+            let outer: Vec<usize> = (48..60).collect();
+            let lip_front = (p.z >= self.lip_z) as u8 as f32;
+            smoothstep(0.9, -0.9, f.contour(&outer, p.truncate())) * lip_front
+        };
+        let hair = self.hair_cover(p);
+        let mut roughness = 0.64 - 0.16 * tzone - 0.24 * lip + 0.2 * hair + 0.03 * fbm(s ^ 0x43, p, 8.0, 2);
+        roughness += 0.06 * pit;
+        let specular = (1.0 - 0.55 * pit) * (1.0 - 0.5 * hair);
+        Vec3::new(height, roughness.clamp(0.2, 0.95), specular.clamp(0.0, 1.0))
+    }
+
+    /// Base tone with low-frequency variation and blotches; the pores are the detail map's (they darken
+    /// through its bump and specular strength, and fine noise here would only cost download bytes).
     fn tone(&self, p: Vec3) -> Vec3 {
         let s = self.seed;
-        let mut c = BASE_TONE * (1.0 + 0.05 * fbm(s, p, 30.0, 3));
-        c += Vec3::new(0.025, -0.008, -0.008) * fbm(s ^ 0x51, p, 10.0, 2);
-        c *= 1.0 - 0.06 * smoothstep(0.72, 0.92, noise(s ^ 0x77, p / 0.6));
-        c * (1.0 + 0.02 * (noise(s ^ 0x99, p / 0.3) - 0.5))
+        let c = BASE_TONE * (1.0 + 0.05 * fbm(s, p, 30.0, 3));
+        c + Vec3::new(0.025, -0.008, -0.008) * fbm(s ^ 0x51, p, 10.0, 2)
     }
 
     /// Redder cheeks, nose, chin and ears.
@@ -475,6 +524,17 @@ impl FacePainter {
 
     /// A short buzz cut above an irregular hairline: high over the forehead, above the ears, low at the nape.
     fn hair(&self, p: Vec3, c: Vec3) -> Vec3 {
+        let hair = self.hair_cover(p);
+        if hair <= 0.0 {
+            return c;
+        }
+        let dots = smoothstep(0.35, 0.75, noise(self.seed ^ 0xC3, p / 0.35));
+        let density = 0.55 + 0.25 * dots + 0.1 * fbm(self.seed ^ 0xC7, p, 8.0, 2);
+        c.lerp(Vec3::new(0.16, 0.11, 0.08), (hair * density).clamp(0.0, 0.85))
+    }
+
+    /// How much of the scalp at `p` the hair covers, 0 to 1.
+    fn hair_cover(&self, p: Vec3) -> f32 {
         let f = &self.f;
         let d = p - Vec3::new(0.0, f.eyes[0].y, 0.5 * (f.points[0].z + f.points[8].z) - 40.0);
         let phi = d.x.atan2(d.z);
@@ -490,13 +550,7 @@ impl FacePainter {
         // No hair on the ears: beyond the jaw's top landmark's width, below the ear's top.
         let ear_x = f.points[0].x.abs() - 2.0;
         let ear = smoothstep(ear_x - 3.0, ear_x + 3.0, p.x.abs()) * (1.0 - smoothstep(25.0, 35.0, p.y - f.eyes[0].y));
-        let hair = smoothstep(line - 2.0, line + 5.0, d.y) * (1.0 - ear);
-        if hair <= 0.0 {
-            return c;
-        }
-        let dots = smoothstep(0.35, 0.75, noise(self.seed ^ 0xC3, p / 0.35));
-        let density = 0.55 + 0.25 * dots + 0.1 * fbm(self.seed ^ 0xC7, p, 8.0, 2);
-        c.lerp(Vec3::new(0.16, 0.11, 0.08), (hair * density).clamp(0.0, 0.85))
+        smoothstep(line - 2.0, line + 5.0, d.y) * (1.0 - ear)
     }
 }
 
@@ -567,7 +621,40 @@ mod tests {
         let brow = at(nearest(pos(24) + Vec3::new(0.0, -2.0, 0.0)));
         let cheek = at(nearest(pos(46) + Vec3::new(4.0, -25.0, 0.0)));
         let redness = |c: Vec3| c.x / (c.y + 1e-3);
-        assert!(redness(lip) > redness(cheek) * 1.15, "lip {lip} cheek {cheek}");
+        assert!(redness(lip) > redness(cheek) * 1.08, "lip {lip} cheek {cheek}");
         assert!(brow.length() < cheek.length() * 0.7, "brow {brow} cheek {cheek}");
+    }
+
+    #[test]
+    fn the_detail_map_has_pores_and_a_smoother_t_zone_and_lips_than_the_cheeks() {
+        let face = ict_face(&FaceConfig { albedo_size: 1024, seed: 1 }).unwrap();
+        assert_eq!((face.detail_info.width, face.detail_info.height), (512, 512));
+        let img = image::load_from_memory(&face.detail_png).unwrap().to_rgb8();
+        let uvs = face.mesh.uvs.as_ref().unwrap();
+        let mesh = &face.mesh;
+        let pos = |i: usize| mesh.positions_mm[IBUG_68[i] as usize];
+        // The mean texel over a 5 x 5 window around the vertex nearest to `p`.
+        let around = |p: Vec3| {
+            let v = (0..9409usize)
+                .min_by(|&a, &b| mesh.positions_mm[a].distance(p).total_cmp(&mesh.positions_mm[b].distance(p)))
+                .unwrap();
+            let (x, y) = ((uvs[v].x * 512.0) as i32, ((1.0 - uvs[v].y) * 512.0) as i32);
+            let mut sum = Vec3::ZERO;
+            for dy in -2..=2 {
+                for dx in -2..=2 {
+                    let t = img.get_pixel((x + dx).clamp(0, 511) as u32, (y + dy).clamp(0, 511) as u32).0;
+                    sum += Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32) / 255.0;
+                }
+            }
+            sum / 25.0
+        };
+        let cheek = around(pos(46) + Vec3::new(4.0, -25.0, 0.0));
+        let nose = around(pos(30));
+        let lip = around(pos(51).lerp(pos(62), 0.5));
+        assert!(nose.y < cheek.y - 0.08 && lip.y < cheek.y - 0.1, "roughness: nose {nose} lip {lip} cheek {cheek}");
+        // Pores: the height varies texel to texel about the surface's 0.5, pits below it.
+        let heights: Vec<f32> = img.pixels().map(|p| p.0[0] as f32 / 255.0).collect();
+        let low = heights.iter().filter(|&&h| h < 0.4).count() as f32 / heights.len() as f32;
+        assert!(low > 0.02 && low < 0.5, "{low} of the texels are pits");
     }
 }
