@@ -107,32 +107,36 @@ pub struct TextureInfo {
 impl TextureInfo {
     /// An albedo of `width` x `height` RGB texels: domain the UV square, values sRGB reflectances 0..1.
     pub fn albedo(width: u32, height: u32) -> TextureInfo {
-        TextureInfo {
-            kind: TextureKind::Albedo,
+        TextureInfo::over_uvs(
+            TextureKind::Albedo,
             width,
             height,
-            channels: TextureKind::Albedo.channels(),
-            domain_min: [0.0, 0.0],
-            domain_max: [1.0, 1.0],
-            value_min: 0.0,
-            value_max: 1.0,
-            unit: "sRGB reflectance over the mesh's UVs (8 bits a channel, v up)".to_string(),
-        }
+            "sRGB reflectance over the mesh's UVs (8 bits a channel, v up)",
+        )
     }
 
     /// A skin detail map of `width` x `height` RGB texels over the UV square (see the module docs).
     pub fn skin_detail(width: u32, height: u32) -> TextureInfo {
-        TextureInfo {
-            kind: TextureKind::SkinDetail,
+        TextureInfo::over_uvs(
+            TextureKind::SkinDetail,
             width,
             height,
-            channels: TextureKind::SkinDetail.channels(),
+            "pore height (0.5 the surface), roughness, specular strength over the mesh's UVs (8 bits, linear)",
+        )
+    }
+
+    /// An 8-bit texture of `kind` over the UV square, values 0..1.
+    fn over_uvs(kind: TextureKind, width: u32, height: u32, unit: &str) -> TextureInfo {
+        TextureInfo {
+            kind,
+            width,
+            height,
+            channels: kind.channels(),
             domain_min: [0.0, 0.0],
             domain_max: [1.0, 1.0],
             value_min: 0.0,
             value_max: 1.0,
-            unit: "pore height (0.5 the surface), roughness, specular strength over the mesh's UVs (8 bits, linear)"
-                .to_string(),
+            unit: unit.to_string(),
         }
     }
 
