@@ -3,17 +3,18 @@
 //!
 //! moto is required: without it these tests fail with the command that installs it, they never skip.
 
-use std::process::Command;
-use std::time::Duration;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 use gazeskin_server::http::ServerConfig;
 use gazeskin_server::store::StoreConfig;
+use gazeskin_server::store::lease::STOPPED_MESSAGE;
 use gazeskin_server::store::moto::Moto;
 use gazeskin_server::store::s3::S3Config;
 use reqwest::{StatusCode, header};
 
 use crate::http::check_error;
-use crate::support::{TestServer, client, small_capture_bytes, wait_job};
+use crate::support::{Scratch, TestServer, client, small_capture_bytes, wait_job};
 
 fn moto() -> &'static Moto {
     Moto::shared().unwrap_or_else(|e| panic!("{e}"))
@@ -122,16 +123,100 @@ async fn two_replicas_racing_on_one_id_give_one_202_and_one_409() {
     b.stop().await;
 }
 
-/// Runs `gazeskin serve --store <url>` with only the given AWS variables; its stderr once it exits.
-fn serve_fails(store: &str, env: &[(&str, String)]) -> String {
-    let data = std::env::temp_dir().join(format!("gazeskin-s3-cli-{}", std::process::id()));
+/// `gazeskin serve --addr <addr> --store <store>` with only the given AWS variables, no default subject.
+fn gazeskin_serve(addr: &str, store: &str, data: &std::path::Path, env: &[(String, String)]) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_gazeskin"));
-    cmd.args(["serve", "--addr", "127.0.0.1:0", "--no-default-subject", "--store", store, "--data-dir"]).arg(&data);
+    cmd.args(["serve", "--addr", addr, "--no-default-subject", "--store", store, "--data-dir"]).arg(data);
     for (key, _) in std::env::vars().filter(|(k, _)| k.starts_with("AWS_")) {
         cmd.env_remove(key);
     }
-    cmd.envs(env.iter().map(|(k, v)| (*k, v.as_str())));
-    let out = cmd.output().expect("the binary runs");
+    cmd.envs(env.iter().map(|(k, v)| (k.as_str(), v.as_str())));
+    cmd
+}
+
+/// The environment that points a `gazeskin serve` process at moto (its options, as AWS_* variables).
+fn moto_env() -> Vec<(String, String)> {
+    moto().options().into_iter().map(|(k, v)| (k.to_ascii_uppercase(), v)).collect()
+}
+
+/// A child process killed (SIGKILL) and reaped when dropped, so a failing test leaves none behind.
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replica_killed_mid_job_leaves_the_job_failed_as_seen_from_the_survivor() {
+    let s3 = bucket("killed");
+    let data = Scratch::new("s3-killed");
+    let addr = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let mut env = moto_env();
+    // A 1 s lease: the survivor sees the job stopped within about a second of the kill.
+    env.push(("GAZESKIN_LEASE_MS".to_owned(), "1000".to_owned()));
+    let mut cmd = gazeskin_serve(&addr.to_string(), &s3.url(), &data.0, &env);
+    let mut doomed = Killed(cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("the binary runs"));
+    let url = |path: &str| format!("http://{addr}{path}");
+    let t = Instant::now();
+    while client().get(url("/api/health")).send().await.is_err() {
+        assert!(t.elapsed() < Duration::from_secs(30), "the replica did not start");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let resp = client()
+        .post(url("/api/subjects?id=phoenix"))
+        .header(header::CONTENT_TYPE, "application/msgpack")
+        .body(small_capture_bytes(7))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    let job_id = job["job"]["id"].as_str().unwrap().to_owned();
+    // Killed while it runs: the default 1024-texel bake takes seconds, a poll 20 ms.
+    loop {
+        let j: serde_json::Value =
+            client().get(url(&format!("/api/jobs/{job_id}"))).send().await.unwrap().json().await.unwrap();
+        match j["state"].as_str() {
+            Some("running") => break,
+            Some("queued") => tokio::time::sleep(Duration::from_millis(20)).await,
+            _ => panic!("the job ended before it could be killed: {j}"),
+        }
+    }
+    doomed.0.kill().unwrap();
+    doomed.0.wait().unwrap();
+
+    let survivor = replica("s3-survivor", &s3).await;
+    let t = Instant::now();
+    let seen = loop {
+        let (_, body) = get_bytes(&survivor, &format!("/api/jobs/{job_id}")).await;
+        let j: serde_json::Value = serde_json::from_slice(&body).unwrap();
+        if j["state"] != "running" {
+            break j;
+        }
+        // The lease (1 s) plus a renewal, with room for a slow machine.
+        assert!(t.elapsed() < Duration::from_secs(10), "still running 10 s after its replica died: {j}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(seen["state"], "failed", "{seen}");
+    assert_eq!(seen["error"], STOPPED_MESSAGE, "{seen}");
+    // Nothing was committed, and the id is free again: submitted to the survivor, it builds.
+    assert_eq!(get_bytes(&survivor, "/api/subjects/phoenix").await.0, StatusCode::NOT_FOUND);
+    let again = upload_subject(&survivor, "phoenix", 7).await;
+    assert_eq!(again.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = again.json().await.unwrap();
+    let done = wait_job(&survivor, job["job"]["id"].as_str().unwrap(), Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    survivor.stop().await;
+}
+
+/// Runs `gazeskin serve --store <url>` with only the given AWS variables; its stderr once it exits.
+fn serve_fails(store: &str, env: &[(&str, String)]) -> String {
+    let data = Scratch::new("s3-cli");
+    let env: Vec<(String, String)> = env.iter().map(|(k, v)| ((*k).to_owned(), v.clone())).collect();
+    let out = gazeskin_serve("127.0.0.1:0", store, &data.0, &env).output().expect("the binary runs");
     assert!(!out.status.success(), "serve started on {store}");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }

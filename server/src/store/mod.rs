@@ -34,6 +34,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 pub mod fsutil;
+pub mod lease;
 pub mod moto;
 pub mod s3;
 
@@ -676,6 +677,8 @@ pub struct Repository {
     /// clones). A stage that ends uncommitted deletes its blobs under this lock unless another stage holds
     /// them or a committed record names them.
     staged: Arc<Mutex<HashMap<String, usize>>>,
+    /// On a shared store: the leases of the unfinished jobs this process wrote (see [`lease`]).
+    leases: Option<Arc<lease::Leases>>,
 }
 
 /// The blobs of one job on their way to a record: [`BlobStage::put`] stores them, and
@@ -737,10 +740,6 @@ const JOBS_PREFIX: &str = "jobs/";
 const BLOBS_PREFIX: &str = "blobs/";
 /// Claims of the jobs running on a shared store: `claims/<kind>/<id>` holds the id of the job making `id`.
 const CLAIMS_PREFIX: &str = "claims/";
-/// A claim whose job has not updated its record for this long is taken over: the jobs write their record
-/// at every stage boundary, and a replica that died stops writing. 10 minutes is well over the longest
-/// stage of a default build or transfer; taking over a live job's claim is safe (see [`Repository::claim`]).
-const CLAIM_STALE_MS: u64 = 10 * 60 * 1000;
 
 /// Parses a `GAZESKIN_FAULT` value.
 fn parse_fault(value: &str) -> Option<(FaultPoint, FaultAction)> {
@@ -819,7 +818,8 @@ impl Repository {
     /// On a shared store ([`ObjectStore::is_shared`]) jobs and blobs are left as they are (see the module
     /// docs).
     pub fn open(store: Arc<dyn ObjectStore>) -> Result<(Repository, RecoveryReport), StorageError> {
-        let repo = Repository { store, fault: None, staged: Arc::default() };
+        let leases = store.is_shared().then(|| lease::Leases::start(store.clone()));
+        let repo = Repository { store, fault: None, staged: Arc::default(), leases };
         let mut report = RecoveryReport::default();
 
         let (mut subjects, corrupt_subjects) = repo.load_all::<SubjectRecord>(SUBJECTS_PREFIX, |s| &s.id)?;
@@ -1127,7 +1127,16 @@ impl Repository {
             validate_id(subject_id)?;
         }
         self.check_fault(FaultPoint::BeforeJobUpdate)?;
+        // The lease before an unfinished record, and released after a final one: a reader never finds a
+        // live job without its lease.
+        let leases = self.leases.as_ref();
+        if let Some(leases) = leases.filter(|_| !job.state.is_terminal()) {
+            leases.hold(&job.id)?;
+        }
         self.write_job(job)?;
+        if let Some(leases) = leases.filter(|_| job.state.is_terminal()) {
+            leases.release(&job.id);
+        }
         if job.state == JobState::Queued
             && self.store.is_shared()
             && let Some(resource) = &job.subject_id
@@ -1136,14 +1145,17 @@ impl Repository {
             if let Err(d) = self.store.delete(&Self::record_key(JOBS_PREFIX, &job.id)?) {
                 tracing::warn!(error = %d, job = %job.id, "cannot remove the record of a job that did not start");
             }
+            if let Some(leases) = leases {
+                leases.release(&job.id);
+            }
             return Err(e);
         }
         Ok(())
     }
 
     /// Claims `resource` for job `job_id`: created when there is no claim, taken over when the claiming job
-    /// has ended, is gone, or has not written its record for [`CLAIM_STALE_MS`] (its replica may have
-    /// died); otherwise [`StorageErrorKind::Exists`]. Two replicas taking over one stale claim at once may
+    /// has ended, is gone, or its lease ran out (its replica died: see [`lease`]); otherwise
+    /// [`StorageErrorKind::Exists`]. Two replicas taking over one stale claim at once may
     /// both start: then the record's conditional create lets one of them commit.
     fn claim(&self, kind: &str, resource: &str, job_id: &str) -> Result<(), StorageError> {
         let key = Key::new(&format!("{CLAIMS_PREFIX}{kind}/{resource}"))?;
@@ -1156,7 +1168,7 @@ impl Repository {
             .is_ok()
             .then(|| self.job(&holder).ok().flatten())
             .flatten()
-            .filter(|j| !j.state.is_terminal() && now_unix_ms().saturating_sub(j.updated_unix_ms) < CLAIM_STALE_MS);
+            .filter(|j| !j.state.is_terminal());
         if live.is_some() {
             let what = kind.rsplit('_').next().unwrap_or(kind);
             return Err(StorageError::new(
@@ -1177,17 +1189,28 @@ impl Repository {
         self.store.put(&Self::record_key(JOBS_PREFIX, &job.id)?, &bytes)
     }
 
-    /// The job `id`, or `None` when there is none.
+    /// The job `id`, or `None` when there is none. On a shared store an unfinished job whose lease ran out
+    /// reads as failed ([`lease::STOPPED_MESSAGE`]).
     pub fn job(&self, id: &str) -> Result<Option<JobRecord>, StorageError> {
-        self.load_one(JOBS_PREFIX, id, |j: &JobRecord| &j.id)
+        let job = self.load_one(JOBS_PREFIX, id, |j: &JobRecord| &j.id)?;
+        job.map(|j| self.judged(j)).transpose()
+    }
+
+    /// A stored job as this process should report it: see [`lease::Leases::judge`].
+    fn judged(&self, job: JobRecord) -> Result<JobRecord, StorageError> {
+        match self.leases {
+            Some(_) => lease::Leases::judge(self.store.as_ref(), job),
+            None => Ok(job),
+        }
     }
 
     /// Every job, sorted by creation time, then id. Records that cannot be read are skipped (and logged).
     pub fn jobs(&self) -> Result<Vec<JobRecord>, StorageError> {
-        let (mut jobs, corrupt) = self.load_all::<JobRecord>(JOBS_PREFIX, |j| &j.id)?;
+        let (jobs, corrupt) = self.load_all::<JobRecord>(JOBS_PREFIX, |j| &j.id)?;
         for key in corrupt {
             tracing::warn!(%key, "skipping a job record that cannot be read");
         }
+        let mut jobs = jobs.into_iter().map(|j| self.judged(j)).collect::<Result<Vec<_>, _>>()?;
         jobs.sort_by(|a, b| (a.created_unix_ms, &a.id).cmp(&(b.created_unix_ms, &b.id)));
         Ok(jobs)
     }
@@ -1830,14 +1853,22 @@ mod tests {
         repo.put_job(&JobRecord { error: Some("failed".into()), ..for_subject("j-1", JobState::Failed) }).unwrap();
         repo.put_job(&for_subject("j-3", JobState::Queued)).unwrap();
         if fx.shared() {
-            // A claim whose job stopped writing long ago (its replica died) is taken over too.
-            let stale = JobRecord {
-                updated_unix_ms: now_unix_ms() - CLAIM_STALE_MS - 1,
-                ..for_subject("j-3", JobState::Running)
-            };
-            repo.put_job(&stale).unwrap();
+            // A claim whose job's replica died (it stopped renewing the lease) is taken over, and the job
+            // reads as failed everywhere. The repository that held it is dropped first: its renewals stop.
+            repo.put_job(&for_subject("j-3", JobState::Running)).unwrap();
+            assert_eq!(repo.job("j-3").unwrap().unwrap().state, JobState::Running, "its lease is fresh");
+            drop(repo);
+            let (repo, _) = fx.open();
+            assert_eq!(repo.job("j-3").unwrap().unwrap().state, JobState::Running, "read by another replica");
+            fx.store().put(&Key::new("leases/j-3").unwrap(), b"1").unwrap();
+            let stopped = repo.job("j-3").unwrap().unwrap();
+            assert_eq!((stopped.state, stopped.error.as_deref()), (JobState::Failed, Some(lease::STOPPED_MESSAGE)));
+            assert_eq!(repo.jobs().unwrap().iter().find(|j| j.id == "j-3"), Some(&stopped));
             repo.put_job(&for_subject("j-4", JobState::Queued)).unwrap();
             check_err(repo.put_job(&for_subject("j-5", JobState::Queued)), StorageErrorKind::Exists, "job j-4");
+            // A finished job's lease is gone.
+            repo.put_job(&for_subject("j-4", JobState::Succeeded)).unwrap();
+            assert_eq!(fx.store().get(&Key::new("leases/j-4").unwrap()).unwrap(), None);
         }
     }
 
