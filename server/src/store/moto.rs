@@ -35,15 +35,15 @@ pub struct Moto {
     _child: Child,
 }
 
-/// Starts `python3` with [`SERVER_PY`] and reads its port.
-fn start() -> Result<Moto, String> {
-    let probe = Command::new("python3").args(["-c", "import moto.server"]).stderr(Stdio::null()).status();
+/// Starts `python` with [`SERVER_PY`] and reads its port.
+fn start_with(python: &str) -> Result<Moto, String> {
+    let probe = Command::new(python).args(["-c", "import moto.server"]).stderr(Stdio::null()).status();
     match probe {
         Ok(status) if status.success() => {}
-        Ok(_) => return Err(format!("moto (python3 -m moto.server) is not installed; {INSTALL_HINT}")),
-        Err(e) => return Err(format!("cannot run python3 ({e}): moto's S3 server needs python3; {INSTALL_HINT}")),
+        Ok(_) => return Err(format!("moto ({python} -m moto.server) is not installed; {INSTALL_HINT}")),
+        Err(e) => return Err(format!("cannot run {python} ({e}): moto's S3 server needs python3; {INSTALL_HINT}")),
     }
-    let mut child = Command::new("python3")
+    let mut child = Command::new(python)
         .args(["-c", SERVER_PY])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -62,7 +62,7 @@ impl Moto {
     /// cannot start.
     pub fn shared() -> Result<&'static Moto, String> {
         static MOTO: std::sync::OnceLock<Result<Moto, String>> = std::sync::OnceLock::new();
-        MOTO.get_or_init(start).as_ref().map_err(Clone::clone)
+        MOTO.get_or_init(|| start_with("python3")).as_ref().map_err(Clone::clone)
     }
 
     /// `http://127.0.0.1:PORT`.
@@ -113,5 +113,21 @@ impl Moto {
         } else {
             Err(format!("moto answered {status:?} to creating bucket {bucket}"))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn without_moto_the_error_says_how_to_install_it() {
+        // A Python that cannot run stands for a machine without moto: the S3 tests fail with this, never skip.
+        let e = start_with("python3-that-is-not-installed").unwrap_err();
+        assert!(e.contains("cannot run python3-that-is-not-installed"), "{e}");
+        assert!(e.contains("pip install \"moto[server]\"") && e.contains("cargo xtask test"), "{e}");
+        // `false` runs and fails like a Python without the module.
+        let e = start_with("false").unwrap_err();
+        assert!(e.contains("moto (false -m moto.server) is not installed") && e.contains("pip install"), "{e}");
     }
 }
