@@ -178,7 +178,7 @@ try {
     const box = (x, y, w, h) => g.meanColor("face", x - w, y - h, x + w, y + h);
     return { target: document.getElementById("target").value, span, errors: g.errors,
       lips: box(cx, cy + 1.1 * span, 0.12 * span, 0.02 * span), cheek: box(e[0], cy + 0.6 * span, 0.05 * span, 0.05 * span),
-      brow: box(e[0], cy - 0.42 * span, 0.08 * span, 0.02 * span), forehead: box(cx, cy - 0.7 * span, 0.1 * span, 0.04 * span) };
+      brow: box(e[0], cy - 0.45 * span, 0.08 * span, 0.02 * span), forehead: box(cx, cy - 0.7 * span, 0.1 * span, 0.04 * span) };
   });
   await tab.close();
   const red = (c) => c[0] / Math.max(c[1], 1);

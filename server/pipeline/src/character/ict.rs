@@ -384,7 +384,8 @@ impl FacePainter {
             let lip_front = (p.z >= self.lip_z) as u8 as f32;
             smoothstep(0.9, -0.9, f.contour(&outer, p.truncate())) * lip_front
         };
-        let hair = self.hair_cover(p);
+        // Hair, brows included, is rough and reflects little of the skin's specular.
+        let hair = self.hair_cover(p).max(self.brow_cover(p, n));
         let mut roughness = 0.64 - 0.16 * tzone - 0.24 * lip + 0.2 * hair + 0.03 * fbm(s ^ 0x43, p, 8.0, 2);
         roughness += 0.06 * pit;
         let specular = (1.0 - 0.55 * pit) * (1.0 - 0.5 * hair);
@@ -435,7 +436,7 @@ impl FacePainter {
             let (d_upper, _) = f.polyline(upper, q);
             let (d_lower, _) = f.polyline(lower, q);
             let above = ly > 0.0;
-            let lash = 0.75 * gauss(d_upper, 0.5) * above as u8 as f32 + 0.35 * gauss(d_lower, 0.35);
+            let lash = 0.85 * gauss(d_upper, 0.75) * above as u8 as f32 + 0.4 * gauss(d_lower, 0.45);
             let crease = gauss(d_upper - 7.5, 1.6) * smoothstep(1.0, 5.0, ly);
             let lid = smoothstep(1.5, 4.0, ly) * (1.0 - smoothstep(6.0, 9.0, d_upper));
             let under = gauss(lx, 11.0) * gauss(d_lower - 7.0, 3.5) * (!above) as u8 as f32;
@@ -448,9 +449,14 @@ impl FacePainter {
 
     /// Brows: hairs streaked along the brow landmarks, thicker toward the nose.
     fn brows(&self, p: Vec3, n: Vec3, c: Vec3) -> Vec3 {
+        c.lerp(Vec3::new(0.17, 0.12, 0.09), self.brow_cover(p, n))
+    }
+
+    /// How much of the skin at `p` (normal `n`) the brow hairs cover, 0 to 0.9.
+    fn brow_cover(&self, p: Vec3, n: Vec3) -> f32 {
         let f = &self.f;
         let q = p.truncate();
-        let mut c = c;
+        let mut cover = 0.0f32;
         for (k, ids) in [[22usize, 23, 24, 25, 26], [21, 20, 19, 18, 17]].iter().enumerate() {
             let start = f.points[ids[0]];
             if n.z < 0.2 || p.z < start.z - 30.0 || (p.x - start.x) * start.x.signum() < -6.0 {
@@ -474,13 +480,13 @@ impl FacePainter {
                 smoothstep(0.58, 0.85, noise(seed, Vec3::new(along, across, k as f32 * 7.0)))
             };
             let hairs = strand(self.seed ^ 0xB0, 0.0).max(strand(self.seed ^ 0xB1, 0.5));
-            // Sparser and lighter at the head of the brow, densest over the arch.
-            let body = 0.6 + 0.4 * smoothstep(0.0, 0.3, t);
-            let density = (0.3 + 0.7 * hairs) * body * (1.0 - 0.25 * t);
-            let brow = (across * ends * density).clamp(0.0, 0.85);
-            c = c.lerp(Vec3::new(0.2, 0.14, 0.1), brow);
+            // Sparser and lighter at the head of the brow, densest over the arch; seen from afar the hairs
+            // and the skin between them average to a brow of about two thirds cover.
+            let body = 0.65 + 0.35 * smoothstep(0.0, 0.3, t);
+            let density = (0.5 + 0.5 * hairs) * body * (1.0 - 0.2 * t);
+            cover = cover.max((across * ends * density).clamp(0.0, 0.9));
         }
-        c
+        cover
     }
 
     /// Nostrils dark on the underside of the nose, the alae a little redder.
