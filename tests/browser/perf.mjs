@@ -1,5 +1,5 @@
 // perf.mjs: frame intervals of the page in headless Chromium for a few renderer settings (a diagnostic, not
-// a test). BASE=http://127.0.0.1:PORT BACKEND=webgl2|webgpu node perf.mjs
+// a test). BASE=http://127.0.0.1:PORT BACKEND=webgl2|webgpu [TARGET=face|head|ID] node perf.mjs
 import { chromium } from "playwright-core";
 import fs from "node:fs";
 import os from "node:os";
@@ -17,7 +17,8 @@ const context = await chromium.launchPersistentContext(fs.mkdtempSync(path.join(
   args: [...baseFlags, ...gpuFlags], viewport: { width: 1600, height: 900 },
 });
 const page = context.pages()[0] || (await context.newPage());
-await page.goto(`${base}/?backend=${backend}`);
+const target = process.env.TARGET;
+await page.goto(`${base}/?backend=${backend}${target ? `&target=${encodeURIComponent(target)}` : ""}`);
 await page.waitForFunction(() => window.gazeskin && window.gazeskin.ready, null, { timeout: 300000 });
 const interval = async (n) => page.evaluate(async (n) => {
   const t = [];
