@@ -588,7 +588,12 @@ async fn cancel_in_stage(server: &TestServer, stage: &str) -> Duration {
     let resp = post_capture(&server.url(&format!("/api/subjects?id=cancel-{stage}")), small_capture_bytes(8)).await;
     assert_eq!(resp.status(), StatusCode::ACCEPTED);
     let job: serde_json::Value = resp.json().await.unwrap();
-    let url = server.url(&format!("/api/jobs/{}", job["job"]["id"].as_str().unwrap()));
+    cancel_job_in_stage(server, job["job"]["id"].as_str().unwrap(), stage).await
+}
+
+/// Waits for job `id` to reach `stage`, cancels it there and returns how long the cancel took to end it.
+async fn cancel_job_in_stage(server: &TestServer, id: &str, stage: &str) -> Duration {
+    let url = server.url(&format!("/api/jobs/{id}"));
     let poll = || async { client().get(&url).send().await.unwrap().json::<serde_json::Value>().await.unwrap() };
     let t = Instant::now();
     loop {
@@ -628,6 +633,33 @@ async fn a_cancel_during_the_bake_or_the_store_ends_the_job_at_once() {
         let took = cancel_in_stage(&server, stage).await;
         println!("cancel during {stage}: cancelled after {:.0} ms", took.as_secs_f64() * 1e3);
     }
+    server.stop().await;
+}
+
+// Issue 17, item 9, for transfers: the target's store stage compresses its document (3.7 MB for the
+// ICT-FaceKit face) with the same cancel checks between pieces as a subject's.
+#[tokio::test]
+async fn a_cancel_while_a_target_is_stored_ends_its_job_at_once() {
+    let server = TestServer::start("cancel-target-store", |c| {
+        c.default_face = true;
+        c.face = gazeskin_pipeline::character::ict::FaceConfig { albedo_size: 256, seed: 1 };
+    })
+    .await;
+    crate::support::wait_default(&server).await;
+    let id = loop {
+        let jobs: serde_json::Value = client().get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
+        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == "face") {
+            break j["id"].as_str().unwrap().to_string();
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    };
+    let took = cancel_job_in_stage(&server, &id, "store").await;
+    println!("cancel while the face is stored: cancelled after {:.0} ms", took.as_secs_f64() * 1e3);
+    // 8 ms measured; 706 ms when the store compressed the whole document before looking (within
+    // CANCEL_WITHIN, so this bound is the one that tells them apart).
+    assert!(took < Duration::from_millis(350), "the cancel took {took:?} while the target was stored");
+    let target = client().get(server.url("/api/subjects/default/targets/face")).send().await.unwrap();
+    assert_eq!(target.status(), StatusCode::NOT_FOUND, "a cancelled transfer left its target");
     server.stop().await;
 }
 

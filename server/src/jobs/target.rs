@@ -83,7 +83,13 @@ pub enum TargetBuildError {
     Character(#[from] CharacterError),
     /// Writing blobs or the record failed.
     #[error("storage: {0}")]
-    Storage(#[from] StorageError),
+    Storage(#[source] StorageError),
+}
+
+impl From<StorageError> for TargetBuildError {
+    fn from(e: StorageError) -> Self {
+        if e.kind == StorageErrorKind::Cancelled { TargetBuildError::Cancelled } else { TargetBuildError::Storage(e) }
+    }
 }
 
 impl From<TransferError> for TargetBuildError {
@@ -165,11 +171,18 @@ pub fn build_target(
     let doc = encode_target(&out.target)?;
     // Dropped uncommitted (cancelled or failed below), the stage deletes the blobs it stored.
     let mut stage = repo.stage();
-    let mut artifacts = vec![ArtifactRef { name: TARGET_MODEL.to_string(), blob: stage.put(&doc, TARGET_MEDIA_TYPE)? }];
+    // The document is compressed (gzip, brotli) as it is stored, which takes a second for a large mesh: the
+    // compression checks for a cancel between pieces, and the stage between blobs.
+    let mut put = |bytes: &[u8], media_type: &str, progress: &mut Progress| -> Result<_, TargetBuildError> {
+        progress.check()?;
+        Ok(stage.put_or_stop(bytes, media_type, &|| progress.is_cancelled())?)
+    };
+    let mut artifacts =
+        vec![ArtifactRef { name: TARGET_MODEL.to_string(), blob: put(&doc, TARGET_MEDIA_TYPE, progress)? }];
     let mut textures: Vec<TextureInfo> = Vec::new();
     let own = own_textures.iter().map(|(png, info)| (png, info));
     for (png, info) in out.textures.iter().map(|t| (&t.png, &t.info)).chain(own) {
-        artifacts.push(ArtifactRef { name: info.kind.file_name().to_string(), blob: stage.put(png, "image/png")? });
+        artifacts.push(ArtifactRef { name: info.kind.file_name().to_string(), blob: put(png, "image/png", progress)? });
         textures.push(info.clone());
     }
     let meta = TargetMeta {
