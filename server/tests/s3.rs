@@ -193,7 +193,9 @@ async fn a_replica_killed_mid_job_leaves_the_job_failed_as_seen_from_the_survivo
     let seen = loop {
         let (_, body) = get_bytes(&survivor, &format!("/api/jobs/{job_id}")).await;
         let j: serde_json::Value = serde_json::from_slice(&body).unwrap();
-        if j["state"] != "running" {
+        // Unfinished (its record may still say queued: the dead replica wrote its running state only in its
+        // own memory before the first stage boundary) until the lease runs out.
+        if !matches!(j["state"].as_str(), Some("running" | "queued")) {
             break j;
         }
         // The lease (1 s) plus a renewal, with room for a slow machine.
