@@ -13,7 +13,7 @@
 //! angle `theta` from +Y (up) sets the radius, its longitude `phi = atan2(x, z)` (0 straight ahead) the
 //! angle, so the face lies upright in the lower half of the square and the map has no seam (the head and neck
 //! are one disk with the neck's rim on the outside). The radius grows fastest across the face (`theta` from
-//! 50 to 140 degrees), which gets about 4.5 texels a millimetre vertically and 6 across at 2048 texels.
+//! 50 to 140 degrees), which gets about 3.4 texels a millimetre vertically and 4.5 across at the default 1536.
 //! Surfaces that share a direction from `C` (the eye and mouth sockets behind the face, the skin behind an
 //! ear) share texels; the outermost one paints them.
 //!
@@ -108,15 +108,26 @@ pub fn ict_face(config: &FaceConfig) -> Result<IctFace, CharacterError> {
     mesh.uvs = Some(mesh.positions_mm.iter().map(|&p| atlas.uv(p)).collect());
     let painter = FacePainter::new(features, config.seed);
     let size = config.albedo_size as usize;
-    let surface = rasterize_surface(&mesh, &skin, &atlas, size);
-    let pixels = paint(&surface, size, |p, n| painter.skin(p, n), BASE_TONE);
-    let albedo_png = encode_rgb_png(&pixels, size as u32, size as u32)?;
-    let detail_size = size / 2;
-    let surface = rasterize_surface(&mesh, &skin, &atlas, detail_size);
-    let pixels = paint(&surface, detail_size, |p, n| painter.detail(p, n), SMOOTH_DETAIL);
-    let detail_png = encode_rgb_png(&pixels, detail_size as u32, detail_size as u32)?;
+    let paint_at = |size: usize, colour: &(dyn Fn(Vec3, Vec3) -> Vec3 + Sync), off_skin: Vec3| {
+        let surface = rasterize_surface(&mesh, &skin, &atlas, size);
+        encode_rgb_png(&paint(&surface, size, colour, off_skin), size as u32, size as u32)
+    };
+    let albedo_png = paint_at(size, &|p, n| painter.skin(p, n), BASE_TONE)?;
+    let detail_png = paint_at(size / 2, &|p, n| painter.detail(p, n), SMOOTH_DETAIL)?;
+    Ok(IctFace {
+        mesh,
+        landmarks: corner_landmarks(),
+        albedo_png,
+        albedo_info: TextureInfo::albedo(size as u32, size as u32),
+        detail_png,
+        detail_info: TextureInfo::skin_detail(size as u32 / 2, size as u32 / 2),
+    })
+}
+
+/// The eye corners as landmarks: iBUG-68 points 45 (left outer), 42, 39 and 36 (right outer).
+fn corner_landmarks() -> Landmarks {
     let corner = |i: usize| LandmarkSpec::Vertex(IBUG_68[i]);
-    let landmarks = Landmarks {
+    Landmarks {
         eye_corners: EyeCorners {
             left_outer: corner(45),
             left_inner: corner(42),
@@ -124,15 +135,7 @@ pub fn ict_face(config: &FaceConfig) -> Result<IctFace, CharacterError> {
             right_outer: corner(36),
         },
         lid_margins: None,
-    };
-    Ok(IctFace {
-        mesh,
-        landmarks,
-        albedo_png,
-        albedo_info: TextureInfo::albedo(size as u32, size as u32),
-        detail_png,
-        detail_info: TextureInfo::skin_detail(detail_size as u32, detail_size as u32),
-    })
+    }
 }
 
 /// Vertices of the face and of the head and neck, ICT's first two geometries (its README's table): the skin the
@@ -310,12 +313,11 @@ fn rasterize_surface(mesh: &TargetMesh, skin: &[[u32; 3]], atlas: &Atlas, size: 
 fn paint(
     surface: &[Option<(Vec3, Vec3)>],
     size: usize,
-    colour: impl Fn(Vec3, Vec3) -> Vec3 + Sync,
+    colour: &(dyn Fn(Vec3, Vec3) -> Vec3 + Sync),
     off_skin: Vec3,
 ) -> Vec<u8> {
     let mut pixels = vec![0u8; size * size * 3];
     let rows_per = size.div_ceil(threads());
-    let colour = &colour;
     std::thread::scope(|scope| {
         for (chunk, texels) in pixels.chunks_mut(size * 3 * rows_per).zip(surface.chunks(size * rows_per)) {
             scope.spawn(move || {
