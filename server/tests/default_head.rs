@@ -9,7 +9,7 @@ use reqwest::header;
 use gazeskin_pipeline::character::HeadConfig;
 use gazeskin_pipeline::character::ict::FaceConfig;
 
-use crate::support::{TestServer, client, wait_default, wait_job};
+use crate::support::{TestServer, client, job_for, wait_default, wait_job};
 
 /// A coarse head with a small albedo: the binding and serving do not need the full resolution.
 fn small_config() -> HeadConfig {
@@ -26,13 +26,7 @@ async fn the_server_binds_the_default_head_on_first_start_and_keeps_it() {
     wait_default(&server).await;
     let c = client();
     // The head's transfer job starts once the subject exists.
-    let job = loop {
-        let jobs: serde_json::Value = c.get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
-        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == "head") {
-            break j["id"].as_str().unwrap().to_string();
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    };
+    let job = job_for(&server, "head").await;
     let done = wait_job(&server, &job, Duration::from_secs(300)).await;
     assert_eq!(done["state"], "succeeded", "{done}");
     assert_eq!(done["kind"], "transfer_target");
@@ -97,13 +91,7 @@ async fn the_server_binds_the_ict_face_on_first_start_with_its_own_eyeballs_and_
     .await;
     wait_default(&server).await;
     let c = client();
-    let job = loop {
-        let jobs: serde_json::Value = c.get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
-        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == "face") {
-            break j["id"].as_str().unwrap().to_string();
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    };
+    let job = job_for(&server, "face").await;
     let done = wait_job(&server, &job, Duration::from_secs(300)).await;
     assert_eq!(done["state"], "succeeded", "{done}");
 

@@ -646,13 +646,7 @@ async fn a_cancel_while_a_target_is_stored_ends_its_job_at_once() {
     })
     .await;
     crate::support::wait_default(&server).await;
-    let id = loop {
-        let jobs: serde_json::Value = client().get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
-        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == "face") {
-            break j["id"].as_str().unwrap().to_string();
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    };
+    let id = crate::support::job_for(&server, "face").await;
     let took = cancel_job_in_stage(&server, &id, "store").await;
     println!("cancel while the face is stored: cancelled after {:.0} ms", took.as_secs_f64() * 1e3);
     // 8 ms measured; 706 ms when the store compressed the whole document before looking (within

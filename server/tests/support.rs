@@ -160,3 +160,17 @@ pub(crate) fn files_under(dir: &std::path::Path) -> Vec<String> {
     out.sort();
     out
 }
+
+/// The id of the first job for `resource` (a subject or target id) that the server lists, waiting for it to
+/// appear (the built-in characters' jobs start once the default subject exists).
+pub(crate) async fn job_for(server: &TestServer, resource: &str) -> String {
+    let t = std::time::Instant::now();
+    loop {
+        let jobs: serde_json::Value = client().get(server.url("/api/jobs")).send().await.unwrap().json().await.unwrap();
+        if let Some(j) = jobs["jobs"].as_array().unwrap().iter().find(|j| j["subject_id"] == resource) {
+            return j["id"].as_str().unwrap().to_string();
+        }
+        assert!(t.elapsed() < Duration::from_secs(300), "no job for {resource} appeared");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
