@@ -1,5 +1,6 @@
-//! Servers on an S3 bucket: replicas sharing one bucket on moto's S3 server (loopback), and what
-//! `gazeskin serve --store` says when the bucket or its credentials are wrong.
+//! Servers on an S3 bucket: replicas sharing one bucket on moto's S3 server (loopback): a subject built on
+//! one served by another, ids raced, a replica killed mid-job, a job cancelled and followed from a replica
+//! that does not run it; and what `gazeskin serve --store` says when the bucket or its credentials are wrong.
 //!
 //! moto is required: without it these tests fail with the command that installs it, they never skip.
 
@@ -7,11 +8,12 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use gazeskin_server::http::ServerConfig;
-use gazeskin_server::store::StoreConfig;
 use gazeskin_server::store::lease::STOPPED_MESSAGE;
 use gazeskin_server::store::moto::Moto;
-use gazeskin_server::store::s3::S3Config;
+use gazeskin_server::store::s3::{S3Config, S3Store};
+use gazeskin_server::store::{Key, ObjectStore, StoreConfig};
 use reqwest::{StatusCode, header};
+use sha2::{Digest, Sha256};
 
 use crate::http::check_error;
 use crate::support::{Scratch, TestServer, client, small_capture_bytes, wait_job};
@@ -27,12 +29,162 @@ fn bucket(name: &str) -> S3Config {
 
 /// A replica on `s3`: its own scratch data directory (staged uploads), no built-in subject or characters.
 async fn replica(name: &str, s3: &S3Config) -> TestServer {
+    replica_with(name, s3, |_| {}).await
+}
+
+/// [`replica`] with its configuration adjusted.
+async fn replica_with(name: &str, s3: &S3Config, adjust: impl FnOnce(&mut ServerConfig)) -> TestServer {
     let s3 = s3.clone();
     TestServer::start(name, move |c: &mut ServerConfig| {
         c.store = StoreConfig::S3(s3);
         c.default_subject = false;
+        adjust(c);
     })
     .await
+}
+
+/// A replica whose builds bake full-size maps, as a real build does: a bake of seconds, long enough to be
+/// reached, cancelled and followed from another replica.
+async fn slow_replica(name: &str, s3: &S3Config) -> TestServer {
+    replica_with(name, s3, |c| {
+        c.build.bake.resolution = 1024;
+        c.build.bake.globe_resolution = 256;
+    })
+    .await
+}
+
+/// Uploads subject `id` to `server` and returns its job's id.
+async fn start_job(server: &TestServer, id: &str, seed: u64) -> String {
+    let resp = upload_subject(server, id, seed).await;
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let job: serde_json::Value = resp.json().await.unwrap();
+    job["job"]["id"].as_str().unwrap().to_owned()
+}
+
+/// Replicas A (full-size bakes: [`slow_replica`]) and B on a fresh bucket `name`, and the id of a job that
+/// builds subject `id` on A.
+async fn job_on_a_seen_from_b(name: &str, id: &str, seed: u64) -> (S3Config, TestServer, TestServer, String) {
+    let s3 = bucket(name);
+    let a = slow_replica(&format!("s3-{name}-a"), &s3).await;
+    let b = replica(&format!("s3-{name}-b"), &s3).await;
+    let job_id = start_job(&a, id, seed).await;
+    (s3, a, b, job_id)
+}
+
+async fn get_json(server: &TestServer, path: &str) -> serde_json::Value {
+    let (status, body) = get_bytes(server, path).await;
+    assert_eq!(status, StatusCode::OK, "{path}: {}", String::from_utf8_lossy(&body));
+    serde_json::from_slice(&body).unwrap()
+}
+
+/// Polls job `job_id` on `server` until it reads `stage` while running.
+async fn wait_stage(server: &TestServer, job_id: &str, stage: &str) {
+    let t = Instant::now();
+    loop {
+        let j = get_json(server, &format!("/api/jobs/{job_id}")).await;
+        assert!(!["succeeded", "failed", "cancelled"].contains(&j["state"].as_str().unwrap()), "ended first: {j}");
+        if j["stage"] == stage {
+            return;
+        }
+        assert!(t.elapsed() < Duration::from_secs(120), "never reached {stage}: {j}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// How long a cancel sent to a replica that does not run the job may take to show as cancelled on both: the
+/// running job looks for cancel requests every 0.5 s (`jobs::REMOTE_CANCEL_POLL`) and stops within a
+/// fraction of a second of finding one; ten times that leaves room for a loaded 2-core machine and moto.
+const REMOTE_CANCEL_WITHIN: Duration = Duration::from_secs(10);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_running_on_one_replica_is_cancelled_from_another() {
+    let (s3, a, b, job_id) = job_on_a_seen_from_b("cancel", "doomed", 12).await;
+    let job_url = format!("/api/jobs/{job_id}");
+    // In the bake (seconds at 1024 texels), as B reads the record.
+    wait_stage(&b, &job_id, "bake").await;
+    let t = Instant::now();
+    let resp = client().delete(b.url(&job_url)).send().await.unwrap();
+    assert_eq!(resp.status(), StatusCode::ACCEPTED);
+    let mut seen = Vec::new();
+    'wait: loop {
+        seen.clear();
+        for server in [&a, &b] {
+            let j = get_json(server, &job_url).await;
+            assert_ne!(j["state"], "succeeded", "the cancel from the other replica did not stop the job: {j}");
+            seen.push(j);
+        }
+        if seen.iter().all(|j| j["state"] == "cancelled") {
+            break 'wait;
+        }
+        assert!(t.elapsed() < REMOTE_CANCEL_WITHIN, "not cancelled on both after {:?}: {seen:?}", t.elapsed());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    println!(
+        "cancelled from the other replica: read cancelled on both after {:.0} ms",
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    for j in &seen {
+        assert_eq!(j["error"], "cancelled on request", "{j}");
+    }
+    // Ended: a second cancel from either replica is refused.
+    for server in [&a, &b] {
+        let again = client().delete(server.url(&job_url)).send().await.unwrap();
+        check_error(again, StatusCode::CONFLICT, "conflict", "has already ended").await;
+    }
+    // Nothing half-written: no subject record on either replica or in the bucket, no lease or cancel request
+    // left, and every blob that is there is whole (its bytes hash to its name).
+    for server in [&a, &b] {
+        assert_eq!(get_bytes(server, "/api/subjects/doomed").await.0, StatusCode::NOT_FOUND);
+    }
+    let store = S3Store::open(&s3).unwrap();
+    let keys: Vec<String> = store.list("").unwrap().iter().map(|k| k.as_str().to_owned()).collect();
+    for key in &keys {
+        assert!(
+            !key.starts_with("subjects/") && !key.starts_with("leases/") && !key.starts_with("cancels/"),
+            "{keys:?}"
+        );
+        if let Some(hash) = key.strip_prefix("blobs/").filter(|h| !h.contains('.')) {
+            let bytes = store.get(&Key::new(key).unwrap()).unwrap().unwrap();
+            assert_eq!(hex::encode(Sha256::digest(&bytes)), hash, "{key} is not whole");
+        }
+    }
+    // And the id is free again: built on the other replica.
+    let again = start_job(&b, "doomed", 12).await;
+    let done = wait_job(&b, &again, Duration::from_secs(120)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    a.stop().await;
+    b.stop().await;
+}
+
+/// The events of a server-sent event stream read to its end: `(event, data)` pairs.
+fn sse_events(body: &str) -> Vec<(String, serde_json::Value)> {
+    body.split("\n\n")
+        .filter_map(|block| {
+            let field = |name: &str| block.lines().find_map(|l| l.strip_prefix(name)).map(|v| v.trim().to_owned());
+            Some((field("event:")?, serde_json::from_str(&field("data:")?).unwrap()))
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_event_stream_on_another_replica_follows_the_job_to_its_end() {
+    let (_, a, b, job_id) = job_on_a_seen_from_b("events", "followed", 13).await;
+    let resp = client().get(b.url(&format!("/api/jobs/{job_id}/events"))).send().await.unwrap();
+    assert_eq!(resp.status(), StatusCode::OK);
+    let body = tokio::time::timeout(Duration::from_secs(120), resp.text()).await.expect("the stream ended").unwrap();
+    let events = sse_events(&body);
+    let names: Vec<&str> = events.iter().map(|(name, _)| name.as_str()).collect();
+    let stages: Vec<&str> = events.iter().filter_map(|(_, j)| j["stage"].as_str()).collect();
+    // Progress while it runs, in its stages (the record is written at each: at least the bake, which takes
+    // seconds, is seen), then one end event with the final record.
+    assert!(names.len() >= 3 && names[..names.len() - 1].iter().all(|n| *n == "progress"), "{names:?}");
+    assert_eq!(names.last(), Some(&"end"), "{body}");
+    assert!(stages.contains(&"bake"), "{stages:?}");
+    let (_, last) = events.last().unwrap();
+    assert_eq!(last["state"], "succeeded", "{last}");
+    assert_eq!(last, &get_json(&a, &format!("/api/jobs/{job_id}")).await, "the end event is the final record");
+    a.stop().await;
+    b.stop().await;
 }
 
 /// Posts a small capture set as subject `id`.

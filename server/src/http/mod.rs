@@ -676,33 +676,30 @@ async fn get_job(State(state): State<AppState>, Path(id): Path<String>) -> Resul
 
 async fn cancel_job(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
     let job = find_job(&state, &id).await?;
+    let ended = |state: crate::store::JobState| AppError::Conflict {
+        message: format!("job {id:?} has already ended ({state:?})"),
+    };
     if job.state.is_terminal() {
-        return Err(AppError::Conflict { message: format!("job {id:?} has already ended ({:?})", job.state) });
+        return Err(ended(job.state));
     }
-    state.jobs.cancel(&id);
+    // Here, a flag; for a job another replica runs, a request in the store that its job polls.
+    let (jobs, key) = (state.jobs.clone(), id.clone());
+    if !blocking(move || Ok(jobs.cancel(&key)?)).await? {
+        let now = find_job(&state, &id).await?;
+        return Err(ended(now.state));
+    }
     Ok((StatusCode::ACCEPTED, Json(json!({ "job": id, "cancel_requested": true }))).into_response())
 }
 
 async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, AppError> {
     let job = find_job(&state, &id).await?;
-    let event = |r: &crate::store::JobRecord| -> Result<Event, Infallible> {
+    let event = |r: crate::store::JobRecord| -> Result<Event, Infallible> {
         let name = if r.state.is_terminal() { "end" } else { "progress" };
-        Ok(Event::default().event(name).json_data(r).unwrap_or_else(|_| Event::default().event(name)))
+        Ok(Event::default().event(name).json_data(&r).unwrap_or_else(|_| Event::default().event(name)))
     };
-    let Some(rx) = state.jobs.subscribe(&id).filter(|_| !job.state.is_terminal()) else {
-        // Finished (possibly before a restart): one final event.
-        let once = futures_util::stream::once(std::future::ready(event(&job)));
-        return Ok(Sse::new(once).into_response());
-    };
-    // The current state, then every change, ending right after the terminal one.
-    let stream = futures_util::stream::unfold((rx, true, false), move |(mut rx, first, done)| async move {
-        if done || (!first && rx.changed().await.is_err()) {
-            return None;
-        }
-        let r = rx.borrow_and_update().clone();
-        let terminal = r.state.is_terminal();
-        Some((event(&r), (rx, false, terminal)))
-    });
+    // The current state, then every change (polled from the record when another replica runs the job),
+    // ending right after the terminal one.
+    let stream = futures_util::StreamExt::map(state.jobs.updates(job), event);
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
 }
 

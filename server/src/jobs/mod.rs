@@ -1,5 +1,11 @@
 //! Build jobs: a bounded number run at once on blocking threads; their state lives in a watch channel (for
 //! polling and server-sent events) and is persisted at every stage change and at the end.
+//!
+//! **Across replicas** (a shared store): a job runs on the replica that started it, and the others know it
+//! only by its record. [`JobManager::cancel`] there writes a cancel request that the running job polls
+//! every [`REMOTE_CANCEL_POLL`] while it checks for a cancel; [`JobManager::updates`] there polls the
+//! record every [`REMOTE_RECORD_POLL`], so it follows the job's stages (records are written at stage
+//! boundaries, not at every fraction).
 
 pub mod subject;
 pub mod target;
@@ -7,7 +13,9 @@ pub mod target;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+use futures_util::stream::BoxStream;
 
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
@@ -19,6 +27,12 @@ use gazeskin_pipeline::capture::actor::{ActorConfig, VirtualActor};
 use gazeskin_pipeline::progress::Progress;
 
 use crate::store::StorageError;
+
+/// How often a job on a shared store checks for a cancel request from another replica (one HEAD request):
+/// such a cancel ends the job within this plus the job's own reaction to a cancel (a fraction of a second).
+pub const REMOTE_CANCEL_POLL: Duration = Duration::from_millis(500);
+/// How often [`JobManager::updates`] reads the record of a job that runs on another replica.
+pub const REMOTE_RECORD_POLL: Duration = Duration::from_millis(250);
 
 /// Why a job could not be started or looked up.
 #[derive(Debug, thiserror::Error)]
@@ -96,7 +110,10 @@ impl JobFailure {
 pub struct JobContext<'a> {
     manager: &'a JobManager,
     handle: &'a JobHandle,
+    job_id: String,
     last_stage: std::cell::RefCell<String>,
+    /// When to look for another replica's cancel request next (shared stores only).
+    next_remote_check: std::cell::Cell<Instant>,
 }
 
 impl JobContext<'_> {
@@ -118,9 +135,30 @@ impl JobContext<'_> {
         !self.is_cancelled()
     }
 
-    /// True once the job was asked to stop.
+    /// True once the job was asked to stop: here, or (on a shared store, looked up at most every
+    /// [`REMOTE_CANCEL_POLL`]) by a request from another replica.
     pub fn is_cancelled(&self) -> bool {
-        self.handle.cancel.load(Ordering::SeqCst)
+        if self.handle.cancel.load(Ordering::SeqCst) {
+            return true;
+        }
+        let repo = &self.manager.repo;
+        if !repo.store().is_shared() || Instant::now() < self.next_remote_check.get() {
+            return false;
+        }
+        self.next_remote_check.set(Instant::now() + REMOTE_CANCEL_POLL);
+        match repo.cancel_requested(&self.job_id) {
+            Ok(false) => false,
+            Ok(true) => {
+                tracing::info!("cancel requested by another replica");
+                self.handle.cancel.store(true, Ordering::SeqCst);
+                true
+            }
+            Err(e) => {
+                // The store is unreachable for now: keep running and look again at the next poll.
+                tracing::warn!(error = %e, "cannot look for a cancel request from another replica");
+                false
+            }
+        }
     }
 
     /// Runs `f` with a [`Progress`] that reports to this job and is cancelled with it.
@@ -189,15 +227,71 @@ impl JobManager {
         Ok(v)
     }
 
-    /// Asks a job to stop; true when it was running here and not finished.
-    pub fn cancel(&self, id: &str) -> bool {
-        match lock(&self.jobs).get(id) {
-            Some(h) if !h.tx.borrow().state.is_terminal() => {
-                h.cancel.store(true, Ordering::SeqCst);
-                true
+    /// Asks a job to stop; true when it is unfinished. A job this process runs is flagged at once; one that
+    /// runs on another replica of a shared store gets a cancel request in the store, which that replica's
+    /// job finds within [`REMOTE_CANCEL_POLL`] ([`Repository::request_cancel`]). Blocks on the store then.
+    pub fn cancel(&self, id: &str) -> Result<bool, JobError> {
+        if let Some(h) = lock(&self.jobs).get(id) {
+            if h.tx.borrow().state.is_terminal() {
+                return Ok(false);
             }
-            _ => false,
+            h.cancel.store(true, Ordering::SeqCst);
+            return Ok(true);
         }
+        Ok(self.repo.request_cancel(id)?)
+    }
+
+    /// The job's record now, then each change, ending after its final state: from its watch channel when
+    /// this process runs or ran it, else by reading its record every [`REMOTE_RECORD_POLL`] (another
+    /// replica runs it). The remote stream also ends when the record goes away or cannot be read.
+    pub fn updates(self: &Arc<Self>, current: JobRecord) -> BoxStream<'static, JobRecord> {
+        use futures_util::StreamExt;
+        if current.state.is_terminal() {
+            return futures_util::stream::once(std::future::ready(current)).boxed();
+        }
+        if let Some(rx) = self.subscribe(&current.id) {
+            let stream = futures_util::stream::unfold((rx, true, false), |(mut rx, first, done)| async move {
+                if done || (!first && rx.changed().await.is_err()) {
+                    return None;
+                }
+                let r = rx.borrow_and_update().clone();
+                let terminal = r.state.is_terminal();
+                Some((r, (rx, false, terminal)))
+            });
+            return stream.boxed();
+        }
+        let me = self.clone();
+        let stream = futures_util::stream::unfold(Some((current, true)), move |state| {
+            let me = me.clone();
+            async move {
+                let (last, first) = state?;
+                if first {
+                    return Some((last.clone(), Some((last, false))));
+                }
+                loop {
+                    tokio::time::sleep(REMOTE_RECORD_POLL).await;
+                    let (jobs, id) = (me.clone(), last.id.clone());
+                    let read = tokio::task::spawn_blocking(move || jobs.get(&id)).await;
+                    let next = match read {
+                        Ok(Ok(Some(next))) => next,
+                        Ok(Ok(None)) => return None,
+                        Ok(Err(e)) => {
+                            tracing::warn!(error = %e, job = %last.id, "cannot read a job's record for its events");
+                            return None;
+                        }
+                        Err(e) => {
+                            tracing::error!(error = %e, job = %last.id, "reading a job's record panicked");
+                            return None;
+                        }
+                    };
+                    if next != last {
+                        let more = (!next.state.is_terminal()).then(|| (next.clone(), false));
+                        return Some((next, more));
+                    }
+                }
+            }
+        });
+        stream.boxed()
     }
 
     /// True while a job for `subject_id` is queued or running.
@@ -273,7 +367,9 @@ impl JobManager {
         let (tx, _) = watch::channel(record.clone());
         let handle = Arc::new(JobHandle { tx, cancel: Arc::new(AtomicBool::new(false)) });
         self.reserve(&record, &handle)?;
-        if let Err(e) = self.repo.put_job(&record) {
+        // The first record, then (on a shared store) the claim on what the job makes: of two replicas
+        // starting jobs for one id, the second is refused here (409) rather than at its commit.
+        if let Err(e) = self.repo.put_job(&record).and_then(|()| self.repo.claim(&record)) {
             lock(&self.jobs).remove(&record.id);
             return Err(e.into());
         }
@@ -319,8 +415,22 @@ impl JobManager {
             r.state = JobState::Running;
             r.stage = "start".to_string();
         });
-        let ctx = JobContext { manager: self, handle: &handle, last_stage: std::cell::RefCell::new(String::new()) };
-        let result = work(&ctx);
+        let ctx = JobContext {
+            manager: self,
+            handle: &handle,
+            job_id: job_id.clone(),
+            last_stage: std::cell::RefCell::new(String::new()),
+            next_remote_check: std::cell::Cell::new(Instant::now()),
+        };
+        // On a shared store nothing is stored while a replica sweeps orphan blobs (`store::sweep`): this
+        // job's lease is written, so a sweep that starts now gives up.
+        let result = match self.repo.wait_while_swept(&|| handle.cancel.load(Ordering::SeqCst)) {
+            Ok(()) => work(&ctx),
+            Err(e) => Err(JobFailure::internal(
+                format!("cannot check the store for a running sweep: {e}"),
+                "the store could not be read; submit it again".to_string(),
+            )),
+        };
         update(&mut |r| {
             r.stage = "done".to_string();
             match &result {

@@ -91,10 +91,7 @@ impl Leases {
         if job.state.is_terminal() {
             return Ok(job);
         }
-        let until = store
-            .get(&lease_key(&job.id)?)?
-            .and_then(|b| String::from_utf8(b).ok())
-            .and_then(|s| s.trim().parse::<u64>().ok());
+        let until = store.get(&lease_key(&job.id)?)?.as_deref().and_then(parse_until);
         match until {
             Some(until) if now_unix_ms() <= until => Ok(job),
             _ => Ok(JobRecord {
@@ -105,6 +102,24 @@ impl Leases {
             }),
         }
     }
+}
+
+/// The ids of the jobs whose leases are live now, on any replica (what a sweep of orphan blobs must not
+/// run alongside: see [`super::sweep`]).
+pub(super) fn live_jobs(store: &dyn ObjectStore) -> Result<Vec<String>, StorageError> {
+    let now = now_unix_ms();
+    let mut live = Vec::new();
+    for key in store.list(LEASES_PREFIX)? {
+        if store.get(&key)?.as_deref().and_then(parse_until).is_some_and(|until| now <= until) {
+            live.push(key.as_str()[LEASES_PREFIX.len()..].to_owned());
+        }
+    }
+    Ok(live)
+}
+
+/// A lease's content: until when the job counts as alive, in milliseconds since the Unix epoch.
+fn parse_until(bytes: &[u8]) -> Option<u64> {
+    std::str::from_utf8(bytes).ok()?.trim().parse().ok()
 }
 
 /// The renewal loop: every sixth of the lease period, rewrites the lease of every job still held.

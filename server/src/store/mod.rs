@@ -16,10 +16,13 @@
 //! store bridges to its async client on its own threads: see [`s3`]).
 //!
 //! **Shared stores.** Several server processes may use one S3 bucket at once ([`ObjectStore::is_shared`]).
-//! There a repository never deletes a blob a record does not name yet (another replica's job may be about to
-//! commit it) and never fails another process's jobs on open: the orphan sweep and the restart recovery
-//! run only on stores that one process owns. Orphans on a shared store (blobs of jobs that failed) cost only
-//! space; a bucket lifecycle rule or an offline sweep with every replica stopped removes them.
+//! There a repository never deletes a blob a record does not name on its own account (another replica's job
+//! may be about to commit it) and never fails another process's jobs on open: the restart recovery runs
+//! only on stores that one process owns, and orphan blobs (of jobs that failed, were cancelled or whose
+//! replica died) are removed only by [`sweep`], at a replica's start, when no job runs anywhere, and only
+//! once they are older than [`sweep::GRACE`]. A shared store also holds `leases/<job id>` ([`lease`]),
+//! `claims/<kind>/<id>` (which job makes an id), `cancels/<job id>` (a cancel request from a replica that
+//! does not run the job) and `sweep` (a running sweep's lease).
 
 use std::collections::{BTreeSet, HashMap};
 use std::fmt;
@@ -37,6 +40,7 @@ pub mod fsutil;
 pub mod lease;
 pub mod moto;
 pub mod s3;
+pub mod sweep;
 
 use fsutil::{write_atomic, write_new};
 
@@ -242,6 +246,9 @@ pub trait ObjectStore: Send + Sync + fmt::Debug + 'static {
     fn len(&self, key: &Key) -> Result<Option<u64>, StorageError>;
     /// Every key that starts with `prefix` (like `"subjects/"`), sorted.
     fn list(&self, prefix: &str) -> Result<Vec<Key>, StorageError>;
+    /// When the object under `key` was last written, in milliseconds since the Unix epoch by the store's
+    /// clock, or `None` when there is none.
+    fn modified_unix_ms(&self, key: &Key) -> Result<Option<u64>, StorageError>;
     /// Removes the object under `key`; an absent key is fine.
     fn delete(&self, key: &Key) -> Result<(), StorageError>;
     /// Whether other processes may use this store at the same time (an S3 bucket behind several replicas):
@@ -462,6 +469,17 @@ impl ObjectStore for LocalDirStore {
         keys.retain(|k| k.as_str().starts_with(prefix));
         keys.sort();
         Ok(keys)
+    }
+
+    fn modified_unix_ms(&self, key: &Key) -> Result<Option<u64>, StorageError> {
+        let path = self.path(key);
+        match fs::metadata(&path).and_then(|m| m.modified()) {
+            Ok(t) => {
+                Ok(Some(t.duration_since(UNIX_EPOCH).map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))))
+            }
+            Err(e) if matches!(e.kind(), io::ErrorKind::NotFound | io::ErrorKind::NotADirectory) => Ok(None),
+            Err(e) => Err(StorageError::io("reading metadata of", &path, &e)),
+        }
     }
 
     fn delete(&self, key: &Key) -> Result<(), StorageError> {
@@ -685,8 +703,8 @@ pub struct Repository {
 /// [`BlobStage::commit_subject`] or [`BlobStage::commit_target`] commits the record that names them. A stage
 /// dropped without a commit (the job was cancelled or failed, or the commit failed) deletes the blobs it
 /// stored that nothing else holds or names, so a cancelled or failed job leaves no artifacts; a crash in
-/// between leaves them to the orphan sweep of [`Repository::open`]. On a shared store both are skipped and
-/// such blobs stay (see the module docs).
+/// between leaves them to the orphan sweep of [`Repository::open`]. On a shared store the stage deletes
+/// nothing and such blobs wait for [`sweep`] (see the module docs).
 #[derive(Debug)]
 pub struct BlobStage<'a> {
     repo: &'a Repository,
@@ -740,6 +758,9 @@ const JOBS_PREFIX: &str = "jobs/";
 const BLOBS_PREFIX: &str = "blobs/";
 /// Claims of the jobs running on a shared store: `claims/<kind>/<id>` holds the id of the job making `id`.
 const CLAIMS_PREFIX: &str = "claims/";
+/// Cancel requests on a shared store: `cancels/<job id>` exists from a `DELETE` on a replica that does not
+/// run the job until the job's final record.
+const CANCELS_PREFIX: &str = "cancels/";
 
 /// Parses a `GAZESKIN_FAULT` value.
 fn parse_fault(value: &str) -> Option<(FaultPoint, FaultAction)> {
@@ -815,8 +836,8 @@ impl Repository {
     /// Opens the repository on `store` and recovers from a crash: every queued or running job becomes
     /// failed with [`INTERRUPTED_MESSAGE`] (written back durably), blobs that no committed subject names are
     /// removed, and metadata that cannot be parsed is reported and skipped (never deleted, never fatal).
-    /// On a shared store ([`ObjectStore::is_shared`]) jobs and blobs are left as they are (see the module
-    /// docs).
+    /// On a shared store ([`ObjectStore::is_shared`]) jobs are left as they are and blobs are swept only as
+    /// [`Repository::sweep_shared`] allows (see the module docs).
     pub fn open(store: Arc<dyn ObjectStore>) -> Result<(Repository, RecoveryReport), StorageError> {
         let leases = store.is_shared().then(|| lease::Leases::start(store.clone()));
         let repo = Repository { store, fault: None, staged: Arc::default(), leases };
@@ -849,9 +870,18 @@ impl Repository {
         }
 
         if shared {
-            tracing::info!(
-                "shared store: leaving unfinished jobs and unreferenced blobs to the replicas that own them"
-            );
+            // Only while no job runs anywhere, and only blobs past the grace period (see `sweep`).
+            match repo.sweep_shared(sweep::GRACE) {
+                Ok(swept) => {
+                    report.orphan_blobs_removed = swept.removed;
+                    if let Some(why) = swept.skipped {
+                        tracing::info!(%why, "shared store: orphan blobs not swept at this start");
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "shared store: the sweep of orphan blobs failed; the next start tries again")
+                }
+            }
         } else if subjects_unreadable {
             tracing::warn!("keeping unreferenced blobs: a subject record cannot be read and may name them");
         } else {
@@ -1116,19 +1146,15 @@ impl Repository {
 
     /// Writes a job record atomically, replacing an earlier record of the same id.
     ///
-    /// On a shared store, the first write of a job (state [`JobState::Queued`]) also claims what the job
-    /// makes (`claims/<kind>/<subject_id>`, a conditional create), so that of two replicas starting jobs for
-    /// one id at the same moment the second fails here with [`StorageErrorKind::Exists`] (409), its record
-    /// removed, instead of running the whole job to fail at its commit. The claim only answers early: a
-    /// record's own conditional create stays what keeps ids unique (see [`Repository::claim`]).
+    /// On a shared store an unfinished job's lease is written first and a finished job's lease and cancel
+    /// request (see [`Repository::request_cancel`]) are removed after its record, so a reader never finds a
+    /// live job without its lease. What the job makes is claimed separately, by [`Repository::claim`].
     pub fn put_job(&self, job: &JobRecord) -> Result<(), StorageError> {
         validate_id(&job.id)?;
         if let Some(subject_id) = &job.subject_id {
             validate_id(subject_id)?;
         }
         self.check_fault(FaultPoint::BeforeJobUpdate)?;
-        // The lease before an unfinished record, and released after a final one: a reader never finds a
-        // live job without its lease.
         let leases = self.leases.as_ref();
         if let Some(leases) = leases.filter(|_| !job.state.is_terminal()) {
             leases.hold(&job.id)?;
@@ -1136,28 +1162,40 @@ impl Repository {
         self.write_job(job)?;
         if let Some(leases) = leases.filter(|_| job.state.is_terminal()) {
             leases.release(&job.id);
-        }
-        if job.state == JobState::Queued
-            && self.store.is_shared()
-            && let Some(resource) = &job.subject_id
-            && let Err(e) = self.claim(&job.kind, resource, &job.id)
-        {
-            if let Err(d) = self.store.delete(&Self::record_key(JOBS_PREFIX, &job.id)?) {
-                tracing::warn!(error = %d, job = %job.id, "cannot remove the record of a job that did not start");
+            if let Err(e) = Self::cancel_key(&job.id).and_then(|key| self.store.delete(&key)) {
+                tracing::warn!(error = %e, job = %job.id, "cannot remove a finished job's cancel request");
             }
-            if let Some(leases) = leases {
-                leases.release(&job.id);
-            }
-            return Err(e);
         }
         Ok(())
+    }
+
+    /// Claims what `job` makes (`claims/<kind>/<subject_id>`, a conditional create) after its first record
+    /// is written by [`Repository::put_job`]: on a shared store, of two replicas starting jobs for one id at
+    /// the same moment the second fails here with [`StorageErrorKind::Exists`] (409), its record and lease
+    /// removed, instead of running the whole job to fail at its commit. The claim only answers early: a
+    /// record's own conditional create stays what keeps ids unique. One process's store needs no claim (the
+    /// job manager reserves ids in memory), so there this does nothing.
+    pub fn claim(&self, job: &JobRecord) -> Result<(), StorageError> {
+        let Some(resource) = job.subject_id.as_deref().filter(|_| self.store.is_shared()) else {
+            return Ok(());
+        };
+        let Err(e) = self.claim_resource(&job.kind, resource, &job.id) else {
+            return Ok(());
+        };
+        if let Err(d) = self.store.delete(&Self::record_key(JOBS_PREFIX, &job.id)?) {
+            tracing::warn!(error = %d, job = %job.id, "cannot remove the record of a job that did not start");
+        }
+        if let Some(leases) = &self.leases {
+            leases.release(&job.id);
+        }
+        Err(e)
     }
 
     /// Claims `resource` for job `job_id`: created when there is no claim, taken over when the claiming job
     /// has ended, is gone, or its lease ran out (its replica died: see [`lease`]); otherwise
     /// [`StorageErrorKind::Exists`]. Two replicas taking over one stale claim at once may
     /// both start: then the record's conditional create lets one of them commit.
-    fn claim(&self, kind: &str, resource: &str, job_id: &str) -> Result<(), StorageError> {
+    fn claim_resource(&self, kind: &str, resource: &str, job_id: &str) -> Result<(), StorageError> {
         let key = Key::new(&format!("{CLAIMS_PREFIX}{kind}/{resource}"))?;
         if self.store.put_if_absent(&key, job_id.as_bytes())? {
             return Ok(());
@@ -1187,6 +1225,40 @@ impl Repository {
             StorageError::new(StorageErrorKind::Corrupt, format!("error serialising job '{}': {e}", job.id))
         })?;
         self.store.put(&Self::record_key(JOBS_PREFIX, &job.id)?, &bytes)
+    }
+
+    fn cancel_key(job_id: &str) -> Result<Key, StorageError> {
+        validate_id(job_id)?;
+        Key::new(&format!("{CANCELS_PREFIX}{job_id}"))
+    }
+
+    /// Asks the replica running job `job_id` to stop it (the job runs elsewhere on a shared store): writes
+    /// `cancels/<job_id>`, which that replica's job polls ([`Repository::cancel_requested`]) and which its
+    /// final record removes. True when the request stands; false when the job has ended (or is unknown) by
+    /// the time the request is written (the request is then removed again), and always on a store one
+    /// process owns, where no other process runs jobs.
+    pub fn request_cancel(&self, job_id: &str) -> Result<bool, StorageError> {
+        if !self.store.is_shared() {
+            return Ok(false);
+        }
+        let key = Self::cancel_key(job_id)?;
+        self.store.put(&key, now_unix_ms().to_string().as_bytes())?;
+        // Read after the write: a job that ended before it would never remove the request, so remove it
+        // here. One that ends after this read removes it with its final record.
+        if self.job(job_id)?.is_some_and(|j| !j.state.is_terminal()) {
+            return Ok(true);
+        }
+        self.store.delete(&key)?;
+        Ok(false)
+    }
+
+    /// Whether another replica asked to stop job `job_id` ([`Repository::request_cancel`]); always false on
+    /// a store one process owns.
+    pub fn cancel_requested(&self, job_id: &str) -> Result<bool, StorageError> {
+        if !self.store.is_shared() {
+            return Ok(false);
+        }
+        Ok(self.store.len(&Self::cancel_key(job_id)?)?.is_some())
     }
 
     /// The job `id`, or `None` when there is none. On a shared store an unfinished job whose lease ran out
@@ -1829,10 +1901,10 @@ mod tests {
         assert_eq!(stored, format!("writer {}", winners[0]).as_bytes());
     }
 
-    /// On a shared store a queued job claims its product: a second job for it is refused (and its record
-    /// removed) while the first is live, and allowed once the first has ended. One process's store needs no
-    /// claim (the job manager reserves ids in memory).
-    fn a_queued_job_claims_its_product_on_a_shared_store(fx: &Fixture) {
+    /// On a shared store a started job claims its product: a second job for it is refused (and its record and
+    /// lease removed) while the first is live, and allowed once the first has ended. One process's store
+    /// needs no claim (the job manager reserves ids in memory).
+    fn a_started_job_claims_its_product_on_a_shared_store(fx: &Fixture) {
         let (repo, _) = fx.open();
         let for_subject = |id: &str, state| JobRecord {
             kind: "build_subject".into(),
@@ -1840,18 +1912,24 @@ mod tests {
             updated_unix_ms: now_unix_ms(),
             ..job(id, state)
         };
-        repo.put_job(&for_subject("j-1", JobState::Queued)).unwrap();
-        let second = repo.put_job(&for_subject("j-2", JobState::Queued));
+        // What `JobManager::start` does: the first record, then the claim.
+        let start = |repo: &Repository, id: &str| {
+            let record = for_subject(id, JobState::Queued);
+            repo.put_job(&record).and_then(|()| repo.claim(&record))
+        };
+        start(&repo, "j-1").unwrap();
+        let second = start(&repo, "j-2");
         if fx.shared() {
             check_err(second, StorageErrorKind::Exists, "subject \"s-x\" is being made by job j-1");
             assert_eq!(repo.job("j-2").unwrap(), None, "the refused job's record is removed");
+            assert_eq!(fx.store().get(&Key::new("leases/j-2").unwrap()).unwrap(), None, "and its lease");
         } else {
             second.unwrap();
         }
         // A stage boundary is not a new claim; the end of the job frees the id.
         repo.put_job(&for_subject("j-1", JobState::Running)).unwrap();
         repo.put_job(&JobRecord { error: Some("failed".into()), ..for_subject("j-1", JobState::Failed) }).unwrap();
-        repo.put_job(&for_subject("j-3", JobState::Queued)).unwrap();
+        start(&repo, "j-3").unwrap();
         if fx.shared() {
             // A claim whose job's replica died (it stopped renewing the lease) is taken over, and the job
             // reads as failed everywhere. The repository that held it is dropped first: its renewals stop.
@@ -1864,12 +1942,97 @@ mod tests {
             let stopped = repo.job("j-3").unwrap().unwrap();
             assert_eq!((stopped.state, stopped.error.as_deref()), (JobState::Failed, Some(lease::STOPPED_MESSAGE)));
             assert_eq!(repo.jobs().unwrap().iter().find(|j| j.id == "j-3"), Some(&stopped));
-            repo.put_job(&for_subject("j-4", JobState::Queued)).unwrap();
-            check_err(repo.put_job(&for_subject("j-5", JobState::Queued)), StorageErrorKind::Exists, "job j-4");
+            start(&repo, "j-4").unwrap();
+            check_err(start(&repo, "j-5"), StorageErrorKind::Exists, "job j-4");
             // A finished job's lease is gone.
             repo.put_job(&for_subject("j-4", JobState::Succeeded)).unwrap();
             assert_eq!(fx.store().get(&Key::new("leases/j-4").unwrap()).unwrap(), None);
         }
+    }
+
+    /// A cancel request from another replica (a `DELETE` where the job does not run) stands until the job's
+    /// final record removes it; one for a job that has ended or does not exist leaves nothing behind. On a
+    /// store one process owns there is no other replica to ask.
+    fn a_cancel_request_stands_until_the_job_ends(fx: &Fixture) {
+        let (owner, _) = fx.open();
+        let (other, _) = fx.open();
+        owner.put_job(&job("j-1", JobState::Running)).unwrap();
+        assert!(!owner.cancel_requested("j-1").unwrap());
+        let requested = other.request_cancel("j-1").unwrap();
+        if !fx.shared() {
+            assert!(!requested);
+            assert!(!owner.cancel_requested("j-1").unwrap());
+            return;
+        }
+        assert!(requested);
+        assert!(owner.cancel_requested("j-1").unwrap(), "the running replica sees the request");
+        owner.put_job(&job("j-1", JobState::Cancelled)).unwrap();
+        assert!(!owner.cancel_requested("j-1").unwrap(), "the final record removes the request");
+        assert!(!other.request_cancel("j-1").unwrap(), "an ended job takes no request");
+        assert!(!other.request_cancel("j-none").unwrap(), "nor does one that does not exist");
+        assert!(fx.names("cancels").is_empty(), "{:?}", fx.names("cancels"));
+        check_err(other.request_cancel("J/1"), StorageErrorKind::InvalidId, "invalid id");
+    }
+
+    /// The sweep of a shared store ([`sweep`]) removes blobs that no record names once they are past the grace
+    /// period, never while a job is live on any replica or another sweep runs, and a job waits while one
+    /// runs. A store one process owns is swept by its open instead.
+    fn the_sweep_removes_old_orphans_only_while_no_job_runs(fx: &Fixture) {
+        use std::time::Duration;
+        use sweep::SweepReport;
+        let (repo, _) = fx.open();
+        if !fx.shared() {
+            let report = repo.sweep_shared(Duration::ZERO).unwrap();
+            assert!(report.skipped.as_deref().is_some_and(|why| why.contains("not shared")), "{report:?}");
+            assert!(!repo.sweep_running().unwrap());
+            return;
+        }
+        let named = subject(&repo, "s-1", 1, b"named");
+        repo.commit_subject(&named).unwrap();
+        let orphan = repo.put_blob(&compressible(), "text/plain").unwrap();
+        assert_eq!(orphan.encodings.len(), 2, "an orphan with both variants");
+        let present = |b: &BlobRef| repo.blob_len(&b.hash, Encoding::Identity).unwrap().is_some();
+
+        // Younger than the grace period: kept.
+        let report = repo.sweep_shared(sweep::GRACE).unwrap();
+        assert_eq!(report, SweepReport { removed: 0, kept_young: 1, skipped: None });
+        assert!(present(&orphan));
+
+        // A job live on another replica: no sweep at all (it may be about to name the orphan).
+        let (other, _) = fx.open();
+        other.put_job(&job("j-live", JobState::Running)).unwrap();
+        let report = repo.sweep_shared(Duration::ZERO).unwrap();
+        assert!(report.skipped.as_deref().is_some_and(|why| why.contains("jobs are running: j-live")), "{report:?}");
+        assert!(present(&orphan));
+        other.put_job(&job("j-live", JobState::Succeeded)).unwrap();
+
+        // Another replica sweeping: no second sweep, and a job waits until it ends.
+        let sweep_key = Key::new("sweep").unwrap();
+        fx.store().put(&sweep_key, format!("{} someone", now_unix_ms() + 60_000).as_bytes()).unwrap();
+        assert!(repo.sweep_running().unwrap());
+        let report = repo.sweep_shared(Duration::ZERO).unwrap();
+        assert_eq!(report.skipped.as_deref(), Some("another replica is sweeping"));
+        std::thread::scope(|scope| {
+            let waiter = scope.spawn(|| other.wait_while_swept(&|| false));
+            // Over one look at the sweep's lease (every 250 ms).
+            std::thread::sleep(Duration::from_millis(600));
+            assert!(!waiter.is_finished(), "a job went on while a sweep ran");
+            fx.store().delete(&sweep_key).unwrap();
+            waiter.join().unwrap().unwrap();
+        });
+        assert!(present(&orphan));
+
+        // A sweeper that died (its lease ran out) is taken over; past the grace period (zero here) the
+        // orphan goes with its variants, what a record names stays, and the sweep's lease is removed.
+        fx.store().put(&sweep_key, b"1 dead").unwrap();
+        assert!(!repo.sweep_running().unwrap());
+        let report = repo.sweep_shared(Duration::ZERO).unwrap();
+        assert_eq!(report, SweepReport { removed: 1, kept_young: 0, skipped: None });
+        for encoding in [Encoding::Identity, Encoding::Brotli, Encoding::Gzip] {
+            assert_eq!(repo.blob_len(&orphan.hash, encoding).unwrap(), None, "{encoding:?}");
+        }
+        assert!(present(&named.artifacts[0].blob));
+        assert_eq!(fx.store().get(&sweep_key).unwrap(), None);
     }
 
     /// Runs each conformance test above on both backends: `store::tests::local::NAME` on a fresh
@@ -1902,7 +2065,9 @@ mod tests {
         subjects_are_sorted_by_creation_then_id,
         store_list_delete_and_prefix_checks,
         two_stores_racing_on_one_key_create_it_once,
-        a_queued_job_claims_its_product_on_a_shared_store,
+        a_started_job_claims_its_product_on_a_shared_store,
+        a_cancel_request_stands_until_the_job_ends,
+        the_sweep_removes_old_orphans_only_while_no_job_runs,
     );
 
     #[test]

@@ -354,6 +354,19 @@ impl ObjectStore for S3Store {
         result.map_err(|e| self.error("reading metadata of", key.as_str(), &e))
     }
 
+    fn modified_unix_ms(&self, key: &Key) -> Result<Option<u64>, StorageError> {
+        let s3 = self.s3.clone();
+        let path = self.path(key);
+        let result = self.block(async move {
+            match s3.head(&path).await {
+                Ok(meta) => Ok(Some(u64::try_from(meta.last_modified.timestamp_millis()).unwrap_or(0))),
+                Err(object_store::Error::NotFound { .. }) => Ok(None),
+                Err(e) => Err(e),
+            }
+        })?;
+        result.map_err(|e| self.error("reading metadata of", key.as_str(), &e))
+    }
+
     fn list(&self, prefix: &str) -> Result<Vec<Key>, StorageError> {
         // List the directory the prefix names up to its last '/', then keep the keys that start with it
         // (the same semantics as the local store; validating the directory part keeps the listing sane).
