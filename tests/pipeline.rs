@@ -91,3 +91,54 @@ fn documents_round_trip_and_the_client_download_evaluates_the_same() {
     let json = encode_capture_json(capture).unwrap();
     assert_eq!(decode_capture(&json).unwrap().frames.len(), capture.frames.len());
 }
+
+/// The built-in face's client form (target format version 2: 16-bit columns, no B, only the moving vertices'
+/// model arrays) poses within 0.01 mm of its full f32 document, and is what moves the download.
+#[test]
+fn the_faces_client_form_poses_within_a_hundredth_of_a_millimetre_of_its_full_document() {
+    use gazeskin_pipeline::character::ict::{FaceConfig, ict_face};
+    use gazeskin_pipeline::progress::Progress;
+    use gazeskin_pipeline::transfer::{TransferConfig, TransferRequest, transfer};
+    use gazeskin_shared::Eye;
+    use gazeskin_shared::target::{client_form_error_mm, encode_client_target, encode_target};
+    let (_, model) = default_subject();
+    let face = ict_face(&FaceConfig { albedo_size: 256, seed: 1 }).expect("the face builds");
+    let request = TransferRequest {
+        subject: model,
+        subject_id: "default",
+        name: "face",
+        mesh: &face.mesh,
+        landmarks: Some(&face.landmarks),
+        config: &TransferConfig::default(),
+    };
+    let out = transfer(&request, &mut Progress::silent()).expect("the face transfers");
+    // The sweep from primary gaze with 5 mm apertures, every action unit at full strength too.
+    let mut rest = Gaze::ZERO;
+    for eye in Eye::BOTH {
+        rest.set_apertures_mm(eye, 5.0, 5.0);
+    }
+    let mut gazes = gazeskin_shared::synthetic::gaze_sweep(&rest);
+    let mut all_aus = rest;
+    for a in gazeskin_shared::ActionUnit::ALL {
+        all_aus.set_au(a, 1.0);
+    }
+    gazes.push(all_aus);
+    // 0.01 mm: the bound the format's documentation states for the client form.
+    let err = client_form_error_mm(&out.target, &out.pose_maps, &gazes).unwrap();
+    assert!(err < 0.01, "the client form poses {err} mm from the full document");
+    let brotli = |b: &[u8]| {
+        let mut out = Vec::new();
+        let params = brotli::enc::BrotliEncoderParams { quality: 9, ..Default::default() };
+        brotli::BrotliCompress(&mut std::io::Cursor::new(b), &mut out, &params).unwrap();
+        out.len()
+    };
+    let (full, client) = (encode_target(&out.target).unwrap(), encode_client_target(&out.target).unwrap());
+    let (full_br, client_br) = (brotli(&full), brotli(&client));
+    eprintln!(
+        "face: full document {} bytes (brotli q9 {full_br}), client form {} bytes (brotli q9 {client_br}); \
+         largest posed difference {err:.5} mm",
+        full.len(),
+        client.len()
+    );
+    assert!(client_br < full_br / 2, "{client_br} vs {full_br}");
+}

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use gazeskin_client::headless::{Headless, encode_png};
 use gazeskin_client::renderer::{FrameInput, SceneAssets, View};
 use gazeskin_shared::pose::PoseMesh;
-use gazeskin_shared::{ActionUnit, Eye, Gaze, synthetic};
+use gazeskin_shared::{Gaze, synthetic};
 
 /// A headless renderer; `None` (with a notice) when this machine has no adapter and this is not CI.
 fn headless() -> Option<Headless> {
@@ -28,23 +28,7 @@ fn synthetic_scene() -> SceneAssets {
 
 /// Gazes of the sweep: primary, left/right/up/down, oblique with torsion, closed, action units.
 fn sweep(rest: &Gaze) -> Vec<Gaze> {
-    let mut out = vec![*rest];
-    for (h, v) in [(0.4f32, 0.0f32), (-0.4, 0.0), (0.0, 0.35), (0.0, -0.45), (0.3, 0.3)] {
-        let mut g = *rest;
-        for eye in Eye::BOTH {
-            g.set_fick_radians(eye, h, v, gazeskin_shared::fick::listing_torsion(h, v));
-        }
-        out.push(g);
-    }
-    let mut closed = *rest;
-    closed.set_apertures_mm(Eye::Left, -1.0, 0.5);
-    closed.set_apertures_mm(Eye::Right, -1.0, 0.5);
-    out.push(closed);
-    let mut au = *rest;
-    au.set_au(ActionUnit::BrowLowerer, 1.0);
-    au.set_au(ActionUnit::UpperLidRaiser, 1.0);
-    out.push(au);
-    out
+    synthetic::gaze_sweep(rest)
 }
 
 #[test]

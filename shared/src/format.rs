@@ -8,6 +8,10 @@
 //! shapes travel beside them. Decoding checks, in this order: that the bytes are a MessagePack map with the
 //! magic, the format version, the structure (truncation, types, trailing bytes), then every shape and
 //! number ([`SubjectModel::validate`]). Every failure is a [`FormatError`], never a panic.
+//!
+//! What a client downloads may carry arrays as [`Quantized`] 16-bit codes instead of f32 (the target's client
+//! form, `crate::target`): each array (one column) has its own offset and step, so a value is within half a
+//! step, `(max - min) / 65535 / 2`, of the f32 it was made from.
 
 use serde::{Deserialize, Serialize};
 
@@ -36,6 +40,8 @@ pub struct DocumentKind {
     pub magic: &'static str,
     /// The format version this build writes and reads.
     pub version: u32,
+    /// Other versions this build reads (through [`decode_document_version`]).
+    pub also_reads: &'static [u32],
     /// What it is called in messages ("model", "target").
     pub noun: &'static str,
     /// Where such a document comes from, for hints.
@@ -46,6 +52,7 @@ pub struct DocumentKind {
 pub const MODEL_DOCUMENT: DocumentKind = DocumentKind {
     magic: MODEL_MAGIC,
     version: MODEL_FORMAT_VERSION,
+    also_reads: &[],
     noun: "model",
     producer: "a .gzm file written by `gazeskin fit`",
 };
@@ -118,7 +125,56 @@ pub fn encode_document<T: Serialize>(kind: &DocumentKind, value: &T) -> Result<V
 
 /// Decodes a document of `kind`, checking magic, version and structure (not the value's own invariants).
 pub fn decode_document<T: serde::de::DeserializeOwned>(kind: &DocumentKind, bytes: &[u8]) -> Result<T, FormatError> {
-    let (noun, producer, magic, version) = (kind.noun, kind.producer, kind.magic, kind.version);
+    let version = document_version(kind, bytes)?;
+    if version != kind.version {
+        return Err(unsupported(kind, version));
+    }
+    decode_body(kind, bytes)
+}
+
+/// Encodes `value` as a document of `kind` at format `version` (one of those it reads).
+pub fn encode_document_version<T: Serialize>(
+    kind: &DocumentKind,
+    version: u32,
+    value: &T,
+) -> Result<Vec<u8>, FormatError> {
+    encode_document(&DocumentKind { version, ..*kind }, value)
+}
+
+/// Decodes a document of `kind` whose format version, [`document_version`], is `version`, into the type of
+/// that version.
+pub fn decode_document_version<T: serde::de::DeserializeOwned>(
+    kind: &DocumentKind,
+    version: u32,
+    bytes: &[u8],
+) -> Result<T, FormatError> {
+    if document_version(kind, bytes)? != version {
+        return Err(FormatError::new(
+            FormatErrorKind::Malformed,
+            format!("{} document is not of format version {version}", kind.noun),
+        ));
+    }
+    decode_body(kind, bytes)
+}
+
+fn unsupported(kind: &DocumentKind, v: u32) -> FormatError {
+    let reads: Vec<String> =
+        std::iter::once(kind.version).chain(kind.also_reads.iter().copied()).map(|v| v.to_string()).collect();
+    FormatError::new(
+        FormatErrorKind::UnsupportedVersion,
+        format!(
+            "{} format version {v} is not supported: this build reads version {}; rebuild it with this build or \
+             upgrade the reader",
+            kind.noun,
+            reads.join(" and ")
+        ),
+    )
+}
+
+/// Checks that `bytes` are a document of `kind` (its magic) in a format version this build reads, and returns
+/// that version; the body is not decoded.
+pub fn document_version(kind: &DocumentKind, bytes: &[u8]) -> Result<u32, FormatError> {
+    let (noun, producer, magic) = (kind.noun, kind.producer, kind.magic);
     if bytes.is_empty() {
         return Err(FormatError::new(
             FormatErrorKind::NotAModel,
@@ -158,23 +214,18 @@ pub fn decode_document<T: serde::de::DeserializeOwned>(kind: &DocumentKind, byte
         }
     }
     match header.format_version {
-        Some(v) if v == version => {}
-        Some(v) => {
-            return Err(FormatError::new(
-                FormatErrorKind::UnsupportedVersion,
-                format!(
-                    "{noun} format version {v} is not supported: this build reads version {version}; rebuild it \
-                     with this build or upgrade the reader"
-                ),
-            ));
-        }
-        None => {
-            return Err(FormatError::new(
-                FormatErrorKind::Malformed,
-                format!("{noun} document has no \"format_version\" field; it is not {producer}"),
-            ));
-        }
+        Some(v) if v == kind.version || kind.also_reads.contains(&v) => Ok(v),
+        Some(v) => Err(unsupported(kind, v)),
+        None => Err(FormatError::new(
+            FormatErrorKind::Malformed,
+            format!("{noun} document has no \"format_version\" field; it is not {producer}"),
+        )),
     }
+}
+
+/// Decodes the body of a document whose header [`document_version`] accepted.
+fn decode_body<T: serde::de::DeserializeOwned>(kind: &DocumentKind, bytes: &[u8]) -> Result<T, FormatError> {
+    let noun = kind.noun;
     let env: Envelope<T> = decode_all(bytes).map_err(|e| {
         let what = match e {
             DecodeFailure::Truncated(_) => "ends early (truncated)",
@@ -250,6 +301,73 @@ pub fn size_report(model: &SubjectModel) -> Result<SizeReport, FormatError> {
         floats += full.skull.positions_mm.len();
     }
     Ok(SizeReport { encoded_bytes, f32_payload_bytes: 4 * floats })
+}
+
+/// Most code value of a [`Quantized`] array.
+const QUANTIZED_MAX_CODE: f32 = u16::MAX as f32;
+
+/// An f32 array (one column) as 16-bit codes: value `i` is `min + code_i * step`, within `step / 2` of the
+/// f32 it was made from (`step = (max - min) / 65535`; 0 for a constant array, which is then exact). The
+/// codes travel as two byte planes in one MessagePack `bin`, every high byte first, then every low byte:
+/// neighbouring values share high bytes, which the transport's brotli then finds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Quantized {
+    /// The smallest value.
+    pub min: f32,
+    /// The value of one code step.
+    pub step: f32,
+    /// The codes' byte planes (`2 n` bytes).
+    #[serde(with = "serde_bytes")]
+    pub planes: Vec<u8>,
+}
+
+impl Quantized {
+    /// Quantizes finite `values`.
+    pub fn from_f32(values: &[f32]) -> Quantized {
+        let (min, max) = values.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        let (min, step) = if values.is_empty() { (0.0, 0.0) } else { (min, (max - min) / QUANTIZED_MAX_CODE) };
+        let code =
+            |v: f32| if step > 0.0 { ((v - min) / step).round().clamp(0.0, QUANTIZED_MAX_CODE) as u16 } else { 0 };
+        let codes: Vec<u16> = values.iter().map(|&v| code(v)).collect();
+        let mut planes: Vec<u8> = codes.iter().map(|c| (c >> 8) as u8).collect();
+        planes.extend(codes.iter().map(|&c| c as u8));
+        Quantized { min, step, planes }
+    }
+
+    /// Number of values.
+    pub fn len(&self) -> usize {
+        self.planes.len() / 2
+    }
+
+    /// True when it holds no value.
+    pub fn is_empty(&self) -> bool {
+        self.planes.is_empty()
+    }
+
+    /// The largest error of a value against the f32 it was made from: half a step.
+    pub fn max_error(&self) -> f32 {
+        self.step / 2.0
+    }
+
+    /// The values, or why they cannot be read (`what` names the field in the message): an odd byte count,
+    /// a length other than `expect_len`, a non-finite or negative step.
+    pub fn try_to_f32(&self, what: &str, expect_len: usize) -> Result<Vec<f32>, FormatError> {
+        if !self.planes.len().is_multiple_of(2) || self.len() != expect_len {
+            return Err(FormatError::new(
+                FormatErrorKind::Shape,
+                format!("{what}: {} code bytes, expected {} (2 per value)", self.planes.len(), 2 * expect_len),
+            ));
+        }
+        let top = self.min + QUANTIZED_MAX_CODE * self.step;
+        if !(self.min.is_finite() && self.step.is_finite() && self.step >= 0.0 && top.is_finite()) {
+            return Err(FormatError::new(
+                FormatErrorKind::NonFinite,
+                format!("{what}: offset {} and step {} must be finite, the step not negative", self.min, self.step),
+            ));
+        }
+        let (hi, lo) = self.planes.split_at(expect_len);
+        Ok(hi.iter().zip(lo).map(|(&h, &l)| self.min + f32::from(u16::from_be_bytes([h, l])) * self.step).collect())
+    }
 }
 
 #[cfg(test)]
@@ -431,5 +549,34 @@ mod tests {
         let sb = size_report(&big).unwrap();
         assert!(sb.encoded_bytes - sb.f32_payload_bytes < sb.encoded_bytes / 2, "{sb:?}");
         assert_eq!(sb.f16_saving_bytes(), sb.f32_payload_bytes / 2);
+    }
+
+    #[test]
+    fn quantized_values_are_within_half_a_step() {
+        let values: Vec<f32> = (0..1000).map(|i| ((i as f32) * 0.37).sin() * 40.0 - 3.0).collect();
+        let q = Quantized::from_f32(&values);
+        let back = q.try_to_f32("x", values.len()).unwrap();
+        // f32 rounding of min + code * step adds a few ulps of the range (80) on top of half a step.
+        let bound = q.max_error() + 80.0 * f32::EPSILON * 4.0;
+        for (a, b) in values.iter().zip(&back) {
+            assert!((a - b).abs() <= bound, "{a} {b} {bound}");
+        }
+        assert!(q.max_error() < 80.0 / 65535.0);
+        let constant = Quantized::from_f32(&[2.5; 7]);
+        assert_eq!(constant.try_to_f32("c", 7).unwrap(), vec![2.5; 7]);
+        assert_eq!(Quantized::from_f32(&[]).try_to_f32("e", 0).unwrap(), Vec::<f32>::new());
+    }
+
+    #[test]
+    fn bad_quantized_arrays_are_refused_with_the_field_named() {
+        let q = Quantized::from_f32(&[1.0, 2.0, 3.0]);
+        assert_eq!(q.try_to_f32("f", 4).unwrap_err().kind(), FormatErrorKind::Shape);
+        let mut odd = q.clone();
+        odd.planes.pop();
+        assert!(odd.try_to_f32("f", 3).unwrap_err().message().contains("f: 5 code bytes"));
+        for (min, step) in [(f32::NAN, 1.0), (0.0, -1.0), (0.0, f32::INFINITY), (f32::MAX, f32::MAX)] {
+            let bad = Quantized { min, step, ..q.clone() };
+            assert_eq!(bad.try_to_f32("g", 3).unwrap_err().kind(), FormatErrorKind::NonFinite, "{min} {step}");
+        }
     }
 }

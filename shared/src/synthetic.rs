@@ -357,3 +357,26 @@ fn target_rest_gaze_of(_w: &Matrix) -> crate::gaze::Gaze {
     }
     g
 }
+
+/// Gazes of a parity sweep from `rest`: primary, left, right, up, down, oblique (each with Listing's torsion),
+/// closed lids, and two action units at full strength.
+pub fn gaze_sweep(rest: &crate::gaze::Gaze) -> Vec<crate::gaze::Gaze> {
+    use crate::gaze::{ActionUnit, Eye};
+    let mut out = vec![*rest];
+    for (h, v) in [(0.4f32, 0.0f32), (-0.4, 0.0), (0.0, 0.35), (0.0, -0.45), (0.3, 0.3)] {
+        let mut g = *rest;
+        for eye in Eye::BOTH {
+            g.set_fick_radians(eye, h, v, crate::fick::listing_torsion(h, v));
+        }
+        out.push(g);
+    }
+    let mut closed = *rest;
+    for eye in Eye::BOTH {
+        closed.set_apertures_mm(eye, -1.0, 0.5);
+    }
+    let mut au = *rest;
+    au.set_au(ActionUnit::BrowLowerer, 1.0);
+    au.set_au(ActionUnit::UpperLidRaiser, 1.0);
+    out.extend([closed, au]);
+    out
+}

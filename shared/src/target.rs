@@ -1,5 +1,8 @@
 //! A character mesh bound to a subject model (paper section 5): everything the client needs to animate a
-//! target with the subject's reduced model, as one MessagePack document (`gazeskin-target`, version 1).
+//! target with the subject's reduced model, as one MessagePack document (`gazeskin-target`). Version 1 is the
+//! full document the server keeps (f32 arrays, B and the extrapolation's neighbours: [`encode_target`]);
+//! version 2 is the client form the browser downloads (`client.rs`: only what the client reads, 16-bit
+//! quantized within a stated bound: [`encode_client_target`]). [`decode_target`] reads both.
 //!
 //! Per target vertex i, in modeling-camera coordinates of the subject's camera P (the target is aligned into
 //! the subject's head frame first):
@@ -19,15 +22,23 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::ModelingCamera;
 use crate::error::{FormatError, FormatErrorKind};
-use crate::format::{DocumentKind, decode_document, encode_document};
+use crate::format::{
+    DocumentKind, decode_document, decode_document_version, document_version, encode_document, encode_document_version,
+};
 use crate::gaze::{GAZE_LAYOUT_VERSION, GAZE_LEN};
 use crate::matrix::f32_bytes;
 use crate::model::{EyeGeometry, ReducedModel};
 
-/// Target documents.
+mod client;
+
+/// Format version of the client form ([`encode_client_target`]).
+pub const CLIENT_FORM_VERSION: u32 = 2;
+
+/// Target documents: version 1 the full document, version 2 ([`CLIENT_FORM_VERSION`]) the client form.
 pub const TARGET_DOCUMENT: DocumentKind = DocumentKind {
     magic: "gazeskin-target",
     version: 1,
+    also_reads: &[CLIENT_FORM_VERSION],
     noun: "target",
     producer: "a target document from GET /api/subjects/{id}/targets/{target}/model",
 };
@@ -386,9 +397,99 @@ pub fn encode_target(target: &TargetModel) -> Result<Vec<u8>, FormatError> {
     encode_document(&TARGET_DOCUMENT, target)
 }
 
-/// Decodes and validates a target document.
+/// Encodes the client form of a target (format version 2, `client.rs`): what the client reads, quantized; it
+/// decodes to a target without B and without the extrapolation's neighbours, and poses within 0.01 mm of
+/// `target`.
+pub fn encode_client_target(target: &TargetModel) -> Result<Vec<u8>, FormatError> {
+    target.validate(None)?;
+    encode_document_version(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, &client::ClientTarget::from_target(target)?)
+}
+
+/// Decodes and validates a target document of either version; from the client form (version 2) B is empty
+/// and the extrapolation has no neighbours.
 pub fn decode_target(bytes: &[u8]) -> Result<TargetModel, FormatError> {
-    let t: TargetModel = decode_document(&TARGET_DOCUMENT, bytes)?;
+    let t: TargetModel = if document_version(&TARGET_DOCUMENT, bytes)? == CLIENT_FORM_VERSION {
+        decode_document_version::<client::ClientTarget>(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, bytes)?
+            .try_into_target()?
+    } else {
+        decode_document(&TARGET_DOCUMENT, bytes)?
+    };
     t.validate(None)?;
     Ok(t)
+}
+
+/// The largest distance (mm) between the posed vertices (positions from [`crate::pose::PoseMesh::vertex`]) of
+/// `target` and of its client form decoded, over `gazes`: the quantization's error where it counts.
+pub fn client_form_error_mm(
+    target: &TargetModel,
+    maps: &crate::pose::PoseMaps,
+    gazes: &[crate::gaze::Gaze],
+) -> Result<f32, FormatError> {
+    use crate::pose::PoseMesh;
+    let (exact, client) =
+        (PoseMesh::new(target, maps)?, PoseMesh::new(&decode_target(&encode_client_target(target)?)?, maps)?);
+    let mut worst = 0.0f32;
+    for g in gazes {
+        let (fa, fb) = (exact.frame(g), client.frame(g));
+        for i in 0..exact.n_vertices() {
+            worst = worst.max(exact.vertex(maps, &fa, i).0.distance(client.vertex(maps, &fb, i).0));
+        }
+    }
+    Ok(worst)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic;
+
+    fn check_rejected(bytes: &[u8], kind: FormatErrorKind, needle: &str) {
+        let e = decode_target(bytes).expect_err(needle);
+        assert_eq!(e.kind(), kind, "{e}");
+        assert!(e.message().contains(needle), "message {:?} lacks {needle:?}", e.message());
+    }
+
+    #[test]
+    fn the_client_form_poses_within_a_hundredth_of_a_millimetre() {
+        let (target, maps) = synthetic::target(41, 6);
+        let gazes = synthetic::gaze_sweep(&synthetic::target_rest_gaze(&target));
+        // 0.01 mm: the bound the client form's documentation states.
+        let err = client_form_error_mm(&target, &maps, &gazes).unwrap();
+        assert!(err < 0.01, "{err} mm");
+        let client = decode_target(&encode_client_target(&target).unwrap()).unwrap();
+        assert!(client.binding.cols.is_empty() && client.extrapolation.neighbors.is_empty());
+        assert!(client.mesh.triangles == target.mesh.triangles, "the triangles travel exactly");
+        assert!(client.mesh.positions_mm == target.mesh.positions_mm, "and the positions");
+    }
+
+    #[test]
+    fn the_client_form_is_smaller_and_the_full_document_still_decodes() {
+        let (target, _) = synthetic::target(41, 6);
+        let full = encode_target(&target).unwrap();
+        assert_eq!(decode_target(&full).unwrap(), target);
+        let client = encode_client_target(&target).unwrap();
+        assert!(client.len() < full.len() * 2 / 3, "{} vs {}", client.len(), full.len());
+    }
+
+    #[test]
+    fn an_unknown_version_says_which_it_reads_and_how_to_rebuild() {
+        let (target, _) = synthetic::target(5, 2);
+        let future = encode_document_version(&TARGET_DOCUMENT, 3, &target).unwrap();
+        check_rejected(&future, FormatErrorKind::UnsupportedVersion, "reads version 1 and 2; rebuild it");
+        // A full body labelled as the client form is malformed, not accepted.
+        let mislabelled = encode_document_version(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, &target).unwrap();
+        check_rejected(&mislabelled, FormatErrorKind::Malformed, "corrupt");
+    }
+
+    #[test]
+    fn a_client_form_with_wrong_columns_is_refused_with_the_field_named() {
+        let (target, _) = synthetic::target(9, 3);
+        let good = client::ClientTarget::from_target(&target).unwrap();
+        let encode =
+            |t: &client::ClientTarget| encode_document_version(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, t).unwrap();
+        decode_target(&encode(&good)).unwrap();
+        for (needle, kind, bad) in client::tests::corruptions(&good) {
+            check_rejected(&encode(&bad), kind, needle);
+        }
+    }
 }

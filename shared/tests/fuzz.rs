@@ -9,7 +9,7 @@ mod fuzz_support;
 
 use fuzz_support::{check_parser, config, default_alloc_limit, hostile, write_seed};
 use gazeskin_shared::anim::{LiveLinkOptions, TrackerOptions, parse_keyframes, parse_live_link_csv, parse_tracker};
-use gazeskin_shared::target::{decode_target, encode_target};
+use gazeskin_shared::target::{decode_target, encode_client_target, encode_target};
 use gazeskin_shared::{decode_model, encode_model, synthetic};
 use proptest::prelude::*;
 
@@ -23,6 +23,11 @@ fn model_document() -> Vec<u8> {
 
 fn target_document() -> Vec<u8> {
     encode_target(&synthetic::target(3, 2).0).expect("the synthetic target encodes")
+}
+
+/// The same target in the client form (format version 2: quantized columns).
+fn client_target_document() -> Vec<u8> {
+    encode_client_target(&synthetic::target(3, 2).0).expect("the synthetic target's client form encodes")
 }
 
 /// The keyframe sample of `keyframes.rs`'s module documentation: every interpolation and channel family.
@@ -88,6 +93,7 @@ fn seeds_are_valid_documents() {
     let seeds = [
         ("decode_model", "model.gzm", model_document()),
         ("decode_target", "target.gzt", target_document()),
+        ("decode_target", "client.gzt", client_target_document()),
         ("keyframes", "clip.json", KEYFRAMES.as_bytes().to_vec()),
         ("tracker", "lund.csv", lund_head(40).into_bytes()),
         ("tracker", "lund.tsv", lund_head(40).replace(',', "\t").into_bytes()),
@@ -98,11 +104,12 @@ fn seeds_are_valid_documents() {
     }
     decode_model(&seeds[0].2).unwrap();
     decode_target(&seeds[1].2).unwrap();
+    decode_target(&seeds[2].2).unwrap();
     parse_keyframes(KEYFRAMES).unwrap();
-    for seed in &seeds[3..5] {
+    for seed in &seeds[4..6] {
         parse_tracker(&text(&seed.2), &TrackerOptions::default()).unwrap();
     }
-    parse_live_link_csv(&text(&seeds[5].2), &LiveLinkOptions::default()).unwrap();
+    parse_live_link_csv(&text(&seeds[6].2), &LiveLinkOptions::default()).unwrap();
 }
 
 proptest! {
@@ -115,6 +122,11 @@ proptest! {
 
     #[test]
     fn target_documents(bytes in hostile(target_document())) {
+        check_target(&bytes);
+    }
+
+    #[test]
+    fn client_target_documents(bytes in hostile(client_target_document())) {
         check_target(&bytes);
     }
 
