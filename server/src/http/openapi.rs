@@ -196,14 +196,14 @@ pub const ROUTES: &[Route] = &[
         id: RouteId::GetTargetModel,
         method: "get",
         path: "/api/subjects/{id}/targets/{target}/model",
-        summary: "the target document: rest mesh, B, extrapolation weights and offsets, its reduced model, globes",
+        summary: "the full target document (version 1): rest mesh, B, extrapolation, its reduced model, globes",
         responses: &[(200, "target document", "application/vnd.gazeskin.target+msgpack"), (304, "not modified", JSON)],
     },
     Route {
         id: RouteId::GetTargetFile,
         method: "get",
         path: "/api/subjects/{id}/targets/{target}/files/{name}",
-        summary: "a file of a target: target.gzt or its own baked textures (skull_depth.png, ...)",
+        summary: "a file of a target: target.gzt, client.gzt (the client form) or its own maps (skull_depth.png, ...)",
         responses: &[(200, "the file", ANY), (206, "a byte range", ANY), (304, "not modified", ANY)],
     },
 ];

@@ -2,7 +2,7 @@
 //! then its record committed (last), as [`super::subject`] does for subjects. Uploads and the built-in default
 //! head take this same path; it knows nothing of HTTP.
 
-use gazeskin_shared::target::encode_target;
+use gazeskin_shared::target::{encode_client_target, encode_target};
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{FormatError, decode_model};
 
@@ -20,8 +20,12 @@ use crate::store::{
     ArtifactRef, BlobRef, Encoding, Repository, StorageError, StorageErrorKind, TargetMeta, TargetRecord, now_unix_ms,
 };
 
-/// Artifact name of the target document.
+/// Artifact name of the target document (the full form, format version 1: B and the extrapolation too).
 pub const TARGET_MODEL: &str = "target.gzt";
+
+/// Artifact name of the target's client form (format version 2: what the client reads, quantized), the one
+/// the page downloads.
+pub const CLIENT_TARGET_MODEL: &str = "client.gzt";
 
 /// Media type of a target document.
 pub const TARGET_MEDIA_TYPE: &str = "application/vnd.gazeskin.target+msgpack";
@@ -177,8 +181,11 @@ pub fn build_target(
         progress.check()?;
         Ok(stage.put_or_stop(bytes, media_type, &|| progress.is_cancelled())?)
     };
-    let mut artifacts =
-        vec![ArtifactRef { name: TARGET_MODEL.to_string(), blob: put(&doc, TARGET_MEDIA_TYPE, progress)? }];
+    let client_doc = encode_client_target(&out.target)?;
+    let mut artifacts = vec![
+        ArtifactRef { name: TARGET_MODEL.to_string(), blob: put(&doc, TARGET_MEDIA_TYPE, progress)? },
+        ArtifactRef { name: CLIENT_TARGET_MODEL.to_string(), blob: put(&client_doc, TARGET_MEDIA_TYPE, progress)? },
+    ];
     let mut textures: Vec<TextureInfo> = Vec::new();
     let own = own_textures.iter().map(|(png, info)| (png, info));
     for (png, info) in out.textures.iter().map(|t| (&t.png, &t.info)).chain(own) {
