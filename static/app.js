@@ -14,7 +14,34 @@ const subjectId = params.get("subject") || "default";
 async function getJson(url) {
   const r = await fetch(url);
   if (!r.ok) throw new Error(`${url}: ${r.status} ${(await r.text()).slice(0, 200)}`);
+  // sw.js marks what it answers from its cache because the server could not be reached.
+  if (r.headers.get("x-gazeskin-offline")) setOffline(true);
   return r.json();
+}
+
+function setOffline(offline) {
+  state.offline = offline;
+  $("status").textContent = offline ? "offline: from this browser's cache" : state.offlineReady ? "offline-ready" : "online";
+  $("status").classList.toggle("offline", offline);
+}
+
+// Registers sw.js and waits (at most 5 s) until it controls the page, so that the wasm, the models and the
+// textures are fetched through it and a reload works with the server stopped.
+async function startOffline() {
+  if (!("serviceWorker" in navigator)) return;
+  try {
+    // No registration: the browser does not run workers for this page (blocked by a policy or a test).
+    const registration = await navigator.serviceWorker.register("sw.js");
+    if (registration && !navigator.serviceWorker.controller) {
+      await Promise.race([
+        new Promise((r) => navigator.serviceWorker.addEventListener("controllerchange", r, { once: true })),
+        new Promise((r) => setTimeout(r, 5000)),
+      ]);
+    }
+    state.offlineReady = Boolean(navigator.serviceWorker.controller);
+  } catch (e) {
+    state.errors.push(`service worker: ${e}`);
+  }
 }
 
 // Downloads every file, reporting overall progress by bytes (sizes come from the descriptions).
@@ -71,13 +98,20 @@ async function loadTarget(app, targetId) {
   const subject = await getJson(`/api/subjects/${subjectId}`);
   const target = await getJson(`/api/subjects/${subjectId}/targets/${targetId}`);
   const model = subject.artifacts.find((a) => a.name === "model.gzm");
-  const targetModel = target.artifacts.find((a) => a.name === "target.gzt");
+  // The client form (format version 2: quantized, no B) where the server stored one, else the full document.
+  const targetModel = target.artifacts.find((a) => a.name === "client.gzt")
+    || target.artifacts.find((a) => a.name === "target.gzt");
   const pngs = target.artifacts.filter((a) => a.name.endsWith(".png"));
-  const files = [model, targetModel, ...pngs].map((a) => ({ url: a.immutable_url || a.url, bytes: a.bytes }));
-  const bytes = await downloadAll(files, (f) => { $("progress").value = f; });
+  const wanted = [model, targetModel, ...pngs].map((a) => ({ url: a.immutable_url || a.url, bytes: a.bytes, hash: a.hash || a.url }));
+  // Files with the same bytes (the two globe maps of a symmetric head) have one hash: fetch each hash once.
+  const hashes = [...new Set(wanted.map((f) => f.hash))];
+  const files = hashes.map((h) => wanted.find((f) => f.hash === h));
+  const fetched = await downloadAll(files, (f) => { $("progress").value = f; });
+  const bytes = wanted.map((f) => fetched[hashes.indexOf(f.hash)]);
   app.load(bytes[0], bytes[1], JSON.stringify(target.textures), pngs.map((p) => p.name), bytes.slice(2));
   state.target = targetId;
   state.downloadBytes = files.reduce((s, f) => s + (f.bytes || 0), 0);
+  setOffline(Boolean(state.offline));
   $("loading").classList.add("done");
 }
 
@@ -281,6 +315,7 @@ function fitCanvas(app, canvas) {
 async function main() {
   window.addEventListener("error", (e) => state.errors.push(String(e.message)));
   window.addEventListener("unhandledrejection", (e) => state.errors.push(String(e.reason)));
+  await startOffline();
   await init();
   const canvas = $("face");
   const app = await App.create(canvas, params.get("backend") || "auto");

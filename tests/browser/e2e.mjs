@@ -1,9 +1,11 @@
 // End-to-end test of the browser client in real headless Chromium (Debian's /usr/bin/chromium, driven by
 // playwright-core). Run by `cargo xtask test` once per backend, against a running server:
 //   BASE=http://127.0.0.1:PORT SERVER_PID=PID BACKEND=webgl2|webgpu ARTIFACTS=dir node e2e.mjs
-// Checks: the page loads, the download completes, frames render with no console errors, a reload is served
-// from the HTTP cache, moving the pointer changes pixels in the eye region and not elsewhere, and the page
-// keeps animating (and following the pointer) after the server is stopped. Screenshots go to ARTIFACTS.
+// Checks: a first visit fetches no artifact twice (and its bytes over the wire and time to the first frame are
+// printed), the page loads, the download completes, frames render with no console errors, a reload is served
+// from the caches, moving the pointer changes pixels in the eye region and not elsewhere, the page keeps
+// animating (and following the pointer) after the server is stopped, and a reload then works offline (the
+// service worker, static/sw.js). Screenshots go to ARTIFACTS.
 import { chromium } from "playwright-core";
 import fs from "node:fs";
 import path from "node:path";
@@ -59,7 +61,48 @@ const moveTo = async (fx, fy) => {
   await framesAfter(8);
 };
 
+// A first visit as a user's network panel sums it: every request of the page (the document, the js, the
+// wasm, the API's JSON, the model, the character and its textures), bytes over the wire (headers and
+// compressed bodies), in a fresh browser profile. The service worker is blocked there: it downloads nothing of
+// its own (its install reads what the page loaded from the HTTP cache), and the page's timing entries would
+// not show what it fetches on the page's behalf.
+async function firstVisit() {
+  const browser = await chromium.launch({ executablePath: process.env.CHROMIUM || "/usr/bin/chromium", headless: true, args: [...baseFlags, ...gpuFlags] });
+  try {
+    const ctx = await browser.newContext({ serviceWorkers: "block", viewport: { width: 1600, height: 900 } });
+    const p = await ctx.newPage();
+    const start = Date.now();
+    await p.goto(`${base}/?backend=${backend}`);
+    await p.waitForFunction(() => window.gazeskin && (window.gazeskin.frames > 0 || window.gazeskin.errors.length), null, { timeout: 300000 });
+    const firstFrameMs = Date.now() - start;
+    return { firstFrameMs, ...(await p.evaluate(() => {
+      const nav = performance.getEntriesByType("navigation");
+      const all = [...nav, ...performance.getEntriesByType("resource")].map((e) => ({ url: e.name, bytes: e.transferSize,
+        encoded: e.encodedBodySize, decoded: e.decodedBodySize }));
+      return { all, errors: window.gazeskin.errors, target: window.gazeskin.target };
+    })) };
+  } finally {
+    await browser.close();
+  }
+}
+
 try {
+  {
+    const v = await firstVisit();
+    const total = v.all.reduce((s, e) => s + e.bytes, 0);
+    const top = [...v.all].sort((a, b) => b.bytes - a.bytes).slice(0, 6)
+      .map((e) => `${new URL(e.url).pathname.split("/").pop() || "/"} ${e.bytes}`).join(", ");
+    console.log(`info: first visit (${v.target}): ${v.all.length} requests, ${total} bytes over the wire, first frame after ${v.firstFrameMs} ms; largest: ${top}`);
+    // /api/artifacts/{hash}/{name}: the same bytes under two names are one download too many.
+    const artifactHashes = v.all.filter((e) => e.url.includes("/api/artifacts/")).map((e) => new URL(e.url).pathname.split("/")[3]);
+    const twice = artifactHashes.filter((h, i) => artifactHashes.indexOf(h) !== i);
+    check(v.target === "face" && v.errors.length === 0 && artifactHashes.length >= 4 && twice.length === 0,
+      `the first visit fetches each of its ${artifactHashes.length} artifacts once (twice: ${twice.join(", ") || "none"}) ${v.errors.join("; ")}`);
+    // Over the wire, not through the service worker (which hands the page decoded bytes).
+    const wasm = v.all.filter((e) => e.url.endsWith(".wasm"));
+    check(wasm.length === 1 && wasm[0].encoded < wasm[0].decoded / 2,
+      `the wasm client arrives compressed (${wasm.map((w) => `${w.encoded} of ${w.decoded} bytes`).join()})`);
+  }
   const t0 = Date.now();
   // The checks below read the eye region: the page opens close up on it (its first view is the whole face).
   await page.goto(`${base}/?backend=${backend}&framing=eyes&target=head`);
@@ -84,18 +127,14 @@ try {
   });
   check(size.w === Math.round(size.css * (size.software ? 0.5 : 1)),
     `the canvas draws ${size.w} x ${size.h} at ${size.css} CSS pixels across (software adapter: ${size.software})`);
-  const wasm = await page.evaluate(() => performance.getEntriesByType("resource")
-    .filter((e) => e.name.endsWith(".wasm")).map((e) => ({ encoded: e.encodedBodySize, decoded: e.decodedBodySize })));
-  check(wasm.length === 1 && wasm[0].encoded < wasm[0].decoded / 2,
-    `the wasm client arrives compressed (${wasm.map((w) => `${w.encoded} of ${w.decoded} bytes`).join()})`);
 
-  // A reload is served from the HTTP cache: the content-addressed artifacts are immutable.
+  // A reload is served from the caches: the content-addressed artifacts are immutable.
   await page.reload();
   await page.waitForFunction(() => window.gazeskin && window.gazeskin.ready, null, { timeout: 120000 });
   const fetched = await page.evaluate(() => performance.getEntriesByType("resource")
     .filter((e) => e.name.includes("/api/artifacts/")).map((e) => ({ name: e.name, transferSize: e.transferSize })));
   check(fetched.length >= 4 && fetched.every((e) => e.transferSize === 0),
-    `a reload takes every artifact from the HTTP cache (${fetched.length} artifacts, transferred ${fetched.map((e) => e.transferSize).join(",")})`);
+    `a reload takes every artifact from a cache (the service worker's) (${fetched.length} artifacts, transferred ${fetched.map((e) => e.transferSize).join(",")})`);
   await framesAfter(5);
 
   // Gaze moves pixels in the eye region only.
@@ -252,6 +291,29 @@ try {
   check(map.length === 2 && map[0] > 0, `the saliency map is shown (${map.join("x")})`);
   const errs = await page.evaluate(() => window.gazeskin.errors);
   check(errs.length === 0, `no errors while offline (${errs.join(" | ")})`);
+
+  // A reload with the server stopped: the service worker answers with the page, the wasm, the API's JSON,
+  // the model and the textures it kept, the page says it is offline, and the face animates.
+  await page.reload();
+  await page.waitForFunction(() => window.gazeskin && (window.gazeskin.ready || window.gazeskin.errors.length), null, { timeout: 120000 });
+  const re = await page.evaluate(() => ({ ready: window.gazeskin.ready, errors: window.gazeskin.errors, offline: window.gazeskin.offline,
+    status: document.getElementById("status").textContent }));
+  check(re.ready && re.offline && re.status.includes("offline"),
+    `a reload with the server stopped loads (ready ${re.ready}; status "${re.status}") ${re.errors.join("; ")}`);
+  await framesAfter(5);
+  await moveTo(0.5, 0.45);
+  await page.evaluate(() => window.gazeskin.snap("offline-centre"));
+  await moveTo(0.02, 0.45);
+  await page.evaluate(() => window.gazeskin.snap("offline-left"));
+  await shot("offline-reload");
+  const reloaded = await page.evaluate(() => window.gazeskin.compare("offline-centre", "offline-left"));
+  check(reloaded.inside > 300, `after the offline reload the face draws and looking left changes ${reloaded.inside} eye-region pixels`);
+  // The sample cut-scene comes from the worker's cache too.
+  await page.selectOption("#driver", "cutscene");
+  await page.click("#sample-cutscene");
+  await page.waitForFunction(() => window.gazeskin.driver === "cutscene" || window.gazeskin.errors.length, null, { timeout: 30000 });
+  const sample = await page.evaluate(() => ({ driver: window.gazeskin.driver, errors: window.gazeskin.errors }));
+  check(sample.driver === "cutscene" && sample.errors.length === 0, `offline, "play the sample" plays the cut-scene (${sample.driver}) ${sample.errors.join("; ")}`);
 
 } catch (e) {
   check(false, `exception: ${e.stack || e}`);
