@@ -23,7 +23,9 @@ use gazeskin_pipeline::progress::Progress;
 use gazeskin_pipeline::transfer::{TransferConfig, TransferRequest, transfer};
 use gazeskin_server::store::{BlobRef, Encoding, LocalDirStore, Repository};
 use gazeskin_shared::pose::GridMap;
-use gazeskin_shared::target::{Extrapolation, SparseRows, TargetModel, VertexRole, encode_target};
+use gazeskin_shared::target::{
+    Extrapolation, SparseRows, TargetModel, VertexRole, encode_client_target, encode_target,
+};
 use gazeskin_shared::texture::TextureInfo;
 use gazeskin_shared::{Gaze, encode_model};
 
@@ -148,27 +150,6 @@ fn target_parts(t: &TargetModel, part: &str) -> TargetModel {
         c.extrapolation = empty_extra;
     }
     c
-}
-
-/// IEEE half precision of `x`, round to nearest even (normal range; subnormals flushed, which the unit-norm
-/// columns of U~ do not mind for a size estimate).
-fn f16_bits(x: f32) -> u16 {
-    let b = x.to_bits();
-    let sign = ((b >> 16) & 0x8000) as u16;
-    let exp = ((b >> 23) & 0xff) as i32 - 127 + 15;
-    let mant = b & 0x7f_ffff;
-    if exp <= 0 {
-        return sign;
-    }
-    if exp >= 31 {
-        return sign | 0x7c00;
-    }
-    let mut h = ((exp as u32) << 10) | (mant >> 13);
-    let rest = mant & 0x1fff;
-    if rest > 0x1000 || (rest == 0x1000 && h & 1 == 1) {
-        h += 1;
-    }
-    sign | h as u16
 }
 
 /// PNG at the server's settings (best compression, adaptive filters).
@@ -316,6 +297,8 @@ fn main() {
     };
     let model_gzm = put("model.gzm", encode_model(&subject.to_reduced()).expect("encode model"), "application/x");
     let target_gzt = put("target.gzt", encode_target(&target).expect("encode target"), "application/x");
+    // What the page downloads: the client form (format version 2).
+    let client_gzt = put("client.gzt", encode_client_target(&target).expect("encode client form"), "application/x");
     let mut infos: Vec<TextureInfo> = Vec::new();
     let mut pngs = Vec::new();
     for t in &out.textures {
@@ -346,7 +329,7 @@ fn main() {
     let mut scene: Option<SceneAssets> = None;
     for _ in 0..3 {
         let t0 = Instant::now();
-        scene = Some(decode_target_files(&target_gzt.raw, &infos, &files).expect("the client decodes the target"));
+        scene = Some(decode_target_files(&client_gzt.raw, &infos, &files).expect("the client decodes the target"));
         decode_s.push(t0.elapsed().as_secs_f64() * 1e3);
     }
     let scene = scene.expect("decoded");
@@ -569,7 +552,14 @@ fn main() {
     };
     let model_sizes = print_stored(&model_gzm, "model");
     overhead += served(model_sizes);
-    let target_sizes = print_stored(&target_gzt, "mesh + model (split below)");
+    let full_sizes = stored_sizes(&repo, &target_gzt.blob);
+    println!(
+        "| target.gzt | not downloaded (the full document, format version 1: the server's) | {} | {} | {} | - |",
+        full_sizes.0,
+        opt(full_sizes.1),
+        opt(full_sizes.2)
+    );
+    let target_sizes = print_stored(&client_gzt, "mesh + model (client form, split below)");
     for p in &pngs {
         let part = if p.name == "albedo.png" { "texture" } else { "model (maps)" };
         let s = print_stored(p, part);
@@ -620,9 +610,24 @@ fn main() {
             full_br - brotli11(&without).len() as i64
         );
     }
-    // Split the target's served bytes in proportion to the brotli split of the document.
+    // Split the client form's served bytes in proportion to the brotli split of the client form: its mesh part
+    // is the client form of the same target with every vertex still (no model arrays, lashes, margins or
+    // extrapolation).
+    let mut stilled = target.clone();
+    stilled.roles.fill(VertexRole::Still as u8);
+    stilled.extrapolation = Extrapolation::empty(target.extrapolation.n_neighbors);
+    stilled.lashes = Default::default();
+    stilled.lid_margins = Default::default();
+    let client_br = brotli11(&client_gzt.raw).len() as i64;
+    let client_mesh_br = brotli11(&encode_client_target(&stilled).expect("encode stilled client form")).len() as i64;
+    println!();
+    println!(
+        "client.gzt (format version 2) by part: mesh and framing {client_mesh_br}, model parts {} (brotli q11 of \
+         the whole and of the same target with every vertex still); the full document's model parts above: {model_br}",
+        client_br - client_mesh_br
+    );
     let target_served = served(target_sizes) as f64;
-    let model_share = model_br as f64 / full_br as f64;
+    let model_share = (client_br - client_mesh_br) as f64 / client_br as f64;
     let target_model_served = (target_served * model_share).round() as u64;
     overhead += target_model_served;
     ordinary += served(target_sizes) - target_model_served;
@@ -631,13 +636,13 @@ fn main() {
     println!("| total | served bytes | MB | paper MB | target | met |");
     println!("| --- | ---: | ---: | ---: | --- | --- |");
     println!(
-        "| model overhead (model.gzm + target model parts + skull and globe maps) | {overhead} | {:.2} | {PAPER_OVERHEAD_MB} | < 0.5 MB compressed | {} ({:.1}x the target) |",
+        "| model overhead (model.gzm + client.gzt model parts + skull and globe maps) | {overhead} | {:.2} | {PAPER_OVERHEAD_MB} | < 0.5 MB compressed | {} ({:.1}x the target) |",
         mb(overhead),
         if overhead < TARGET_OVERHEAD_BYTES { "yes" } else { "no" },
         overhead as f64 / TARGET_OVERHEAD_BYTES as f64
     );
     println!(
-        "| mesh and albedo (target mesh part + albedo.png) | {ordinary} | {:.2} | {:.1} | - | - |",
+        "| mesh and albedo (client.gzt mesh part + albedo.png) | {ordinary} | {:.2} | {:.1} | - | - |",
         mb(ordinary),
         PAPER_TOTAL_MB - PAPER_OVERHEAD_MB
     );
@@ -663,7 +668,7 @@ fn main() {
         );
     }
 
-    // What would bring the model overhead down (estimates; the formats are unchanged).
+    // What would bring the model overhead down further (estimates; the maps' formats are unchanged).
     println!();
     println!(
         "what would shrink the model overhead (estimates: re-encoded here with the server's PNG settings; brotli q9 as the server stores it)"
@@ -700,62 +705,10 @@ fn main() {
     est(&format!("skull normal map 8-bit RGB, {normal8_side}^2"), n_now, br9(&normal8));
     est("skull depth map 16-bit, 512^2", d_now, br9(&depth_512));
     after_total += br9(&normal8) + br9(&depth_512);
-    let u_f32: Vec<u8> = target.reduced.u.data.iter().flat_map(|x| x.to_le_bytes()).collect();
-    let u_f16: Vec<u8> = target.reduced.u.data.iter().flat_map(|&x| f16_bits(x).to_le_bytes()).collect();
-    est("U~ as f16 (the array alone)", br9(&u_f32), br9(&u_f16));
-    // Still and globe vertices take their rest position (`skin.wgsl`, `PoseMesh::vertex`): only moving vertices
-    // need rest u~, u~0, a depth offset and a row of U~.
-    let moving: Vec<usize> = (0..target.n_vertices())
-        .filter(|&i| target.roles[i] == VertexRole::Covered as u8 || target.roles[i] == VertexRole::Extrapolated as u8)
-        .collect();
-    let n2 = 2 * target.n_vertices();
-    let f32s = |v: &mut Vec<u8>, x: f32| v.extend_from_slice(&x.to_le_bytes());
-    let (mut all_now, mut moving_f16) = (Vec::new(), Vec::new());
-    for x in target.rest_u.iter().chain(&target.reduced.u0).chain(&target.depth_offset_mm).chain(&target.reduced.u.data)
-    {
-        f32s(&mut all_now, *x);
-    }
-    for &i in &moving {
-        moving_f16.extend_from_slice(&(i as u32).to_le_bytes());
-        for x in
-            [target.rest_u[2 * i], target.rest_u[2 * i + 1], target.reduced.u0[2 * i], target.reduced.u0[2 * i + 1]]
-        {
-            f32s(&mut moving_f16, x);
-        }
-        f32s(&mut moving_f16, target.depth_offset_mm[i]);
-    }
-    for c in 0..target.reduced.n_components() {
-        for &i in &moving {
-            for r in [2 * i, 2 * i + 1] {
-                moving_f16.extend_from_slice(&f16_bits(target.reduced.u.data[c * n2 + r]).to_le_bytes());
-            }
-        }
-    }
-    let (per_vertex_now, per_vertex_after) = (br9(&all_now), br9(&moving_f16));
-    est(
-        &format!(
-            "rest u~, u~0, depth offsets and U~ (f16) for the {} moving vertices only, with their indices",
-            moving.len()
-        ),
-        per_vertex_now,
-        per_vertex_after,
-    );
-    // B and the extrapolation's neighbours and weights are folded into U~ on the server; `PoseMesh::new` reads
-    // neither.
-    let mut lean = target.clone();
-    lean.binding = SparseRows { row_start: vec![0; target.n_vertices() + 1], cols: Vec::new(), weights: Vec::new() };
-    lean.extrapolation.neighbors.clear();
-    lean.extrapolation.weights.clear();
-    let full_br9 = br9(&full);
-    let unused_saved = full_br9.saturating_sub(br9(&doc(&lean)));
-    est("B and the extrapolation's neighbours and weights left out (the client reads neither)", unused_saved, 0);
-    let target_model_after = target_model_served
-        .saturating_sub(per_vertex_now.saturating_sub(per_vertex_after))
-        .saturating_sub(unused_saved);
-    after_total += target_model_after;
     println!(
-        "| all of these (8-bit normals at their 256^2, depth at 512^2, moving-vertex arrays with f16 U~, no B; model.gzm and globe maps as now) | {overhead} | {after_total} | {} |",
-        overhead as i64 - after_total as i64
+        "| both (model.gzm, client.gzt and the globe maps as now) | {overhead} | {} | {} |",
+        after_total + target_model_served,
+        overhead as i64 - (after_total + target_model_served) as i64
     );
     println!();
     println!(
@@ -763,7 +716,7 @@ fn main() {
          wasm < {:.1} MB compressed",
         mb(TARGET_OVERHEAD_BYTES),
         mb(overhead),
-        mb(after_total),
+        mb(after_total + target_model_served),
         mb(TARGET_WASM_BYTES)
     );
     println!();

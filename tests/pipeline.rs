@@ -134,6 +134,15 @@ fn the_faces_client_form_poses_within_a_hundredth_of_a_millimetre_of_its_full_do
     };
     let (full, client) = (encode_target(&out.target).unwrap(), encode_client_target(&out.target).unwrap());
     let (full_br, client_br) = (brotli(&full), brotli(&client));
+    // The client form's mesh part: the same target with every vertex still (no model arrays, lashes, margins
+    // or extrapolation).
+    let mut stilled = out.target.clone();
+    stilled.roles.fill(gazeskin_shared::target::VertexRole::Still as u8);
+    stilled.extrapolation = gazeskin_shared::target::Extrapolation::empty(out.target.extrapolation.n_neighbors);
+    stilled.lashes = Default::default();
+    stilled.lid_margins = Default::default();
+    let mesh_br = brotli(&encode_client_target(&stilled).unwrap());
+    eprintln!("face: client form by part (brotli q9): mesh and framing {mesh_br}, model {}", client_br - mesh_br);
     eprintln!(
         "face: full document {} bytes (brotli q9 {full_br}), client form {} bytes (brotli q9 {client_br}); \
          largest posed difference {err:.5} mm",
