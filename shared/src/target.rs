@@ -193,10 +193,15 @@ pub struct TransferReport {
     /// Vertices whose motion the fold repair smoothed or contracted.
     #[serde(default)]
     pub n_untangled: u32,
-    /// Triangles that still turn over at some extreme after it: 0 for a clean transfer. Lids that cross at
-    /// full closure (the character's opening is smaller than the subject's) want `lid_margins` landmarks.
+    /// Triangles that still turn over at some extreme after it. The repair keeps the blink, so a few can remain
+    /// where looking up tucks a lid into its crease (ICT-FaceKit's head: 8). Lids that cross at full closure
+    /// (the character's opening is smaller than the subject's) want `lid_margins` landmarks.
     #[serde(default)]
     pub n_folding: u32,
+    /// Of `n_folding`, the triangles that turn over only with the lids shut, where the closed lids meet (the
+    /// canthi): the fold repair leaves them rather than open a shut eye. The rest fold with the eyes open.
+    #[serde(default)]
+    pub n_folding_shut: u32,
     /// Vertices of the mesh's eyelash pieces, bound to ride on the lid margins.
     #[serde(default)]
     pub n_lash_vertices: u32,

@@ -101,6 +101,12 @@ const ICT_LANDMARKS: &str =
 const ICT_MARGINS: &str = r#"{"eye_corners": {"left_outer": 3721, "left_inner": 3742, "right_inner": 1528, "right_outer": 1507},
     "lid_margins": {"left_upper": [3751, 3756], "left_lower": [3725, 3732], "right_upper": [1542, 1537], "right_lower": [1518, 1511]}}"#;
 
+/// What the fold repair leaves on ICT's head: none of its 250-odd folds with the lids shut, and at most a
+/// dozen with the eyes open (the lid tucked into its crease when looking up).
+fn assert_fold_repair_keeps_the_blink(r: &gazeskin_shared::target::TransferReport) {
+    assert!(r.n_folding_before > 100 && r.n_folding_shut == 0 && r.n_folding <= 12, "{r:?}");
+}
+
 #[test]
 fn ict_head_with_landmarks() {
     let out = run("ict-facekit/generic_neutral_mesh.obj", Some(ICT_LANDMARKS));
@@ -113,12 +119,12 @@ fn ict_head_with_landmarks() {
     assert_eq!(r.n_lash_vertices, 1368);
     let margin: std::collections::HashSet<u32> = r.lid_margin_vertices.iter().copied().collect();
     assert!(lashes.anchors.iter().all(|a| margin.contains(a)), "every lash rides on a bound margin vertex");
-    // At closure 5.5 % and 2.8 % of its globes' visible area stay visible, lids alone (the issue asks for under
-    // 1 %: its fold repair still draws the margins in, BENCHMARKS.md, "Lid closure"). Until the lashes got
-    // their own pass the figure counted ICT's lash cards as opaque cover and read 3.3 % and 1.5 %; the lids
-    // are the same (the lid gap below still reads 1.48 mm).
-    assert!(r.closure_visible_globe_fraction.iter().all(|&f| f < 0.06), "{r:?}");
-    assert!(r.closure_lid_gap_mm.is_some_and(|g| g < 1.6), "{r:?}");
+    // Its lids close: under 1 % of its globes' visible area stays visible at closure (the issue's bound), the
+    // lids alone. Before the fold repair stopped drawing its margins in for folds that only the shut lids
+    // make, and before the push over the globe ran along the camera ray, 5.5 % and 2.8 % stayed visible with
+    // a lid gap of 1.48 mm; now about 0.4 % with 0.29 mm.
+    assert!(r.closure_visible_globe_fraction.iter().all(|&f| f < 0.01), "{r:?}");
+    assert!(r.closure_lid_gap_mm.is_some_and(|g| g < 0.5), "{r:?}");
     // ICT models iris and cornea as a second sphere inside each sclera (its materials M_IrisLeft, vertices
     // 22221-23020, and M_IrisRight, 23791-24590): they rotate with the globes. Its lacrimal fluid (24591-24998)
     // lies along the lids and stays with them.
@@ -141,8 +147,10 @@ fn ict_head_with_landmarks() {
     // The bound: eye corners within 1 mm of the subject's after registration.
     assert!(r.eye_corner_error_mm.len() == 4 && r.eye_corner_error_mm.iter().all(|e| *e < 1.0), "{r:?}");
     assert!(r.registration_mean_mm < 0.5, "{r:?}");
-    // The fold repair leaves no triangle turning over in its probe states.
-    assert!(r.n_folding_before > 0 && r.n_folding == 0, "{r:?}");
+    // The fold repair leaves no triangle turning over with the lids shut, and a few with the eyes open: at the
+    // top of the upper margins, where looking up tucks the lid into its crease (8 measured; 0 before, when
+    // the repair drew the margins in and the shut eye stayed open by 1.48 mm).
+    assert_fold_repair_keeps_the_blink(r);
     // The corners the alignment used are the landmarks' vertices.
     assert_eq!(r.eye_corner_vertices, ICT_CORNERS.to_vec());
 }
@@ -182,7 +190,7 @@ fn ict_head_automatically() {
     // About as many as with the corner landmarks (1878; 1828 measured), the corners now being nearly the
     // same (2346 with the fissure's own inner ends).
     assert!(r.n_covered > 1500, "{r:?}");
-    assert_eq!(r.n_folding, 0, "{r:?}");
+    assert_fold_repair_keeps_the_blink(r);
     // The report names the corners it found and gives their error after registration (held by the landmark
     // term). Against the true corners (the MANIFEST's vertices): in the front view the outer canthi are the
     // ends of the fissure seen in front of each eyeball, and the inner ones where ICT's lacrimal fluid ends,
@@ -276,6 +284,11 @@ fn sliding_and_flips(out: &TransferOutput, landmarks: &str) -> (f32, usize, usiz
         (p(tr[1]) - p(tr[0])).perp_dot(p(tr[2]) - p(tr[0]))
     };
     let rest_sign: Vec<f32> = region.iter().map(|tr| area(&t.rest_u, tr).signum()).collect();
+    // With the lids shut, what lies inside a fissure or at a canthus is under the closed lids (the fold
+    // repair's own rule): a fold there cannot be seen.
+    let [left_upper, left_lower, right_upper, right_lower] = t.lid_margins.lids.clone();
+    let found = gazeskin_pipeline::transfer::LidMargins { left_upper, left_lower, right_upper, right_lower };
+    let under_shut_lids = gazeskin_pipeline::transfer::inside_fissures(&region, &t.rest_u, &found, corners);
     let ev = ReducedEvaluator::new(&t.reduced);
     let (mut worst, mut flips, mut lid_flips) = (0.0f32, 0usize, 0usize);
     let sweep = [
@@ -310,8 +323,9 @@ fn sliding_and_flips(out: &TransferOutput, landmarks: &str) -> (f32, usize, usiz
                 worst = worst.max(index.closest(x).distance);
             }
         }
-        for (tr, s0) in region.iter().zip(&rest_sign) {
-            if area(&u, tr).signum() != *s0 {
+        let shut = c == 0.0 || au == Some(ActionUnit::EyesClosed);
+        for ((tr, s0), hidden) in region.iter().zip(&rest_sign).zip(&under_shut_lids) {
+            if area(&u, tr).signum() != *s0 && !(shut && *hidden) {
                 if tr.iter().all(|&v| outside_lids(v as usize)) {
                     flips += 1;
                 } else {
@@ -358,7 +372,14 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         // and 1553, most of them its iris and cornea (then extrapolated from the lids instead of riding on the
         // globe). With the smoothing alone ICT kept 28 and 10, tiny triangles at its outer canthi and its
         // lacrimal fluid at full closure, which the contraction ends.
-        assert_eq!(lid_flips, 0, "{mesh}: {lid_flips} lid triangles flip over the sweep");
+        // With the lids shut, triangles inside a fissure or at a canthus lie under the closed lids and are not
+        // counted (526 flipped there on ICT once the repair stopped drawing its margins in for them). ICT with
+        // its corners alone keeps 31 with the eyes open, over the 13 states: at the top of its upper margins,
+        // where looking up tucks the lid into its crease; removing them drew the margins in and left its shut
+        // eyes 1.48 mm open with 2.5 to 5.2 % of the globes showing (now 0.29 mm and 0.4 %). A trade, held
+        // here at its measured size; the others keep none.
+        let allowed = if mesh == "ict-facekit/generic_neutral_mesh.obj" { 40 } else { 0 };
+        assert!(lid_flips <= allowed, "{mesh}: {lid_flips} lid triangles flip over the sweep (at most {allowed})");
         // The bound: 0.1 mm. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:
         // 0.062 mm MediaPipe, 0.064 mm ICT; before rasterizing, 0.31 and 0.12 mm; see `config`).

@@ -49,7 +49,7 @@ pub use landmarks::{EyeCorners, LANDMARKS_HINT, LandmarkSpec, Landmarks, LidMarg
 pub use quality::{ClosureFigures, closure_figures};
 pub use subject::{neutral_gaze, subject_eye_corners, subject_lid_margins};
 pub use untangle::Untangled;
-pub use untangle::without_fissure_spans;
+pub use untangle::{inside_fissures, without_fissure_spans};
 
 use crate::bake::{BakeConfig, BakedTexture, skull_domain};
 use crate::mesh::TargetMesh;
@@ -222,6 +222,10 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     // not folds to repair, and no link between the two lids' motions.
     let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
     let fold_triangles: Vec<[u32; 3]> = mesh.triangles.iter().copied().filter(|t| !spans.contains(t)).collect();
+    let in_fissure = match (margins, alignment.corner_vertices) {
+        (Some(m), Some(c)) => untangle::inside_fissures(&fold_triangles, &rest_u, m, c),
+        _ => Vec::new(),
+    };
     let fold_skin = untangle::FoldSkin {
         positions: &aligned.positions,
         rest_u: &rest_u,
@@ -229,6 +233,7 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         moving: &moving,
         excluded: &analysis.is_eyeball,
         fixed: &fixed,
+        in_fissure: &in_fissure,
     };
     let untangled = repair_folds(&mut u_t, subject, &e_rest, &fold_skin)?;
     progress.step("untangle", 1.0)?;
@@ -255,6 +260,7 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         n_folding_before: untangled.folds_before as u32,
         n_untangled: untangled.vertices_smoothed as u32,
         n_folding: untangled.folds_left as u32,
+        n_folding_shut: untangled.folds_left_shut as u32,
         n_lash_vertices: lashes.vertices.len() as u32,
         ..TransferReport::default()
     };

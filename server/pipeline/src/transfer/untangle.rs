@@ -12,11 +12,27 @@ use super::landmarks::LidMargins;
 use super::{TransferError, TransferErrorKind, err};
 use std::collections::HashSet;
 
-/// Extreme states of the model the target must animate without folding, as reduced weights relative to the
-/// neutral ones (`e - e_rest`): primary gaze and gaze at 25 degrees each way (the four sides and the four
+/// One extreme state of the model that [`untangle`] checks.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Probe {
+    /// Reduced weights relative to the neutral ones (`e - e_rest`).
+    pub(crate) weights: Vec<f32>,
+    /// Whether the lids are shut in it (closing factor 0, or AU43): what lies inside a fissure is covered.
+    pub(crate) closed: bool,
+}
+
+impl Probe {
+    /// A state with the eyes open.
+    #[cfg(test)]
+    fn open(weights: Vec<f32>) -> Probe {
+        Probe { weights, closed: false }
+    }
+}
+
+/// Extreme states of the model the target must animate without folding (`e - e_rest`): primary gaze and gaze at 25 degrees each way (the four sides and the four
 /// diagonals, inside the capture's gaze grid), each open and fully closed; wide open; each action unit at full
 /// strength, looking ahead and 10 degrees up.
-pub(crate) fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Vec<f32>>, TransferError> {
+pub(crate) fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Probe>, TransferError> {
     let ev = subject.reduced_evaluator();
     let mut gazes = Vec::new();
     let state = |h: f32, v: f32, c: f32, au: Option<gazeskin_shared::ActionUnit>| {
@@ -35,20 +51,21 @@ pub(crate) fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Ve
         directions.extend([(25.0 * h, 25.0 * v), (-25.0 * h, -25.0 * v)]);
     }
     for (h, v) in directions {
-        gazes.push(state(h, v, 1.0, None));
-        gazes.push(state(h, v, 0.0, None));
+        gazes.push((state(h, v, 1.0, None), false));
+        gazes.push((state(h, v, 0.0, None), true));
     }
-    gazes.push(state(0.0, 0.0, 1.2, None));
+    gazes.push((state(0.0, 0.0, 1.2, None), false));
     for au in gazeskin_shared::ActionUnit::ALL {
-        gazes.push(state(0.0, 0.0, 1.0, Some(au)));
-        gazes.push(state(0.0, 10.0, 1.0, Some(au)));
+        let closed = au == gazeskin_shared::ActionUnit::EyesClosed;
+        gazes.push((state(0.0, 0.0, 1.0, Some(au)), closed));
+        gazes.push((state(0.0, 10.0, 1.0, Some(au)), closed));
     }
     gazes
         .iter()
-        .map(|g| {
+        .map(|(g, closed)| {
             let mut e = vec![0.0f32; e_rest.len()];
             ev.weights_into(g, &mut e).map_err(|x| err(TransferErrorKind::BadSubject, x.to_string()))?;
-            Ok(e.iter().zip(e_rest).map(|(a, b)| a - b).collect())
+            Ok(Probe { weights: e.iter().zip(e_rest).map(|(a, b)| a - b).collect(), closed: *closed })
         })
         .collect()
 }
@@ -64,6 +81,9 @@ pub struct Untangled {
     pub passes: usize,
     /// Triangles that still fold in some probe state.
     pub folds_left: usize,
+    /// Of those, the ones that fold only with the lids shut (where the closed lids meet: the fold repair does
+    /// not open a shut eye to remove them).
+    pub folds_left_shut: usize,
 }
 
 /// [`untangle`] looks at triangles whose camera-plane area is at least this fraction of their area (facing the
@@ -99,6 +119,56 @@ pub fn without_fissure_spans(triangles: &[[u32; 3]], margins: &LidMargins, corne
     triangles.iter().filter(|t| !spans(t)).copied().collect()
 }
 
+/// Per triangle of `triangles`, whether shut lids cover it: its centroid in the rest camera plane (`rest_u`,
+/// two per vertex) lies inside a fissure (the polygon from one eye corner along the upper margin to the
+/// other and back along the lower one: the caruncle, the inner corner's conjunctiva) or within
+/// [`CANTHUS_MM`] of an eye corner, where the lids of a shut eye overlap.
+pub fn inside_fissures(triangles: &[[u32; 3]], rest_u: &[f32], margins: &LidMargins, corners: [u32; 4]) -> Vec<bool> {
+    let at = |v: u32| Vec2::new(rest_u[2 * v as usize], rest_u[2 * v as usize + 1]);
+    let lists = margins.lists();
+    let polygons: Vec<Vec<Vec2>> = [(corners[0], corners[1], 0), (corners[2], corners[3], 2)]
+        .into_iter()
+        .map(|(a, b, lid)| {
+            let points = [lists[lid].2, lists[lid + 1].2].map(|l| l.iter().map(|&v| at(v)).collect());
+            fissure_polygon(at(a), at(b), points)
+        })
+        .collect();
+    let corners = corners.map(at);
+    triangles
+        .iter()
+        .map(|t| {
+            let c = t.iter().map(|&v| at(v)).sum::<Vec2>() / 3.0;
+            polygons.iter().any(|p| contains(p, c)) || corners.iter().any(|k| k.distance(c) < CANTHUS_MM)
+        })
+        .collect()
+}
+
+/// How far (mm, in the camera plane) from an eye corner the lids of a shut eye overlap: what folds there in a
+/// closed state lies under the other lid. The lids' overlap at closure (the subject's margins cross by up to
+/// 0.4 mm) squeezes the skin within about a lid margin's thickness of the canthus.
+const CANTHUS_MM: f32 = 2.0;
+
+/// The fissure between corners `a` and `b` with its upper and lower margin points, as a closed polygon: `a`,
+/// the upper points in order from `a` to `b`, `b`, the lower points back.
+fn fissure_polygon(a: Vec2, b: Vec2, [mut upper, mut lower]: [Vec<Vec2>; 2]) -> Vec<Vec2> {
+    let along = |p: &Vec2| (*p - a).dot(b - a);
+    upper.sort_by(|p, q| along(p).total_cmp(&along(q)));
+    lower.sort_by(|p, q| along(q).total_cmp(&along(p)));
+    std::iter::once(a).chain(upper).chain(std::iter::once(b)).chain(lower).collect()
+}
+
+/// Whether `p` lies inside the closed polygon `poly` (even-odd rule).
+fn contains(poly: &[Vec2], p: Vec2) -> bool {
+    let mut inside = false;
+    for (i, &a) in poly.iter().enumerate() {
+        let b = poly[(i + 1) % poly.len()];
+        if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
+            inside = !inside;
+        }
+    }
+    inside
+}
+
 /// The target's mesh as [`untangle`] sees it.
 pub(crate) struct FoldSkin<'a> {
     /// Rest positions (mm, head frame).
@@ -113,6 +183,9 @@ pub(crate) struct FoldSkin<'a> {
     /// Moving vertices whose rows stay as they are (the lid margins, bound to the subject's margins): their
     /// neighbours give way around them.
     pub(crate) fixed: &'a [bool],
+    /// Per triangle of `triangles`, whether it lies inside a fissure (the caruncle, the inner corner's folds
+    /// of conjunctiva): shut lids cover it, so a fold it makes in a closed state cannot be seen. Empty: none.
+    pub(crate) in_fissure: &'a [bool],
 }
 
 /// Removes folds from a target's motion. B carries the subject's displacement field onto the target through
@@ -132,26 +205,39 @@ pub(crate) struct FoldSkin<'a> {
 /// [`CONTRACT_PASSES`] passes, the rows of each triangle still folded draw halfway to the triangle's mean,
 /// which ends every fold at the cost of its vertices' relative motion. Rows marked fixed (the lid margins,
 /// bound to the subject's) are left alone by the smoothing and the first contraction; only folds that outlast
-/// both draw them in, for at most [`RELEASED_PASSES`] more. [`Untangled::folds_left`] counts what is left.
-pub(crate) fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], smoothing_passes: usize) -> Untangled {
+/// both, in a state with the eyes open, draw them in, for at most [`RELEASED_PASSES`] more, and only in what
+/// leaves the blink (the first shut state) where it was: drawn in there, ICT's margins stopped 1.5 mm apart.
+/// Triangles inside a fissure or at a canthus are not looked at in the shut states, where the closed lids
+/// cover them ([`inside_fissures`]). [`Untangled::folds_left`] counts what is left.
+pub(crate) fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Probe], smoothing_passes: usize) -> Untangled {
     let mut state = FoldState::new(u_t, skin, probes);
     let mut report = Untangled { folds_before: state.n_folded(), ..Untangled::default() };
     while state.any_folded() && report.passes < smoothing_passes {
         state.smooth_pass(u_t, report.passes);
         report.passes += 1;
     }
+    tracing::debug!(folds = state.n_folded(), passes = report.passes, "after smoothing");
     // Fixed rows hold for the first [`CONTRACT_PASSES`]; what still folds then has its fixed rows drawn in
     // as well, for at most [`RELEASED_PASSES`].
     for (hold, max_passes) in [(true, CONTRACT_PASSES), (false, RELEASED_PASSES)] {
+        if !hold {
+            // Folds left with the lids shut lie where the closed lids meet: drawing the margins in for them
+            // opened a shut eye by a millimetre (ICT), so only what folds with the eyes open releases them.
+            state.watch_shut(false);
+        }
         let mut contract_passes = 0;
         while state.any_folded() && contract_passes < max_passes {
             state.contract_pass(u_t, report.passes, hold);
             report.passes += 1;
             contract_passes += 1;
         }
+        tracing::debug!(hold, folds = state.n_folded(), passes = report.passes, "after contraction");
     }
     report.vertices_smoothed = state.smoothed.iter().filter(|s| **s).count();
+    let folds_open = state.n_folded();
+    state.watch_shut(true);
     report.folds_left = state.n_folded();
+    report.folds_left_shut = report.folds_left - folds_open;
     report
 }
 
@@ -159,10 +245,17 @@ pub(crate) fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Vec<f32>], s
 /// state (kept up to date as rows change), and which triangles fold.
 struct FoldState<'a> {
     skin: &'a FoldSkin<'a>,
-    probes: &'a [Vec<f32>],
+    probes: &'a [Probe],
     /// Reduced components (columns of U~).
     k: usize,
     tris: Vec<[u32; 3]>,
+    /// Per watched triangle, whether it lies inside a fissure ([`FoldSkin::in_fissure`]).
+    hidden: Vec<bool>,
+    /// Whether the probe states with the lids shut count.
+    shut: bool,
+    /// The first shut probe's weights as a unit vector (zero without one): the blink, which released margin
+    /// rows keep.
+    blink: Vec<f32>,
     neighbours: Vec<Vec<u32>>,
     /// Per vertex, the watched triangles around it.
     incident: Vec<Vec<u32>>,
@@ -178,13 +271,20 @@ struct FoldState<'a> {
     pull: Vec<(Vec<f32>, u32)>,
 }
 
+/// The weights of the first probe state with the lids shut, as a unit vector of `k` (zero without one).
+fn blink_direction(probes: &[Probe], k: usize) -> Vec<f32> {
+    let w = probes.iter().find(|p| p.closed).map(|p| p.weights.clone()).unwrap_or_else(|| vec![0.0; k]);
+    let norm = w.iter().map(|x| x * x).sum::<f32>().sqrt();
+    w.iter().map(|x| if norm > 0.0 { x / norm } else { 0.0 }).collect()
+}
+
 /// Twice the signed area of a triangle in the plane.
 fn area(p: [Vec2; 3]) -> f32 {
     (p[1] - p[0]).perp_dot(p[2] - p[0])
 }
 
 impl<'a> FoldState<'a> {
-    fn new(u_t: &Matrix, skin: &'a FoldSkin<'a>, probes: &'a [Vec<f32>]) -> FoldState<'a> {
+    fn new(u_t: &Matrix, skin: &'a FoldSkin<'a>, probes: &'a [Probe]) -> FoldState<'a> {
         let n = skin.moving.len();
         // Skin that faces the camera: the orientation of a triangle seen edge-on (a crease, the rolled edge of
         // a lid) or from behind (the underside of a fold) says nothing about a fold one could see.
@@ -192,14 +292,15 @@ impl<'a> FoldState<'a> {
             let p = t.map(|v| skin.positions[v as usize]);
             area(t.map(|v| rest_at(skin, v))) > FACING_COS * (p[1] - p[0]).cross(p[2] - p[0]).length()
         };
-        let tris: Vec<[u32; 3]> = skin
+        let (tris, hidden): (Vec<[u32; 3]>, Vec<bool>) = skin
             .triangles
             .iter()
-            .copied()
-            .filter(|t| {
+            .enumerate()
+            .filter(|(_, t)| {
                 t.iter().any(|&v| skin.moving[v as usize]) && t.iter().all(|&v| !skin.excluded[v as usize]) && facing(t)
             })
-            .collect();
+            .map(|(i, t)| (*t, skin.in_fissure.get(i).copied().unwrap_or(false)))
+            .unzip();
         let mut neighbours: Vec<Vec<u32>> = vec![Vec::new(); n];
         let mut incident: Vec<Vec<u32>> = vec![Vec::new(); n];
         for (ti, t) in tris.iter().enumerate() {
@@ -218,6 +319,9 @@ impl<'a> FoldState<'a> {
             probes,
             k: u_t.n_cols(),
             tris,
+            hidden,
+            shut: true,
+            blink: blink_direction(probes, u_t.n_cols()),
             neighbours,
             incident,
             at: vec![Vec2::ZERO; n * probes.len()],
@@ -234,6 +338,12 @@ impl<'a> FoldState<'a> {
         state
     }
 
+    /// Counts the probe states with the lids shut (`true`) or not, and finds the folds again.
+    fn watch_shut(&mut self, shut: bool) {
+        self.shut = shut;
+        self.folded = (0..self.tris.len()).map(|ti| self.folds(ti)).collect();
+    }
+
     fn n_folded(&self) -> usize {
         self.folded.iter().filter(|f| **f).count()
     }
@@ -246,7 +356,7 @@ impl<'a> FoldState<'a> {
     fn place(&mut self, u_t: &Matrix, i: usize) {
         let (rest_u, moving) = (self.skin.rest_u, self.skin.moving);
         let n_p = self.probes.len();
-        for (e, o) in self.probes.iter().zip(self.at[i * n_p..(i + 1) * n_p].iter_mut()) {
+        for (e, o) in self.probes.iter().map(|p| &p.weights).zip(self.at[i * n_p..(i + 1) * n_p].iter_mut()) {
             let (mut x, mut y) = (rest_u[2 * i], rest_u[2 * i + 1]);
             if moving[i] {
                 for (c, w) in e.iter().enumerate() {
@@ -258,11 +368,15 @@ impl<'a> FoldState<'a> {
         }
     }
 
-    /// Whether watched triangle `ti` is turned over in some probe state (rest orientation is positive).
+    /// Whether watched triangle `ti` is turned over in some probe state (rest orientation is positive) where
+    /// it can be seen: one inside a fissure is not looked at in the states that shut the lids over it, and
+    /// none in those states while [`FoldState::shut`] is off.
     fn folds(&self, ti: usize) -> bool {
         let n_p = self.probes.len();
         let t = self.tris[ti].map(|v| v as usize * n_p);
-        (0..n_p).any(|q| area([self.at[t[0] + q], self.at[t[1] + q], self.at[t[2] + q]]) <= 0.0)
+        (0..n_p)
+            .filter(|&q| !(self.hidden[ti] && self.probes[q].closed))
+            .any(|q| area([self.at[t[0] + q], self.at[t[1] + q], self.at[t[2] + q]]) <= 0.0)
     }
 
     /// After the rows of `changed` were updated: their positions, then the fold state of the triangles at them
@@ -378,9 +492,21 @@ impl<'a> FoldState<'a> {
         }
         for &v in &touched {
             let (sum, count) = std::mem::take(&mut self.pull[v]);
-            for (rc, x) in sum.iter().enumerate() {
+            let mut step: Vec<f32> = sum
+                .iter()
+                .enumerate()
+                .map(|(rc, x)| 0.5 * (x / count as f32 - u_t.get(2 * v + rc / k, rc % k)))
+                .collect();
+            if fixed[v] {
+                // A released margin row gives way only in what leaves the blink alone.
+                for row in step.chunks_exact_mut(k) {
+                    let along: f32 = row.iter().zip(&self.blink).map(|(a, b)| a * b).sum();
+                    row.iter_mut().zip(&self.blink).for_each(|(a, b)| *a -= along * b);
+                }
+            }
+            for (rc, d) in step.iter().enumerate() {
                 let (r, c) = (2 * v + rc / k, rc % k);
-                u_t.set(r, c, 0.5 * u_t.get(r, c) + 0.5 * x / count as f32);
+                u_t.set(r, c, u_t.get(r, c) + d);
             }
         }
         self.refresh(u_t, &touched, pass);
@@ -461,6 +587,7 @@ mod tests {
                 moving: &self.moving,
                 excluded: &self.excluded,
                 fixed: &self.fixed,
+                in_fissure: &[],
             }
         }
     }
@@ -470,7 +597,7 @@ mod tests {
         let n = 9;
         let grid = Grid::new(n);
         let (positions, skin) = (&grid.positions, grid.skin());
-        let probes = vec![vec![1.0], vec![-1.0]];
+        let probes = vec![Probe::open(vec![1.0]), Probe::open(vec![-1.0])];
         // A smooth (affine) field: a shear. Nothing folds, nothing changes.
         let mut shear = Matrix::zeros(2 * n * n, 1);
         for (i, p) in positions.iter().enumerate() {
@@ -496,7 +623,7 @@ mod tests {
         let n = 13;
         let grid = Grid::new(n);
         let (positions, skin) = (&grid.positions, grid.skin());
-        let probes = vec![vec![1.0], vec![-1.0]];
+        let probes = vec![Probe::open(vec![1.0]), Probe::open(vec![-1.0])];
         // "Lids that cross": the upper half (rows 7 and up) moves 3 mm (three rows) down, the lower half
         // stays. A fold three triangles wide; with no smoothing passes the contraction alone must end it.
         let crossing = || {
@@ -536,7 +663,7 @@ mod tests {
         grid.fixed[a] = true;
         grid.fixed[b] = true;
         let skin = grid.skin();
-        let probes = vec![vec![1.0], vec![-1.0]];
+        let probes = vec![Probe::open(vec![1.0]), Probe::open(vec![-1.0])];
         let mut u = Matrix::zeros(2 * n * n, 1);
         u.set(2 * b, 0, -1.0);
         u.set(2 * b + 1, 0, 1.0);
