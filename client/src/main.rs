@@ -15,7 +15,7 @@ use gazeskin_client::renderer::{
     FrameInput, Framing, NECK_PIVOT_MM, Parts, ScatterSettings, SceneAssets, Shading, View,
 };
 use gazeskin_client::sequence::{SaliencyFrames, SequenceConfig, render_sequence};
-use gazeskin_client::sheet::{SheetScene, figures_table, render_sheet};
+use gazeskin_client::sheet::{STANDARD_POSES, SheetScene, figures_table, lid_edge_deviation_mm, render_sheet};
 use gazeskin_shared::anim::tracker::ScreenGeometry;
 use gazeskin_shared::anim::{BlinkContext, LiveLinkOptions};
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
@@ -431,7 +431,8 @@ fn get(url: &str) -> Result<Vec<u8>> {
     response.body_mut().with_config().limit(256 << 20).read_to_vec().with_context(|| format!("reading {url}"))
 }
 
-/// Downloads the subject's model (for its aperture model) and the target with its PNG files.
+/// Downloads the subject's model (for its aperture model) and the target with its image files (PNG maps, JPEG
+/// albedo and skin detail).
 fn download(source: &Source) -> Result<(ApertureModel, SceneAssets)> {
     let Source { base, subject, target } = source;
     let subject_model = decode_model(&get(&format!("{base}/api/subjects/{subject}/model"))?)
@@ -447,7 +448,7 @@ fn download(source: &Source) -> Result<(ApertureModel, SceneAssets)> {
         let (Some(name), Some(url)) = (a["name"].as_str(), a["immutable_url"].as_str().or(a["url"].as_str())) else {
             bail!("a file of the target's description has no name or URL: {a}");
         };
-        if name.ends_with(".png") {
+        if name.ends_with(".png") || name.ends_with(".jpg") {
             files.push((name.to_string(), get(&format!("{base}{url}"))?));
         }
     }
@@ -578,10 +579,17 @@ fn sheet(args: SheetArgs) -> Result<()> {
     let look = args.look.check()?;
     let (aperture, scene) = download(&args.source.into())?;
     let eyes = target_eyes(&scene);
+    let edges: Vec<Option<f32>> = STANDARD_POSES
+        .iter()
+        .map(|pose| lid_edge_deviation_mm(&scene.mesh, &scene.maps, &pose.gaze(&eyes, &aperture)))
+        .collect();
     let mut headless = headless_with(scene)?;
     look.apply(headless.renderer());
     let scene = SheetScene { eyes: &eyes, aperture: &aperture };
-    let sheet = render_sheet(&mut headless, &scene, (args.cell_width, args.cell_height), args.shading.into())?;
+    let mut sheet = render_sheet(&mut headless, &scene, (args.cell_width, args.cell_height), args.shading.into())?;
+    for (figures, edge) in sheet.figures.iter_mut().zip(edges) {
+        figures.lid_edge_mm = edge;
+    }
     let png = gazeskin_client::headless::encode_png(sheet.width, sheet.height, &sheet.rgba)?;
     std::fs::write(&args.output, png).with_context(|| format!("cannot write {}", args.output.display()))?;
     print!("{}", figures_table(&sheet.figures));

@@ -1,9 +1,11 @@
 //! A contact sheet of the standard poses zoomed on the eyes (`gazeskin-client sheet`), with the figures a roles
-//! render gives per pose: how much of each globe stays visible and whether the background shows through.
+//! render gives per pose: how much of each globe stays visible and whether the background shows through; and
+//! from the CPU pose, how far the posed lid margins stray from a smooth curve.
 
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
-use gazeskin_shared::{ActionUnit, Expression};
-use glam::Vec3;
+use gazeskin_shared::pose::{PoseMaps, PoseMesh};
+use gazeskin_shared::{ActionUnit, Expression, Gaze};
+use glam::{Vec2, Vec3};
 
 use crate::controls::Controls;
 use crate::headless::{Headless, HeadlessError};
@@ -79,6 +81,9 @@ pub struct PoseFigures {
     pub visible_globe: [Option<f32>; 2],
     /// Background pixels enclosed by the face (see-through).
     pub see_through_pixels: usize,
+    /// The lid edge's largest deviation from a smooth curve (mm, [`lid_edge_deviation_mm`]); `None` where
+    /// the target's margins are unknown or not measured.
+    pub lid_edge_mm: Option<f32>,
 }
 
 /// A rendered sheet: RGBA8 pixels and the figures per pose.
@@ -137,6 +142,7 @@ pub fn pose_figures(
                 pose: *pose,
                 visible_globe: visible_globe_fraction(&rest, &image),
                 see_through_pixels: image.see_through_pixels(),
+                lid_edge_mm: None,
             })
         })
         .collect()
@@ -167,19 +173,138 @@ pub fn render_sheet(
     Ok(Sheet { width, height, rgba, figures })
 }
 
-/// The figures as a table: pose, visible globe per half, see-through pixels.
+/// The figures as a table: pose, visible globe per half, see-through pixels, lid edge deviation.
 pub fn figures_table(figures: &[PoseFigures]) -> String {
     let fraction = |f: Option<f32>| f.map_or_else(|| "-".to_string(), |f| format!("{:.1} %", 100.0 * f));
-    let mut out = String::from("| pose | globe visible, image left | globe visible, image right | see-through px |\n");
-    out.push_str("| --- | --- | --- | --- |\n");
+    let mm = |f: Option<f32>| f.map_or_else(|| "-".to_string(), |f| format!("{f:.3}"));
+    let mut out = String::from(
+        "| pose | globe visible, image left | globe visible, image right | see-through px | lid edge, mm |\n",
+    );
+    out.push_str("| --- | --- | --- | --- | --- |\n");
     for f in figures {
         out.push_str(&format!(
-            "| {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} |\n",
             f.pose.name,
             fraction(f.visible_globe[0]),
             fraction(f.visible_globe[1]),
-            f.see_through_pixels
+            f.see_through_pixels,
+            mm(f.lid_edge_mm)
         ));
     }
     out
+}
+
+/// How far the lid margins of `mesh` posed at `g` (the CPU reference of the vertex shader) stray from a smooth
+/// curve, seen from the front: for each margin vertex with two neighbours on each side, a parabola fitted by
+/// least squares to those five in the frame of their end-to-end chord, and the vertex's distance from it; the
+/// largest over every lid (mm). A lid of any smooth shape, arched, flattened shut or steep at a canthus,
+/// reads a few hundredths; a saw-toothed or kinked edge reads about half its teeth. `None` where no lid has
+/// [`EDGE_WINDOW`] vertices.
+pub fn lid_edge_deviation_mm(mesh: &PoseMesh, maps: &PoseMaps, g: &Gaze) -> Option<f32> {
+    let frame = mesh.frame(g);
+    mesh.lid_margins
+        .lids
+        .iter()
+        .filter(|lid| lid.len() >= EDGE_WINDOW)
+        .map(|lid| {
+            let points: Vec<Vec2> = lid.iter().map(|&v| mesh.vertex(maps, &frame, v as usize).0.truncate()).collect();
+            edge_deviation(&points)
+        })
+        .reduce(f32::max)
+}
+
+/// Vertices of the window [`lid_edge_deviation_mm`] fits each parabola to.
+pub const EDGE_WINDOW: usize = 5;
+
+/// Over the points of a polyline with two neighbours each side, the largest distance from the parabola fitted
+/// to the five (see [`lid_edge_deviation_mm`]).
+fn edge_deviation(points: &[Vec2]) -> f32 {
+    points.windows(EDGE_WINDOW).map(parabola_residual).fold(0.0, f32::max)
+}
+
+/// The middle point's distance from the least-squares parabola of `window`, in the frame of the chord from
+/// its first point to its last.
+fn parabola_residual(window: &[Vec2]) -> f32 {
+    let (a, b) = (window[0], window[window.len() - 1]);
+    let axis = (b - a).normalize_or(Vec2::X);
+    let half = (0.5 * a.distance(b)).max(1e-4) as f64;
+    let centre = 0.5 * (a + b);
+    let local: Vec<(f64, f64)> = window
+        .iter()
+        .map(|p| {
+            let q = *p - centre;
+            (q.dot(axis) as f64 / half, axis.perp_dot(q) as f64)
+        })
+        .collect();
+    // Normal equations of y = c0 + c1 t + c2 t^2.
+    let mut m = [[0.0f64; 4]; 3];
+    for &(t, y) in &local {
+        let basis = [1.0, t, t * t];
+        for r in 0..3 {
+            for c in 0..3 {
+                m[r][c] += basis[r] * basis[c];
+            }
+            m[r][3] += basis[r] * y;
+        }
+    }
+    let (t, y) = local[window.len() / 2];
+    match solve3(m) {
+        Some(c) => (y - (c[0] + t * (c[1] + t * c[2]))).abs() as f32,
+        None => 0.0,
+    }
+}
+
+/// Solves a 3 x 3 system given as its augmented matrix (Gaussian elimination with partial pivoting); `None`
+/// when it is singular.
+fn solve3(mut m: [[f64; 4]; 3]) -> Option<[f64; 3]> {
+    for col in 0..3 {
+        let pivot = (col..3).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if m[pivot][col].abs() < 1e-12 {
+            return None;
+        }
+        m.swap(col, pivot);
+        for r in 0..3 {
+            if r != col {
+                let (f, pivot_row) = (m[r][col] / m[col][col], m[col]);
+                for (x, p) in m[r][col..].iter_mut().zip(&pivot_row[col..]) {
+                    *x -= f * p;
+                }
+            }
+        }
+    }
+    Some([0, 1, 2].map(|i| m[i][3] / m[i][i]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A lid margin 30 mm wide and `height` mm high, in 1 mm steps.
+    fn lid(height: f32) -> Vec<Vec2> {
+        (0..=30)
+            .map(|i| {
+                let x = i as f32 - 15.0;
+                Vec2::new(x, height * (1.0 - (x / 15.0).powi(2)))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn edge_deviation_reads_smooth_lids_small_and_teeth_large() {
+        // Arched open, nearly shut, and tilted: smooth, whatever the shape.
+        for points in [lid(5.0), lid(0.3), lid(5.0).iter().map(|p| Vec2::new(p.x, p.y + 0.2 * p.x)).collect()] {
+            let smooth = edge_deviation(&points);
+            assert!(smooth < 0.05, "{smooth}");
+        }
+        // Every other vertex 0.3 mm off: the saw-tooth the default head's slit had.
+        let teeth: Vec<Vec2> =
+            lid(5.0).iter().enumerate().map(|(i, p)| *p + Vec2::new(0.0, if i % 2 == 0 { 0.3 } else { 0.0 })).collect();
+        let rough = edge_deviation(&teeth);
+        assert!(rough > 0.12, "{rough}");
+        // One vertex kinked 1 mm out of line: about half of it (the parabola follows the rest).
+        let mut kink = lid(5.0);
+        kink[10].y += 1.0;
+        let kinked = edge_deviation(&kink);
+        assert!(kinked > 0.45, "{kinked}");
+    }
 }
