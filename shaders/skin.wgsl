@@ -554,13 +554,15 @@ fn wrinkle_gradient(p: vec3<f32>) -> vec2<f32> {
             g = g + crease_slope(d, 0.9, 0.28 * forehead) * vec2<f32>(-0.16 * ax * sx, 1.0);
         }
     }
-    // Glabella: two vertical lines converging downward, the procerus's line across the nose's root.
-    let glabella = au_a.z * (1.0 - smoothstep(0.25, 0.45, up - 0.2)) * smoothstep(0.0, 0.08, up);
+    // Glabella: two vertical lines between the brows' heads, converging downward and fading out at both ends
+    // (about 15 mm long), and the procerus's shallower line across the nose's root, fading out sideways
+    // before it meets them (drawn to their full width, it read as a seam).
+    let glabella = au_a.z * smoothstep(0.02, 0.12, up) * (1.0 - smoothstep(0.22, 0.36, up));
     if au_a.z > 0.0 && ax < 0.2 {
         let vertical = abs(dx) - (0.055 * sep + 0.06 * (p.y - mid.y));
         g = g + crease_slope(vertical, 0.8, 0.3 * glabella) * vec2<f32>(sx, -0.06);
-        let across = au_a.z * (1.0 - smoothstep(0.08, 0.16, ax));
-        g = g + crease_slope(p.y - (mid.y + 0.08 * sep), 0.7, 0.2 * across) * vec2<f32>(0.0, 1.0);
+        let across = au_a.z * (1.0 - smoothstep(0.02, 0.07, ax));
+        g = g + crease_slope(p.y - (mid.y + 0.08 * sep), 0.7, 0.12 * across) * vec2<f32>(0.0, 1.0);
     }
     // Around each eye: crow's feet and the lower lid's arcs.
     let squint = clamp(au_b.y + 0.35 * au_b.x, 0.0, 1.0);
