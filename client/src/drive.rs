@@ -5,9 +5,9 @@
 
 use gazeskin_shared::anim::tracker::ScreenGeometry;
 use gazeskin_shared::anim::{
-    AnimFrame, Animator, BlinkContext, DriverConfig, FacePlayer, GazeDriver, ImportWarning, KeyframeClip,
-    KeyframePlayer, LiveLinkOptions, RecordingPlayer, TrackerOptions, parse_keyframes, parse_live_link_csv,
-    parse_tracker,
+    AnimFrame, Animator, BlinkContext, DriverConfig, FacePlayer, FaceRecording, GazeDriver, ImportWarning,
+    KeyframeClip, KeyframePlayer, LiveLinkOptions, RecordingPlayer, TrackerOptions, parse_keyframes,
+    parse_live_link_csv, parse_tracker,
 };
 use gazeskin_shared::model::ApertureModel;
 use gazeskin_shared::saliency::{PixelFormat, PlannerConfig, SaliencyConfig, SaliencyEngine, SaliencyTarget};
@@ -172,6 +172,12 @@ impl Drive {
     pub fn clip(&self) -> Option<&KeyframeClip> {
         let Source::Cutscene(_, clip) = &self.source else { return None };
         Some(clip)
+    }
+
+    /// The Live Link recording, if one plays.
+    pub fn face_recording(&self) -> Option<&FaceRecording> {
+        let Source::LiveLink(player, _) = &self.source else { return None };
+        Some(&player.recording)
     }
 
     /// The eye-tracker gaze at `t_s` in screen pixels of the recording (x right, y down), if one plays and it

@@ -342,21 +342,45 @@ impl App {
     /// [[t, v], ...]}]}` (200 samples per curve); "null" when no cut-scene plays.
     pub fn cutscene_curves(&self) -> String {
         let Some(clip) = self.drive.clip() else { return "null".into() };
-        let curves: Vec<serde_json::Value> = clip
+        let curves: Vec<(String, Vec<[f64; 2]>)> = clip
             .channels
             .iter()
             .map(|(channel, curve)| {
-                let points: Vec<[f64; 2]> = (0..=200)
+                let points = (0..=200)
                     .map(|i| {
                         let t = clip.duration_s * i as f64 / 200.0;
                         [t, curve.value_at(t) as f64]
                     })
                     .collect();
-                serde_json::json!({ "name": channel.name(), "points": points })
+                (channel.name().to_string(), points)
             })
             .collect();
-        let time_s = clip.clip_time_s(self.driver_time_s());
-        serde_json::json!({ "duration_s": clip.duration_s, "time_s": time_s, "curves": curves }).to_string()
+        curves_json(clip.duration_s, clip.clip_time_s(self.driver_time_s()), curves)
+    }
+
+    /// The Live Link take's eye and blink channels for drawing, in the form of [`App::cutscene_curves`]:
+    /// each eye's horizontal and vertical gaze (degrees, Fick) and each eye's blink (1 - c, 0 open, 1
+    /// shut), at most 400 points per curve (a blink keeps its peak); "null" when no Live Link take plays.
+    pub fn live_link_curves(&self) -> String {
+        let Some(rec) = self.drive.face_recording() else { return "null".into() };
+        let stride = rec.frames.len().div_ceil(400).max(1);
+        let windows = || rec.frames.chunks(stride);
+        let angle = |eye: usize, axis: usize| -> Vec<[f64; 2]> {
+            windows().map(|w| [w[0].t_s, w[0].fick_radians[eye][axis].to_degrees() as f64]).collect()
+        };
+        let blink = |eye: usize| -> Vec<[f64; 2]> {
+            windows().map(|w| [w[0].t_s, w.iter().map(|f| 1.0 - f.closing[eye] as f64).fold(0.0, f64::max)]).collect()
+        };
+        let curves = vec![
+            ("left eye horizontal".to_string(), angle(0, 0)),
+            ("left eye vertical".to_string(), angle(0, 1)),
+            ("right eye horizontal".to_string(), angle(1, 0)),
+            ("right eye vertical".to_string(), angle(1, 1)),
+            ("left blink".to_string(), blink(0)),
+            ("right blink".to_string(), blink(1)),
+        ];
+        let duration_s = rec.duration_s();
+        curves_json(duration_s, self.driver_time_s().rem_euclid(duration_s.max(1e-3)), curves)
     }
 
     /// The active driver's name.
@@ -402,6 +426,14 @@ impl App {
         self.renderer.queue().present(frame);
         Ok(())
     }
+}
+
+/// Curves for the page's overlay as JSON: `{"duration_s", "time_s", "curves": [{"name", "points": [[t, v],
+/// ...]}]}`.
+fn curves_json(duration_s: f64, time_s: f64, curves: Vec<(String, Vec<[f64; 2]>)>) -> String {
+    let curves: Vec<serde_json::Value> =
+        curves.into_iter().map(|(name, points)| serde_json::json!({ "name": name, "points": points })).collect();
+    serde_json::json!({ "duration_s": duration_s, "time_s": time_s, "curves": curves }).to_string()
 }
 
 /// The action units [`App::set_au`] takes, as JSON: `[{"idx", "facs_number", "name", "label"}, ...]` (see
