@@ -5,7 +5,9 @@
 // printed), the page loads, the download completes, frames render with no console errors, a reload is served
 // from the caches, moving the pointer changes pixels in the eye region and not elsewhere, the page keeps
 // animating (and following the pointer) after the server is stopped, and a reload then works offline (the
-// service worker, static/sw.js). Screenshots go to ARTIFACTS.
+// service worker, static/sw.js). The page's controls: every slider shows its value, the closing factor reads
+// "1 open", and they all fit a 900 px high window; the drivers' overlay: the cut-scene's legend and time axis,
+// the saliency map's colour map, and an unplayable video's message. Screenshots go to ARTIFACTS.
 import { chromium } from "playwright-core";
 import fs from "node:fs";
 import path from "node:path";
@@ -55,6 +57,16 @@ const framesAfter = async (n) => {
 const shot = async (name) => {
   await page.locator("#face").screenshot({ path: path.join(artifacts, `${backend}-${name}.png`) });
 };
+const pageShot = async (name) => {
+  await page.screenshot({ path: path.join(artifacts, `${backend}-page-${name}.png`) });
+};
+// The controls fit the window: nothing to scroll, the last line inside it.
+const controlsFit = async () => page.evaluate(() => {
+  const c = document.getElementById("controls");
+  return { scroll: c.scrollHeight, client: c.clientHeight, bottom: document.getElementById("status").getBoundingClientRect().bottom,
+    window: window.innerHeight };
+});
+const fits = (f) => f.scroll <= f.client && f.bottom <= f.window;
 const moveTo = async (fx, fy) => {
   const box = await page.locator("#face").boundingBox();
   await page.mouse.move(box.x + fx * box.width, box.y + fy * box.height, { steps: 4 });
@@ -112,6 +124,38 @@ try {
   check(backend === "webgpu" ? st.backend === "BrowserWebGpu" : st.backend === "Gl", `runs on the requested backend (${st.backend})`);
   await framesAfter(10);
   await shot("loaded");
+  await pageShot("loaded");
+  // The controls fit a 900 px high window (the viewport) without scrolling.
+  const fit = await controlsFit();
+  check(fits(fit) && fit.window === 900, `the controls fit the ${fit.window} px high window (${fit.scroll} px of controls in ${fit.client}, the last line ends at ${fit.bottom.toFixed(0)})`);
+  // Every slider shows its value beside it, and follows it; the closing factor reads 1 as open.
+  const sliders = await page.evaluate(() => {
+    const ranges = [...document.querySelectorAll("#controls input[type=range]")];
+    const shown = (id) => document.querySelector(`output[for="${id}"]`)?.value ?? null;
+    const closing = document.getElementById("closing");
+    const atOpen = shown("closing");
+    closing.value = "0";
+    closing.dispatchEvent(new Event("input"));
+    const atShut = shown("closing");
+    closing.value = "1";
+    closing.dispatchEvent(new Event("input"));
+    return { n: ranges.length, missing: ranges.filter((r) => shown(r.id) === null).map((r) => r.id), h: shown("gaze-h"), atOpen, atShut,
+      closingLabel: closing.closest("label").textContent + " / " + closing.closest("fieldset").querySelector("legend").textContent };
+  });
+  check(sliders.n >= 13 && sliders.missing.length === 0 && sliders.h === "0.0°",
+    `each of the ${sliders.n} sliders shows its value (missing: ${sliders.missing.join(", ") || "none"}; horizontal at ${sliders.h})`);
+  const gazeShown = await page.evaluate(() => {
+    const h = document.getElementById("gaze-h");
+    h.value = "12.5";
+    h.dispatchEvent(new Event("input"));
+    const v = document.querySelector('output[for="gaze-h"]').value;
+    h.value = "0";
+    h.dispatchEvent(new Event("input"));
+    return v;
+  });
+  check(gazeShown === "12.5°", `moving the horizontal slider to 12.5 shows "${gazeShown}"`);
+  check(/open/.test(sliders.closingLabel) && /open/.test(sliders.atOpen) && /shut|closed/.test(sliders.atShut),
+    `the closing factor reads "${sliders.atOpen}" at 1 and "${sliders.atShut}" at 0 ("${sliders.closingLabel}")`);
   console.log(`info: frame time ${await page.evaluate(() => document.getElementById("frame-time").textContent)} ms on ${await page.evaluate(() => window.gazeskin.app.adapter_name())}`);
   // The whole face's framing shows the eyes smaller than the eye region's.
   const span = async () => page.evaluate(() => { const e = window.gazeskin.app.eye_pixels(); return Math.abs(e[2] - e[0]); });
@@ -265,11 +309,14 @@ try {
     for (const [input, file] of files) await page.setInputFiles(input, file);
     await page.waitForFunction((v) => window.gazeskin.driver === v || window.gazeskin.errors.length, value, { timeout: 30000 });
     await framesAfter(3);
+    const f = await controlsFit();
+    check(fits(f), `${what}: the controls still fit with the driver's inputs shown (${f.scroll} px in ${f.client})`);
     await page.evaluate(() => window.gazeskin.snap("driver-start"));
     const r = await range(seconds, minRangeDeg);
     await page.evaluate(() => window.gazeskin.snap("driver-end"));
     const px = await page.evaluate(() => window.gazeskin.compare("driver-start", "driver-end"));
     await shot(`driver-${value}`);
+    await pageShot(`driver-${value}`);
     const driver = await page.evaluate(() => window.gazeskin.driver);
     check(driver === value && r >= minRangeDeg && px.inside > 0,
       `${what}: the driver is ${driver}, the left eye swept ${r.toFixed(1)} degrees (at least ${minRangeDeg}) and ${px.inside} eye-region pixels changed`);
@@ -278,6 +325,20 @@ try {
   await drive("cutscene", [["#file-cutscene", path.join(staticDir, "samples/cutscene.json")]], "cut-scene", 15, 4);
   const curves = await page.evaluate(() => JSON.parse(window.gazeskin.app.cutscene_curves()));
   check(curves && curves.curves.length >= 2 && curves.time_s >= 0, `the cut-scene's curves are drawn (${curves && curves.curves.length} curves, playhead at ${curves && curves.time_s.toFixed(2)} s)`);
+  // Its legend names each curve in the curve's colour, in the page's own text, and a time axis in seconds
+  // spans the clip.
+  const key = await page.evaluate(() => {
+    const box = document.getElementById("overlay-box");
+    const keys = [...document.querySelectorAll("#overlay-legend .key")];
+    return { shown: !box.hidden, names: keys.map((k) => k.textContent), swatches: new Set(keys.map((k) => k.style.getPropertyValue("--swatch"))).size,
+      fontPx: keys.length ? parseFloat(getComputedStyle(keys[0]).fontSize) : 0, ticks: window.gazeskin.overlayTicks || [] };
+  });
+  const names = curves ? curves.curves.map((c) => c.name) : [];
+  const lastTick = parseFloat(key.ticks[key.ticks.length - 1]);
+  check(key.shown && key.names.join() === names.join() && key.swatches === Math.min(names.length, 8) && key.fontPx >= 12,
+    `the cut-scene's legend names its ${key.names.length} curves (${key.names.join(", ")}) in ${key.swatches} colours at ${key.fontPx} px`);
+  check(key.ticks.length >= 4 && key.ticks[0] === "0 s" && lastTick <= curves.duration_s && lastTick >= curves.duration_s / 2,
+    `a time axis spans the ${curves.duration_s} s clip (ticks ${key.ticks.join(", ")})`);
   // Lund 2013: a viewer's saccades across the Rome image (several degrees within two seconds).
   const lund = path.join(dataDir, "gaze/lund2013");
   await drive("tracker", [["#file-stimulus", path.join(lund, "Rome1024x768.png")], ["#file-tracker", path.join(lund, "UH21_img_Rome_labelled_RA.csv")]], "eye tracker", 2, 3);
@@ -285,12 +346,55 @@ try {
   check(px.length === 2 && px[0] >= 0 && px[0] <= 1024 && px[1] >= 0 && px[1] <= 768, `the tracker's gaze point lies on the stimulus (${px.map((v) => v.toFixed(0)).join(", ")})`);
   // Live Link Face: the actor's eyes move by a degree or more within its 5 s.
   await drive("livelink", [["#file-livelink", path.join(dataDir, "capture/livelink-jmtechart/MySlate_3_Jason_Millers_iPhone.csv")]], "Live Link", 1, 4);
+  // Its overlay draws the take's eye and blink channels as curves with a playhead (not an empty box).
+  const ll = await page.evaluate(() => {
+    const o = document.getElementById("overlay");
+    const px = o.getContext("2d").getImageData(0, 0, o.width, o.height).data;
+    let lit = 0;
+    for (let k = 0; k < px.length; k += 4) if (px[k] + px[k + 1] + px[k + 2] > 60) lit++;
+    const c = JSON.parse(window.gazeskin.app.live_link_curves());
+    return { shown: !document.getElementById("overlay-box").hidden, lit, curves: c ? c.curves.map((k) => `${k.name} (${k.points.length})`) : [],
+      keys: document.querySelectorAll("#overlay-legend .key").length, time: c ? c.time_s : -1, duration: c ? c.duration_s : 0 };
+  });
+  check(ll.shown && ll.curves.length === 6 && ll.keys === 6 && ll.lit > 1000 && ll.time >= 0 && ll.time <= ll.duration,
+    `the Live Link overlay draws ${ll.curves.join(", ")} with ${ll.keys} legend keys (${ll.lit} lit pixels, playhead at ${ll.time.toFixed(2)} of ${ll.duration.toFixed(2)} s)`);
   // Saliency of an image: winner-take-all with inhibition of return moves the eyes between salient spots.
   await drive("saliency", [["#file-saliency", path.join(lund, "konijntjes1024x768.png")]], "saliency", 2, 4);
   const map = await page.evaluate(() => window.gazeskin.app.saliency_map_size());
   check(map.length === 2 && map[0] > 0, `the saliency map is shown (${map.join("x")})`);
+  // The map is drawn in a colour map over the image dimmed to grey: its most salient place in the map's top
+  // colour, the corner (the map fades out at the border) in grey, whatever the image's colours.
+  const colours = await page.evaluate(() => {
+    const g = window.gazeskin;
+    const [mw, mh] = g.app.saliency_map_size();
+    const m = g.app.saliency_map();
+    let best = 0;
+    for (let i = 0; i < m.length; i++) if (m[i] > m[best]) best = i;
+    const o = document.getElementById("overlay");
+    const px = (fx, fy) => [...o.getContext("2d").getImageData(Math.floor(fx * o.width), Math.floor(fy * o.height), 1, 1).data.slice(0, 3)];
+    return { top: px(((best % mw) + 0.5) / mw, (Math.floor(best / mw) + 0.5) / mh), want: g.saliencyColor(m[best]), value: m[best],
+      corner: px(0.01, 0.02), cornerValue: m[mw * Math.floor(0.02 * mh) + Math.floor(0.01 * mw)] };
+  });
+  const near = (a, b, tol) => a.every((v, i) => Math.abs(v - b[i]) <= tol);
+  const grey = (c) => Math.max(...c) - Math.min(...c) <= 6;
+  // 30 per channel: the map is scaled up to the overlay with bilinear filtering, which blends the peak's
+  // colour with its neighbours'.
+  // At most 8 of 255 at the corner: drawn with an alpha of 20, it leaves the grey within 6 levels.
+  check(colours.value > 100 && near(colours.top, colours.want, 30) && colours.cornerValue <= 8 && grey(colours.corner),
+    `the saliency map's peak (${colours.value}) shows in the colour map's ${colours.want.join(",")} (drawn ${colours.top.join(",")}), its corner (${colours.cornerValue}) in grey (${colours.corner.join(",")})`);
   const errs = await page.evaluate(() => window.gazeskin.errors);
   check(errs.length === 0, `no errors while offline (${errs.join(" | ")})`);
+  // A video Chromium cannot play (AVI/XviD) says what to use instead and stops the driver that played before
+  // it (the saliency of the image above).
+  await page.setInputFiles("#file-saliency", { name: "clip.avi", mimeType: "video/x-msvideo",
+    buffer: Buffer.concat([Buffer.from("RIFF"), Buffer.alloc(4), Buffer.from("AVI LIST"), Buffer.alloc(500)]) });
+  await page.waitForFunction(() => window.gazeskin.driver === "interactive", null, { timeout: 30000 });
+  await framesAfter(2);
+  await pageShot("avi");
+  const avi = await page.evaluate(() => ({ status: document.getElementById("driver-status").textContent, driver: window.gazeskin.app.driver_name(),
+    overlay: !document.getElementById("overlay-box").hidden }));
+  check(avi.driver === "interactive" && /MP4/.test(avi.status) && /WebM/.test(avi.status) && !avi.overlay,
+    `an AVI video stops the saliency driver (now ${avi.driver}, overlay shown: ${avi.overlay}) and says "${avi.status}"`);
 
   // A reload with the server stopped: the service worker answers with the page, the wasm, the API's JSON,
   // the model and the textures it kept, the page says it is offline, and the face animates.
