@@ -306,7 +306,7 @@ fn main() {
         pngs.push(put(t.info.kind.file_name(), t.png.clone(), "image/png"));
     }
     infos.push(head.albedo_info.clone());
-    pngs.push(put(head.albedo_info.kind.file_name(), head.albedo_png.clone(), "image/png"));
+    pngs.push(put(head.albedo_info.kind.file_name(), head.albedo_jpeg.clone(), head.albedo_info.kind.media_type()));
     println!(
         "default character: subject {} skin vertices, k = {}; target {} vertices, {} triangles \
          (fit {fit_s:.1} s, transfer {transfer_s:.1} s)",
@@ -561,9 +561,9 @@ fn main() {
     );
     let target_sizes = print_stored(&client_gzt, "mesh + model (client form, split below)");
     for p in &pngs {
-        let part = if p.name == "albedo.png" { "texture" } else { "model (maps)" };
+        let part = if p.name == "albedo.jpg" { "texture" } else { "model (maps)" };
         let s = print_stored(p, part);
-        if p.name == "albedo.png" {
+        if p.name == "albedo.jpg" {
             ordinary += served(s);
         } else {
             overhead += served(s);
@@ -642,7 +642,7 @@ fn main() {
         overhead as f64 / TARGET_OVERHEAD_BYTES as f64
     );
     println!(
-        "| mesh and albedo (client.gzt mesh part + albedo.png) | {ordinary} | {:.2} | {:.1} | - | - |",
+        "| mesh and albedo (client.gzt mesh part + albedo.jpg) | {ordinary} | {:.2} | {:.1} | - | - |",
         mb(ordinary),
         PAPER_TOTAL_MB - PAPER_OVERHEAD_MB
     );

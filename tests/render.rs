@@ -49,7 +49,7 @@ fn character() -> &'static Character {
         .unwrap();
         let maps: Vec<MapFile> =
             out.textures.iter().map(|t| MapFile { info: t.info.clone(), png: t.png.clone() }).collect();
-        let scene = decode_scene(&encode_target(&out.target).unwrap(), &maps, Some(&head.albedo_png)).unwrap();
+        let scene = decode_scene(&encode_target(&out.target).unwrap(), &maps, Some(&head.albedo_jpeg)).unwrap();
         Character { subject, scene }
     })
 }

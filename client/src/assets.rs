@@ -1,9 +1,10 @@
 //! Turning downloaded bytes into a scene: the target document, its baked 16-bit PNG maps and its optional
-//! albedo PNG, decoded with limits (the bytes come from the network).
+//! albedo and skin detail map (JPEG, or PNG in targets stored before), decoded with limits (the bytes come from
+//! the network).
 
 use gazeskin_shared::pose::{PoseMaps, PoseMesh};
 use gazeskin_shared::target::decode_target;
-use gazeskin_shared::texture::TextureInfo;
+use gazeskin_shared::texture::{TextureInfo, TextureKind};
 
 use crate::renderer::SceneAssets;
 
@@ -16,13 +17,30 @@ pub const MAX_TEXTURE_SIDE: u32 = 4096;
 pub struct AssetError(String);
 
 fn decode_png(name: &str, png: &[u8]) -> Result<image::DynamicImage, AssetError> {
-    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(png), image::ImageFormat::Png);
+    decode_image(name, png, image::ImageFormat::Png)
+}
+
+/// An image of `format`, decoded under the client's size limits.
+fn decode_image(name: &str, bytes: &[u8], format: image::ImageFormat) -> Result<image::DynamicImage, AssetError> {
+    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_TEXTURE_SIDE);
     limits.max_image_height = Some(MAX_TEXTURE_SIDE);
     limits.max_alloc = Some(512 << 20);
     reader.limits(limits);
-    reader.decode().map_err(|e| AssetError(format!("{name} is not a readable PNG ({e}); download it again")))
+    let what = if format == image::ImageFormat::Jpeg { "JPEG" } else { "PNG" };
+    reader.decode().map_err(|e| AssetError(format!("{name} is not a readable {what} ({e}); download it again")))
+}
+
+/// A colour or detail texture, JPEG or PNG by its first bytes (targets stored before the JPEG ones carry PNGs):
+/// anything else is refused with its name.
+fn decode_colour_image(name: &str, bytes: &[u8]) -> Result<image::DynamicImage, AssetError> {
+    let format = match bytes {
+        [0xFF, 0xD8, 0xFF, ..] => image::ImageFormat::Jpeg,
+        [0x89, b'P', b'N', b'G', ..] => image::ImageFormat::Png,
+        _ => return Err(AssetError(format!("{name} is neither a JPEG nor a PNG; download it again"))),
+    };
+    decode_image(name, bytes, format)
 }
 
 /// A baked map: its metadata (from the target's description) and its PNG bytes.
@@ -34,15 +52,21 @@ pub struct MapFile {
     pub png: Vec<u8>,
 }
 
-/// Name of the albedo file among a target's files.
-pub const ALBEDO_FILE: &str = "albedo.png";
+/// Name of the albedo file among a target's files (JPEG; `albedo.png` in targets stored before).
+pub const ALBEDO_FILE: &str = "albedo.jpg";
 
-/// Name of the skin detail map among a target's files (`TextureKind::SkinDetail`).
-pub const SKIN_DETAIL_FILE: &str = "skin_detail.png";
+/// Name of the skin detail map among a target's files (`TextureKind::SkinDetail`; JPEG, `skin_detail.png` in
+/// targets stored before).
+pub const SKIN_DETAIL_FILE: &str = "skin_detail.jpg";
+
+/// True when `name` is `kind`'s file, by its name now or its name in targets stored before.
+fn is_file_of(kind: TextureKind, name: &str) -> bool {
+    name == kind.file_name() || kind.legacy_file_name() == Some(name)
+}
 
 /// Decodes a scene from a target document, the texture infos of its description and its downloaded files
-/// by name: maps are matched to their info by file name, `albedo.png` is the albedo, `skin_detail.png` the skin
-/// detail map, other files are ignored.
+/// by name: maps are matched to their info by file name, `albedo.jpg` (or `albedo.png`) is the albedo,
+/// `skin_detail.jpg` (or `skin_detail.png`) the skin detail map, other files are ignored.
 pub fn decode_target_files(
     model: &[u8],
     infos: &[TextureInfo],
@@ -51,9 +75,9 @@ pub fn decode_target_files(
     let mut maps = Vec::new();
     let (mut albedo, mut detail) = (None, None);
     for (name, bytes) in files {
-        if name == ALBEDO_FILE {
+        if is_file_of(TextureKind::Albedo, name) {
             albedo = Some(bytes.as_slice());
-        } else if name == SKIN_DETAIL_FILE {
+        } else if is_file_of(TextureKind::SkinDetail, name) {
             detail = Some(bytes.as_slice());
         } else if let Some(info) = infos.iter().find(|i| i.kind.file_name() == name) {
             maps.push(MapFile { info: info.clone(), png: bytes.clone() });
@@ -63,23 +87,23 @@ pub fn decode_target_files(
 }
 
 /// Decodes a scene from a target document, its maps (skull depth and normal, both globe maps; others are
-/// ignored) and an optional albedo PNG.
-pub fn decode_scene(model: &[u8], maps: &[MapFile], albedo_png: Option<&[u8]>) -> Result<SceneAssets, AssetError> {
-    decode_scene_with_detail(model, maps, albedo_png, None)
+/// ignored) and an optional albedo (JPEG or PNG).
+pub fn decode_scene(model: &[u8], maps: &[MapFile], albedo: Option<&[u8]>) -> Result<SceneAssets, AssetError> {
+    decode_scene_with_detail(model, maps, albedo, None)
 }
 
-/// [`decode_scene`] with an optional skin detail map PNG (8-bit RGB, linear).
+/// [`decode_scene`] with an optional skin detail map (8-bit RGB, linear; JPEG or PNG).
 pub fn decode_scene_with_detail(
     model: &[u8],
     maps: &[MapFile],
-    albedo_png: Option<&[u8]>,
-    detail_png: Option<&[u8]>,
+    albedo: Option<&[u8]>,
+    detail: Option<&[u8]>,
 ) -> Result<SceneAssets, AssetError> {
     let target = decode_target(model).map_err(|e| AssetError(format!("the target model: {e}")))?;
     let mut decoded = Vec::new();
     for m in maps {
         let name = m.info.kind.file_name();
-        if name == ALBEDO_FILE || name == SKIN_DETAIL_FILE || !matches!(m.info.channels, 1 | 3) {
+        if m.info.kind.is_lossy() || !matches!(m.info.channels, 1 | 3) {
             continue;
         }
         let img = decode_png(name, &m.png)?;
@@ -90,12 +114,12 @@ pub fn decode_scene_with_detail(
     let maps = PoseMaps::from_textures(decoded.iter().map(|(i, r)| (i, r.as_slice())))
         .map_err(|e| AssetError(format!("the target's maps: {e}")))?;
     let mesh = PoseMesh::new(&target, &maps).map_err(|e| AssetError(format!("the target model: {e}")))?;
-    let rgba = |name: &str, png: Option<&[u8]>| -> Result<Option<(u32, u32, Vec<u8>)>, AssetError> {
-        let Some(png) = png else { return Ok(None) };
-        let img = decode_png(name, png)?.into_rgba8();
+    let rgba = |name: &str, bytes: Option<&[u8]>| -> Result<Option<(u32, u32, Vec<u8>)>, AssetError> {
+        let Some(bytes) = bytes else { return Ok(None) };
+        let img = decode_colour_image(name, bytes)?.into_rgba8();
         Ok(Some((img.width(), img.height(), img.into_raw())))
     };
-    let albedo = rgba(ALBEDO_FILE, albedo_png)?;
-    let detail = rgba(SKIN_DETAIL_FILE, detail_png)?;
+    let albedo = rgba(ALBEDO_FILE, albedo)?;
+    let detail = rgba(SKIN_DETAIL_FILE, detail)?;
     Ok(SceneAssets { mesh, maps, albedo, detail })
 }

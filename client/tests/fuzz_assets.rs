@@ -1,5 +1,5 @@
 //! Fuzz tests of the client's decoding of downloaded bytes (`assets::decode_scene`: the target document, its
-//! 16-bit PNG maps and the albedo PNG), with no GPU: random bytes and mutations of a valid scene
+//! 16-bit PNG maps and the albedo, JPEG or PNG), with no GPU: random bytes and mutations of a valid scene
 //! (`shared/tests/fuzz_support`), for a fixed number of cases from a fixed seed, must give a scene or an
 //! error with a bounded message, without panicking and without an allocation past the decoder's configured
 //! limit. The long runs are the cargo-fuzz targets in `fuzz/`.
@@ -26,11 +26,13 @@ const CASES: u32 = 5000;
 /// The PNG decoder's own allocation limit (`assets.rs`: 512 MiB) plus room for the decoded scene.
 const ALLOC_LIMIT: usize = (512 << 20) + (64 << 20);
 
-/// A valid scene's files: the target document, its four maps, an albedo.
+/// A valid scene's files: the target document, its four maps, an albedo (PNG, as older targets store it) and
+/// the same albedo as JPEG.
 struct Scene {
     model: Vec<u8>,
     maps: Vec<MapFile>,
     albedo: Vec<u8>,
+    albedo_jpeg: Vec<u8>,
 }
 
 fn png(image: DynamicImage) -> Vec<u8> {
@@ -71,7 +73,7 @@ fn map_file(kind: TextureKind, map: &GridMap, width: u32, height: u32) -> MapFil
     MapFile { info, png: png(image) }
 }
 
-/// The synthetic target with its maps at 12 x 8 texels (the globes 8 x 8) and a 4 x 4 albedo.
+/// The synthetic target with its maps at 12 x 8 texels (the globes 8 x 8) and a 16 x 16 albedo.
 fn scene() -> &'static Scene {
     static CELL: OnceLock<Scene> = OnceLock::new();
     CELL.get_or_init(|| {
@@ -82,14 +84,17 @@ fn scene() -> &'static Scene {
             map_file(TextureKind::GlobeDepth { eye: Eye::Left }, &maps.globe_depth[0], 8, 8),
             map_file(TextureKind::GlobeDepth { eye: Eye::Right }, &maps.globe_depth[1], 8, 8),
         ];
-        let albedo = png(DynamicImage::ImageRgba8(ImageBuffer::from_fn(4, 4, |x, y| {
-            image::Rgba([x as u8 * 60, y as u8 * 60, 128, 255])
-        })));
-        Scene { model: encode_target(&target).expect("the target encodes"), maps, albedo }
+        let albedo =
+            DynamicImage::ImageRgb8(ImageBuffer::from_fn(16, 16, |x, y| image::Rgb([x as u8 * 15, y as u8 * 15, 128])));
+        let mut albedo_jpeg = Cursor::new(Vec::new());
+        albedo.write_to(&mut albedo_jpeg, ImageFormat::Jpeg).expect("JPEG encodes");
+        let (albedo, albedo_jpeg) = (png(albedo), albedo_jpeg.into_inner());
+        Scene { model: encode_target(&target).expect("the target encodes"), maps, albedo, albedo_jpeg }
     })
 }
 
-/// Decodes the scene with the one input `slot` replaced by `bytes` (0 the model, 1 to 4 a map, 5 the albedo).
+/// Decodes the scene with the one input `slot` replaced by `bytes` (0 the model, 1 to 4 a map, 5 the albedo;
+/// 6 the albedo too, for the JPEG one's mutations).
 fn check_scene(slot: usize, bytes: &[u8]) -> Option<String> {
     let s = scene();
     let mut maps = s.maps.clone();
@@ -113,8 +118,31 @@ fn the_seed_scene_decodes() {
     let infos: Vec<TextureInfo> = s.maps.iter().map(|m| m.info.clone()).collect();
     let mut files: Vec<(String, Vec<u8>)> =
         s.maps.iter().map(|m| (m.info.kind.file_name().to_string(), m.png.clone())).collect();
-    files.push((ALBEDO_FILE.to_string(), s.albedo.clone()));
+    files.push((ALBEDO_FILE.to_string(), s.albedo_jpeg.clone()));
     decode_target_files(&s.model, &infos, &files).unwrap();
+}
+
+/// The albedo as the server stores it now (`albedo.jpg`) and as older targets have it (`albedo.png`) decodes
+/// to the same texels within the JPEG's loss; bytes of neither format are refused with the file's name.
+#[test]
+fn the_albedo_decodes_from_jpeg_and_from_a_png_under_its_old_name() {
+    let s = scene();
+    let infos: Vec<TextureInfo> = s.maps.iter().map(|m| m.info.clone()).collect();
+    let with_albedo = |name: &str, bytes: &[u8]| {
+        let mut files: Vec<(String, Vec<u8>)> =
+            s.maps.iter().map(|m| (m.info.kind.file_name().to_string(), m.png.clone())).collect();
+        files.push((name.to_string(), bytes.to_vec()));
+        decode_target_files(&s.model, &infos, &files).map(|scene| scene.albedo)
+    };
+    assert_eq!(ALBEDO_FILE, "albedo.jpg");
+    let (w, h, jpeg) = with_albedo(ALBEDO_FILE, &s.albedo_jpeg).unwrap().expect("an albedo");
+    let (_, _, lossless) = with_albedo("albedo.png", &s.albedo).unwrap().expect("an albedo under its old name");
+    assert_eq!((w, h, jpeg.len()), (16, 16, lossless.len()));
+    // A smooth 16 x 16 ramp at the image crate's default quality (75): within 3 levels a channel on average.
+    let mean = jpeg.iter().zip(&lossless).map(|(a, b)| a.abs_diff(*b) as f64).sum::<f64>() / jpeg.len() as f64;
+    assert!(mean < 3.0, "the JPEG albedo is {mean} levels off on average");
+    let err = with_albedo(ALBEDO_FILE, b"GIF89a not an albedo").unwrap_err().to_string();
+    assert!(err.contains("albedo.jpg is neither a JPEG nor a PNG"), "{err}");
 }
 
 /// A PNG declaring the largest side the client decodes (4096 x 4096 16-bit texels, 32 MiB) cut after its
@@ -154,5 +182,10 @@ proptest! {
     #[test]
     fn albedo_png(bytes in hostile(scene().albedo.clone())) {
         check_scene(5, &bytes);
+    }
+
+    #[test]
+    fn albedo_jpeg(bytes in hostile(scene().albedo_jpeg.clone())) {
+        check_scene(6, &bytes);
     }
 }

@@ -42,7 +42,7 @@ async fn the_server_binds_the_default_head_on_first_start_and_keeps_it() {
         (serde_json::json!([0.0, 0.0]), serde_json::json!([1.0, 1.0]))
     );
     let files: Vec<&str> = meta["artifacts"].as_array().unwrap().iter().map(|a| a["name"].as_str().unwrap()).collect();
-    assert!(files.contains(&"albedo.png") && files.contains(&"skull_depth.png"), "{files:?}");
+    assert!(files.contains(&"albedo.jpg") && files.contains(&"skull_depth.png"), "{files:?}");
 
     let model = c.get(server.url("/api/subjects/default/targets/head/model")).send().await.unwrap();
     assert_eq!(model.status(), StatusCode::OK);
@@ -50,16 +50,16 @@ async fn the_server_binds_the_default_head_on_first_start_and_keeps_it() {
     let target = gazeskin_shared::target::decode_target(&model.bytes().await.unwrap()).unwrap();
     assert_eq!(target.mesh.uvs.len(), 2 * target.n_vertices());
 
-    let png = c.get(server.url("/api/subjects/default/targets/head/files/albedo.png")).send().await.unwrap();
-    assert_eq!(png.status(), StatusCode::OK);
-    assert_eq!(png.headers()[header::CONTENT_TYPE], "image/png");
-    assert_eq!(png.headers()[header::CACHE_CONTROL], "no-cache");
-    let etag = png.headers()[header::ETAG].clone();
-    let img = image::load_from_memory(&png.bytes().await.unwrap()).unwrap();
+    let jpeg = c.get(server.url("/api/subjects/default/targets/head/files/albedo.jpg")).send().await.unwrap();
+    assert_eq!(jpeg.status(), StatusCode::OK);
+    assert_eq!(jpeg.headers()[header::CONTENT_TYPE], "image/jpeg");
+    assert_eq!(jpeg.headers()[header::CACHE_CONTROL], "no-cache");
+    let etag = jpeg.headers()[header::ETAG].clone();
+    let img = image::load_from_memory_with_format(&jpeg.bytes().await.unwrap(), image::ImageFormat::Jpeg).unwrap();
     assert_eq!(img.width() as u64, albedo["width"].as_u64().unwrap());
     assert_eq!(img.color(), image::ColorType::Rgb8);
     let again = c
-        .get(server.url("/api/subjects/default/targets/head/files/albedo.png"))
+        .get(server.url("/api/subjects/default/targets/head/files/albedo.jpg"))
         .header(header::IF_NONE_MATCH, etag)
         .send()
         .await
@@ -103,10 +103,13 @@ async fn the_server_binds_the_ict_face_on_first_start_with_its_own_eyeballs_and_
     assert_eq!(meta["report"]["globes"], "mesh eyeballs", "{meta}");
     assert_eq!(meta["report"]["alignment"], "landmarks", "{meta}");
     assert!(meta["report"]["n_lash_vertices"].as_u64().unwrap() > 1000, "{meta}");
-    let png = c.get(server.url("/api/subjects/default/targets/face/files/albedo.png")).send().await.unwrap();
-    assert_eq!(png.status(), StatusCode::OK);
-    let img = image::load_from_memory(&png.bytes().await.unwrap()).unwrap();
-    assert_eq!((img.width(), img.height()), (256, 256));
+    for (name, side) in [("albedo.jpg", 256), ("skin_detail.jpg", 128)] {
+        let jpeg = c.get(server.url(&format!("/api/subjects/default/targets/face/files/{name}"))).send().await.unwrap();
+        assert_eq!(jpeg.status(), StatusCode::OK, "{name}");
+        assert_eq!(jpeg.headers()[header::CONTENT_TYPE], "image/jpeg", "{name}");
+        let img = image::load_from_memory_with_format(&jpeg.bytes().await.unwrap(), image::ImageFormat::Jpeg).unwrap();
+        assert_eq!((img.width(), img.height(), img.color()), (side, side, image::ColorType::Rgb8), "{name}");
+    }
     let model = c.get(server.url("/api/subjects/default/targets/face/model")).send().await.unwrap();
     let target = gazeskin_shared::target::decode_target(&model.bytes().await.unwrap()).unwrap();
     assert_eq!(target.mesh.uvs.len(), 2 * target.n_vertices());

@@ -1,7 +1,8 @@
 //! What the baked textures hold and how their texels map to physical values (paper section 6).
 //!
 //! The server bakes these at model build time; the client samples them in the vertex shader. Every baked map is
-//! a 16-bit PNG (grey or RGB), row 0 at the top. A texel's raw value `p` in [0, 65535] stands for
+//! a 16-bit PNG (grey or RGB), row 0 at the top; a character's colour and detail textures are 8-bit JPEGs
+//! ([`TextureKind::media_type`]; targets stored before that have them as PNGs, [`TextureKind::legacy_file_name`]). A texel's raw value `p` in [0, 65535] stands for
 //! `value_min + (value_max - value_min) * p / 65535` in [`TextureInfo::unit`]s ([`TextureKind::max_raw`] is
 //! 255 instead for the 8-bit albedo), and texel centres sit at
 //! `domain_min + (i + 0.5) / width * (domain_max - domain_min)` along x (rows likewise along y, from
@@ -13,13 +14,14 @@
 //!   channels (x, y, z), each in [-1, 1].
 //! - [`TextureKind::GlobeDepth`]: the globe depth map D(g1, g2): over Fick longitude and latitude in the
 //!   globe's own frame (radians), the radius of the globe surface (mm) in that direction, cornea included.
-//! - [`TextureKind::Albedo`]: a character's colour texture (`albedo.png`), 8 bits per channel, RGB (3) or RGBA
-//!   (4), sRGB-encoded, straight alpha; not baked but shipped with a target that has one (the built-in default
+//! - [`TextureKind::Albedo`]: a character's colour texture (`albedo.jpg`, a baseline JPEG without chroma
+//!   subsampling; `albedo.png` in older targets), 8 bits per channel, RGB (3) or RGBA (4, PNG only),
+//!   sRGB-encoded, straight alpha; not baked but shipped with a target that has one (the built-in default
 //!   head; uploaded meshes have none). Its domain is the mesh's texture coordinates, [0, 1]^2 with v up (OBJ
 //!   convention), so row 0 is v = 1; values are reflectances 0..1 in sRGB (raw / 255). The fragment shader
 //!   samples it with the mesh's UVs, not in the vertex shader.
-//! - [`TextureKind::SkinDetail`]: the skin's surface detail over the same UVs (`skin_detail.png`), 8-bit RGB,
-//!   linear: red the height of pores and fine lines (0.5 the surface, 1 raised; the fragment shader bumps the
+//! - [`TextureKind::SkinDetail`]: the skin's surface detail over the same UVs (`skin_detail.jpg`, a baseline JPEG
+//!   without chroma subsampling; `skin_detail.png` in older targets), 8-bit RGB, linear: red the height of pores and fine lines (0.5 the surface, 1 raised; the fragment shader bumps the
 //!   normal by its screen-space gradient), green the specular roughness (0..1), blue the specular strength
 //!   (cavities and pores hold less: 1 full, 0 none). Shipped with a built-in character that has one.
 
@@ -54,8 +56,29 @@ impl TextureKind {
             TextureKind::SkullNormal => "skull_normal.png",
             TextureKind::GlobeDepth { eye: Eye::Left } => "globe_depth_left.png",
             TextureKind::GlobeDepth { eye: Eye::Right } => "globe_depth_right.png",
-            TextureKind::Albedo => "albedo.png",
-            TextureKind::SkinDetail => "skin_detail.png",
+            TextureKind::Albedo => "albedo.jpg",
+            TextureKind::SkinDetail => "skin_detail.jpg",
+        }
+    }
+
+    /// The file's media type: `image/jpeg` for the colour and detail textures, `image/png` for the baked maps.
+    pub fn media_type(self) -> &'static str {
+        if self.is_lossy() { "image/jpeg" } else { "image/png" }
+    }
+
+    /// True for the textures stored as JPEG (lossy): the albedo and the skin detail map. The baked maps are
+    /// physical values and stay lossless.
+    pub fn is_lossy(self) -> bool {
+        matches!(self, TextureKind::Albedo | TextureKind::SkinDetail)
+    }
+
+    /// The name the texture had before it was stored as JPEG (`albedo.png`, `skin_detail.png`), which targets
+    /// stored then still carry; `None` for the baked maps, whose name did not change.
+    pub fn legacy_file_name(self) -> Option<&'static str> {
+        match self {
+            TextureKind::Albedo => Some("albedo.png"),
+            TextureKind::SkinDetail => Some("skin_detail.png"),
+            _ => None,
         }
     }
 
@@ -202,7 +225,12 @@ mod tests {
     #[test]
     fn albedo_is_an_8_bit_colour_texture_over_the_uv_square() {
         let a = TextureInfo::albedo(2048, 1024);
-        assert_eq!((a.kind.file_name(), a.channels, a.kind.bits_per_channel()), ("albedo.png", 3, 8));
+        assert_eq!((a.kind.file_name(), a.channels, a.kind.bits_per_channel()), ("albedo.jpg", 3, 8));
+        assert_eq!((a.kind.media_type(), a.kind.legacy_file_name()), ("image/jpeg", Some("albedo.png")));
+        assert_eq!(
+            (TextureKind::SkullNormal.media_type(), TextureKind::SkullNormal.legacy_file_name()),
+            ("image/png", None)
+        );
         assert_eq!((a.domain_min, a.domain_max), ([0.0, 0.0], [1.0, 1.0]));
         assert_eq!((a.raw_of(1.0), a.raw_of(0.5), a.value_of(255)), (255, 128, 1.0));
         // Row 0 is the top of the image: v near 1.

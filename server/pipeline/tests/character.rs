@@ -118,8 +118,8 @@ fn the_head_is_a_valid_dense_mesh_that_imports_as_it_is() {
     // OBJ text keeps about 7 significant digits: positions round-trip to well under a micrometre.
     let worst = imported.positions_mm.iter().zip(&m.positions_mm).map(|(a, b)| a.distance(*b)).fold(0.0, f32::max);
     assert!(worst < 1e-3, "{worst}");
-    // The albedo is an 8-bit RGB PNG of the advertised size.
-    let img = image::load_from_memory(&h.albedo_png).unwrap();
+    // The albedo is an 8-bit RGB JPEG of the advertised size.
+    let img = image::load_from_memory_with_format(&h.albedo_jpeg, image::ImageFormat::Jpeg).unwrap();
     assert_eq!((img.width(), img.height()), (h.albedo_info.width, h.albedo_info.height));
     assert_eq!(img.color(), image::ColorType::Rgb8);
 }
@@ -130,10 +130,10 @@ fn the_head_is_deterministic() {
     let b = default_head(actor(), &small_config()).unwrap();
     assert_eq!(a.mesh, b.mesh);
     assert_eq!(a.eye_corner_vertices, b.eye_corner_vertices);
-    assert_eq!(a.albedo_png, b.albedo_png);
+    assert_eq!(a.albedo_jpeg, b.albedo_jpeg);
     let other = default_head(actor(), &HeadConfig { seed: 2, ..small_config() }).unwrap();
     assert_eq!(other.mesh, a.mesh, "the seed only changes the texture");
-    assert_ne!(other.albedo_png, a.albedo_png);
+    assert_ne!(other.albedo_jpeg, a.albedo_jpeg);
 }
 
 #[test]

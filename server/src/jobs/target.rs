@@ -153,12 +153,12 @@ pub fn build_target(
             let actor = VirtualActor::new(actor_config)
                 .map_err(|e| TargetBuildError::SubjectModel(format!("virtual actor settings: {e}")))?;
             let head = default_head(&actor, &head_config)?;
-            (head.mesh, Some(head.landmarks), vec![(head.albedo_png, head.albedo_info)])
+            (head.mesh, Some(head.landmarks), vec![(head.albedo_jpeg, head.albedo_info)])
         }
         TargetSource::IctFace(face_config) => {
             progress.step("generate", 0.02)?;
             let face = ict_face(&face_config)?;
-            let textures = vec![(face.albedo_png, face.albedo_info), (face.detail_png, face.detail_info)];
+            let textures = vec![(face.albedo_jpeg, face.albedo_info), (face.detail_jpeg, face.detail_info)];
             (face.mesh, Some(face.landmarks), textures)
         }
     };
@@ -187,9 +187,10 @@ pub fn build_target(
         ArtifactRef { name: CLIENT_TARGET_MODEL.to_string(), blob: put(&client_doc, TARGET_MEDIA_TYPE, progress)? },
     ];
     let mut textures: Vec<TextureInfo> = Vec::new();
-    let own = own_textures.iter().map(|(png, info)| (png, info));
-    for (png, info) in out.textures.iter().map(|t| (&t.png, &t.info)).chain(own) {
-        artifacts.push(ArtifactRef { name: info.kind.file_name().to_string(), blob: put(png, "image/png", progress)? });
+    let own = own_textures.iter().map(|(bytes, info)| (bytes, info));
+    for (bytes, info) in out.textures.iter().map(|t| (&t.png, &t.info)).chain(own) {
+        let blob = put(bytes, info.kind.media_type(), progress)?;
+        artifacts.push(ArtifactRef { name: info.kind.file_name().to_string(), blob });
         textures.push(info.clone());
     }
     let meta = TargetMeta {

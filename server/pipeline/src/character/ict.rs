@@ -28,7 +28,7 @@ use glam::{Vec2, Vec3};
 
 use gazeskin_shared::texture::TextureInfo;
 
-use super::{CharacterError, encode_rgb_png, fbm, noise, threads};
+use super::{ALBEDO_JPEG_QUALITY, CharacterError, DETAIL_JPEG_QUALITY, encode_rgb_jpeg, fbm, noise, threads};
 use crate::geometry::{gauss, polygon_contains, smoothstep};
 use crate::mesh::{ImportLimits, MeshFormat, TargetMesh, import_mesh};
 use crate::transfer::{EyeCorners, LandmarkSpec, Landmarks};
@@ -86,18 +86,24 @@ pub struct IctFace {
     pub mesh: TargetMesh,
     /// The four eye corners (iBUG-68 points 45, 42, 39 and 36).
     pub landmarks: Landmarks,
-    /// The albedo texture, an 8-bit RGB PNG in sRGB.
-    pub albedo_png: Vec<u8>,
+    /// The albedo texture, an 8-bit RGB JPEG in sRGB ([`ALBEDO_JPEG_QUALITY`]).
+    pub albedo_jpeg: Vec<u8>,
     /// Its description.
     pub albedo_info: TextureInfo,
-    /// The skin detail map (pore height, roughness, specular strength), an 8-bit RGB PNG, half the albedo's size.
-    pub detail_png: Vec<u8>,
+    /// The skin detail map (pore height, roughness, specular strength), an 8-bit RGB JPEG
+    /// ([`DETAIL_JPEG_QUALITY`]), half the albedo's size.
+    pub detail_jpeg: Vec<u8>,
     /// Its description.
     pub detail_info: TextureInfo,
 }
 
 /// Builds the ICT-FaceKit face (see the module docs).
 pub fn ict_face(config: &FaceConfig) -> Result<IctFace, CharacterError> {
+    Ok(ict_face_and_textures(config)?.0)
+}
+
+/// [`ict_face`] and its textures as painted, before they were encoded.
+fn ict_face_and_textures(config: &FaceConfig) -> Result<(IctFace, FaceTextures), CharacterError> {
     config.validate()?;
     let limits = ImportLimits { max_bytes: ICT_OBJ.len(), ..ImportLimits::default() };
     let mut mesh = import_mesh(ICT_OBJ, Some(MeshFormat::Obj), &limits)
@@ -108,20 +114,36 @@ pub fn ict_face(config: &FaceConfig) -> Result<IctFace, CharacterError> {
     mesh.uvs = Some(mesh.positions_mm.iter().map(|&p| atlas.uv(p)).collect());
     let painter = FacePainter::new(features, config.seed);
     let size = config.albedo_size as usize;
-    let paint_at = |size: usize, colour: &(dyn Fn(Vec3, Vec3) -> Vec3 + Sync), off_skin: Vec3| {
-        let surface = rasterize_surface(&mesh, &skin, &atlas, size);
-        encode_rgb_png(&paint(&surface, size, colour, off_skin), size as u32, size as u32)
-    };
-    let albedo_png = paint_at(size, &|p, n| painter.skin(p, n), BASE_TONE)?;
-    let detail_png = paint_at(size / 2, &|p, n| painter.detail(p, n), SMOOTH_DETAIL)?;
-    Ok(IctFace {
+    let textures = FaceTextures::paint(&mesh, &skin, &atlas, &painter, size);
+    let face = IctFace {
         mesh,
         landmarks: corner_landmarks(),
-        albedo_png,
+        albedo_jpeg: encode_rgb_jpeg(&textures.albedo, size as u32, size as u32, ALBEDO_JPEG_QUALITY)?,
         albedo_info: TextureInfo::albedo(size as u32, size as u32),
-        detail_png,
+        detail_jpeg: encode_rgb_jpeg(&textures.detail, size as u32 / 2, size as u32 / 2, DETAIL_JPEG_QUALITY)?,
         detail_info: TextureInfo::skin_detail(size as u32 / 2, size as u32 / 2),
-    })
+    };
+    Ok((face, textures))
+}
+
+/// The face's two textures as painted, 8-bit RGB rows top first, before they are encoded.
+struct FaceTextures {
+    /// `size` x `size`, sRGB.
+    albedo: Vec<u8>,
+    /// `size / 2` x `size / 2`, linear.
+    detail: Vec<u8>,
+}
+
+impl FaceTextures {
+    fn paint(mesh: &TargetMesh, skin: &[[u32; 3]], atlas: &Atlas, painter: &FacePainter, size: usize) -> FaceTextures {
+        let paint_at = |size: usize, colour: &(dyn Fn(Vec3, Vec3) -> Vec3 + Sync), off_skin: Vec3| {
+            paint(&rasterize_surface(mesh, skin, atlas, size), size, colour, off_skin)
+        };
+        FaceTextures {
+            albedo: paint_at(size, &|p, n| painter.skin(p, n), BASE_TONE),
+            detail: paint_at(size / 2, &|p, n| painter.detail(p, n), SMOOTH_DETAIL),
+        }
+    }
 }
 
 /// The eye corners as landmarks: iBUG-68 points 45 (left outer), 42, 39 and 36 (right outer).
@@ -606,7 +628,7 @@ mod tests {
     #[test]
     fn the_albedo_paints_lips_redder_and_brows_darker_than_the_cheek() {
         let face = ict_face(&FaceConfig { albedo_size: 512, seed: 1 }).unwrap();
-        let img = image::load_from_memory(&face.albedo_png).unwrap().to_rgb8();
+        let img = image::load_from_memory(&face.albedo_jpeg).unwrap().to_rgb8();
         let uvs = face.mesh.uvs.as_ref().unwrap();
         let at = |v: u32| {
             let uv = uvs[v as usize];
@@ -637,7 +659,7 @@ mod tests {
     fn the_detail_map_has_pores_and_a_smoother_t_zone_and_lips_than_the_cheeks() {
         let face = ict_face(&FaceConfig { albedo_size: 1024, seed: 1 }).unwrap();
         assert_eq!((face.detail_info.width, face.detail_info.height), (512, 512));
-        let img = image::load_from_memory(&face.detail_png).unwrap().to_rgb8();
+        let img = image::load_from_memory(&face.detail_jpeg).unwrap().to_rgb8();
         let uvs = face.mesh.uvs.as_ref().unwrap();
         let mesh = &face.mesh;
         let pos = |i: usize| mesh.positions_mm[IBUG_68[i] as usize];
@@ -664,5 +686,50 @@ mod tests {
         let heights: Vec<f32> = img.pixels().map(|p| p.0[0] as f32 / 255.0).collect();
         let low = heights.iter().filter(|&&h| h < 0.4).count() as f32 / heights.len() as f32;
         assert!(low > 0.02 && low < 0.5, "{low} of the texels are pits");
+    }
+
+    #[test]
+    fn the_jpeg_textures_decode_close_to_the_painted_texels() {
+        // At the size the server ships: the error bound is about what the page shows.
+        let (face, painted) = ict_face_and_textures(&FaceConfig::default()).unwrap();
+        let decoded = |jpeg: &[u8]| image::load_from_memory_with_format(jpeg, image::ImageFormat::Jpeg).unwrap();
+        let mean_abs_error = |jpeg: &[u8], texels: &[u8]| {
+            let got = decoded(jpeg).to_rgb8().into_raw();
+            assert_eq!(got.len(), texels.len());
+            let mut sum = [0u64; 3];
+            for (a, b) in got.chunks_exact(3).zip(texels.chunks_exact(3)) {
+                for c in 0..3 {
+                    sum[c] += a[c].abs_diff(b[c]) as u64;
+                }
+            }
+            sum.map(|s| s as f64 / (texels.len() / 3) as f64)
+        };
+        let png = |texels: &[u8], side: u32| {
+            let mut out = Vec::new();
+            image::ImageEncoder::write_image(
+                image::codecs::png::PngEncoder::new(&mut out),
+                texels,
+                side,
+                side,
+                image::ExtendedColorType::Rgb8,
+            )
+            .unwrap();
+            out.len()
+        };
+        let side = FaceConfig::default().albedo_size;
+        let albedo = mean_abs_error(&face.albedo_jpeg, &painted.albedo);
+        let detail = mean_abs_error(&face.detail_jpeg, &painted.detail);
+        println!(
+            "albedo: jpeg {} bytes, png {}, mean abs error per channel {albedo:.3?} of 255; detail: jpeg {}, png {}, {detail:.3?}",
+            face.albedo_jpeg.len(),
+            png(&painted.albedo, side),
+            face.detail_jpeg.len(),
+            png(&painted.detail, side / 2),
+        );
+        // 1.5 levels of 255 a channel on average (0.6 %; quality 85 measured 0.9 to 1.4, quality 75 up to 1.7).
+        assert!(albedo.iter().all(|&e| e < 1.5), "albedo: mean absolute error per channel {albedo:?} of 255");
+        // 5.5 levels (0.022) of pore height on average: under a quarter of a pit's depth (0.1 and more below the
+        // surface's 0.5, see the test above); roughness and specular strength are smoother and err less.
+        assert!(detail.iter().all(|&e| e < 5.5), "detail: mean absolute error per channel {detail:?} of 255");
     }
 }

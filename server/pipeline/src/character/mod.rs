@@ -3,7 +3,7 @@
 //!
 //! [`default_head`] builds, deterministically, a [`TargetMesh`] (what `mesh::import_mesh` returns) in the
 //! actor's head frame (mm; +X the subject's left, +Y up, +Z out of the face), its four eye corners as
-//! [`Landmarks`] and an albedo texture (8-bit sRGB PNG).
+//! [`Landmarks`] and an albedo texture (8-bit sRGB JPEG).
 //!
 //! # Shape
 //!
@@ -33,7 +33,7 @@
 //!
 //! # Texture coordinates and albedo
 //!
-//! UVs follow the OBJ convention (origin bottom left, v up); the PNG's row 0 is v = 1. The atlas is twice as
+//! UVs follow the OBJ convention (origin bottom left, v up); the image's row 0 is v = 1. The atlas is twice as
 //! wide as high:
 //! - skin, `u` in [0, 0.75]: the direction from `C` as longitude (stretched toward the face, `u` grows toward
 //!   +X, the seam at the back of the head) and latitude (`v` from the neck's bottom ring to the crown);
@@ -113,7 +113,7 @@ impl HeadConfig {
 pub enum CharacterErrorKind {
     /// A setting is out of range.
     BadConfig,
-    /// Triangulation or PNG encoding failed (a bug, not an input problem).
+    /// Triangulation or JPEG encoding failed (a bug, not an input problem).
     Internal,
 }
 
@@ -148,8 +148,8 @@ pub struct CharacterHead {
     pub eye_corner_vertices: [u32; 4],
     /// Vertices whose position is the actor's rest skin exactly (the fine eye-region grid and the margins).
     pub n_eye_region_vertices: usize,
-    /// The albedo texture, an 8-bit RGB PNG in sRGB.
-    pub albedo_png: Vec<u8>,
+    /// The albedo texture, an 8-bit RGB JPEG in sRGB ([`ALBEDO_JPEG_QUALITY`]).
+    pub albedo_jpeg: Vec<u8>,
     /// Its description ([`gazeskin_shared::texture::TextureKind::Albedo`]).
     pub albedo_info: TextureInfo,
 }
@@ -547,13 +547,13 @@ pub fn default_head(actor: &VirtualActor, config: &HeadConfig) -> Result<Charact
         // their neighbours: a saw-toothed slit when the lids closed.
         lid_margins: Some(margins),
     };
-    let (albedo_png, albedo_info) = paint_albedo(&shape, &fissures, actor, config)?;
+    let (albedo_jpeg, albedo_info) = paint_albedo(&shape, &fissures, actor, config)?;
     Ok(CharacterHead {
         mesh,
         landmarks,
         eye_corner_vertices: corners,
         n_eye_region_vertices: n_exact,
-        albedo_png,
+        albedo_jpeg,
         albedo_info,
     })
 }
@@ -1084,23 +1084,28 @@ fn paint_albedo(
             });
         }
     });
-    let png = encode_rgb_png(&pixels, w as u32, h as u32)?;
-    Ok((png, TextureInfo::albedo(w as u32, h as u32)))
+    let jpeg = encode_rgb_jpeg(&pixels, w as u32, h as u32, ALBEDO_JPEG_QUALITY)?;
+    Ok((jpeg, TextureInfo::albedo(w as u32, h as u32)))
 }
 
-/// An 8-bit RGB image (rows top first) as a PNG.
-fn encode_rgb_png(pixels: &[u8], w: u32, h: u32) -> Result<Vec<u8>, CharacterError> {
+/// JPEG quality of the characters' albedo (libjpeg's scale of the standard tables; the encoder keeps full
+/// chroma resolution, 4:4:4). At 85 the ICT face's 1536^2 albedo is 0.23 MB instead of the PNG's 1.59 MB and
+/// decodes within 1.5 levels of 255 a channel on average of the painted texels (tested in `ict.rs`).
+pub const ALBEDO_JPEG_QUALITY: u8 = 85;
+
+/// JPEG quality of the skin detail map, higher than the albedo's: its red channel is a height whose
+/// screen-space gradient bumps the normal, so its error shows more than a colour's, and its channels are not
+/// colours (4:4:4 keeps them at full resolution). At 90 the face's 768^2 map is 0.28 MB instead of 0.74 MB.
+pub const DETAIL_JPEG_QUALITY: u8 = 90;
+
+/// An 8-bit RGB image (rows top first) as a baseline JPEG at `quality` (1..=100), chroma not subsampled.
+pub(crate) fn encode_rgb_jpeg(pixels: &[u8], w: u32, h: u32, quality: u8) -> Result<Vec<u8>, CharacterError> {
     use image::ImageEncoder;
-    let mut png = Vec::new();
-    let encoder = image::codecs::png::PngEncoder::new_with_quality(
-        &mut png,
-        image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::Adaptive,
-    );
-    encoder
+    let mut jpeg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, quality)
         .write_image(pixels, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| CharacterError::internal(format!("albedo png: {e}")))?;
-    Ok(png)
+        .map_err(|e| CharacterError::internal(format!("texture jpeg: {e}")))?;
+    Ok(jpeg)
 }
 
 fn threads() -> usize {
