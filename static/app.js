@@ -145,6 +145,7 @@ function setupControls(app, canvas) {
   // module), so the page offers exactly what the model applies.
   for (const au of JSON.parse(action_units_json())) {
     const label = document.createElement("label");
+    label.title = `${au.name} ${au.label}`;
     label.textContent = `${au.name} ${au.label} `;
     const input = document.createElement("input");
     Object.assign(input, { type: "range", min: 0, max: 1, step: 0.01, value: 0, id: `au${au.facs_number}` });
@@ -171,25 +172,71 @@ function setupControls(app, canvas) {
   $("pupil").addEventListener("input", () => app.set_pupil_mm(num("pupil")));
   state.pointerTo = (x, y) => { pointer = { x, y }; fixation(); };
   fixation();
+  showSliderValues();
+}
+
+// Each slider's value beside it, in its unit; `state.refreshSliders()` after setting values from a script.
+const sliderFormat = {
+  "gaze-h": (v) => `${v.toFixed(1)}°`, "gaze-v": (v) => `${v.toFixed(1)}°`, distance: (v) => `${v.toFixed(0)} mm`,
+  closing: (v) => (v >= 1 ? "1 open" : v <= 0 ? "0 shut" : v.toFixed(2)),
+  "head-yaw": (v) => `${v.toFixed(1)}°`, "head-pitch": (v) => `${v.toFixed(1)}°`,
+  pupil: (v) => (v < 2 ? "by light" : `${v.toFixed(1)} mm`),
+};
+function showSliderValues() {
+  const outputs = [];
+  for (const input of document.querySelectorAll("#controls input[type=range]")) {
+    const label = input.closest("label");
+    // The label's text is its first grid cell (CSS: #controls label.range).
+    const text = document.createElement("span");
+    while (label.firstChild && label.firstChild !== input) text.appendChild(label.firstChild);
+    text.textContent = text.textContent.trim();
+    label.prepend(text);
+    label.classList.add("range");
+    const out = document.createElement("output");
+    out.htmlFor = input.id;
+    label.appendChild(out);
+    const format = sliderFormat[input.id] || ((v) => v.toFixed(2));
+    const update = () => { out.value = format(parseFloat(input.value)); };
+    input.addEventListener("input", update);
+    outputs.push(update);
+    update();
+  }
+  state.refreshSliders = () => outputs.forEach((u) => u());
 }
 
 // The drivers: files chosen by the user, all played offline by the wasm side.
 function setupDrivers(app) {
   const overlay = $("overlay");
+  const box = $("overlay-box");
   const octx = overlay.getContext("2d");
   const status = (t) => { $("driver-status").textContent = t; };
   const show = (name) => {
     for (const el of document.querySelectorAll(".driver-input")) el.hidden = el.id !== `driver-${name}`;
-    overlay.hidden = name === "interactive";
+  };
+  // The legend under the overlay, redrawn only when what it names changes.
+  let legendKey = "";
+  const legend = (key, fill) => {
+    if (key === legendKey) return;
+    legendKey = key;
+    $("overlay-legend").replaceChildren();
+    fill($("overlay-legend"));
   };
   const text = (input) => input.files[0].text();
   let stimulus = null;   // tracker: the image the recording was made on
   let source = null;     // saliency: a <video> or an <img>
   let sampler = null;    // saliency: the canvas frames are read from
   let lastFeed = -1;
+  // A file that cannot be played stops the driver playing before it (the page says why, the face goes back
+  // to the interactive driver) rather than leave an older recording running under the new file's name.
   const run = async (what, f) => {
     try { await f(); status(`${what}: playing`); state.driver = app.driver_name(); }
-    catch (e) { status(`${what}: ${e}`); state.errors.push(`driver ${what}: ${e}`); }
+    catch (e) {
+      app.drive_interactive();
+      state.driver = "interactive";
+      source = sampler = null;
+      status(`${what}: ${e.message || e}`);
+      state.errors.push(`driver ${what}: ${e.message || e}`);
+    }
   };
   $("driver").addEventListener("change", () => {
     const d = $("driver").value;
@@ -210,10 +257,18 @@ function setupDrivers(app) {
   $("file-saliency").addEventListener("change", (e) => run("saliency", async () => {
     const file = e.target.files[0];
     const url = URL.createObjectURL(file);
-    if (file.type.startsWith("video/")) {
+    if (file.type.startsWith("video/") || /\.(avi|mkv|mov|wmv|flv|mpe?g)$/i.test(file.name)) {
       const v = document.createElement("video");
       Object.assign(v, { src: url, muted: true, loop: true, playsInline: true });
-      await v.play();
+      // Chromium plays MP4 (H.264), WebM (VP8/VP9/AV1) and Ogg; AVI, XviD and most QuickTime files fail here.
+      const unplayable = () => new Error(`this browser cannot play ${file.name} (${file.type || "unknown type"}): `
+        + `use an MP4 (H.264) or WebM video, e.g. ffmpeg -i ${file.name} -c:v libx264 -pix_fmt yuv420p -an clip.mp4`);
+      try {
+        await Promise.race([v.play(), new Promise((_, no) => setTimeout(() => no(new Error("timeout")), 10000))]);
+      } catch {
+        throw unplayable();
+      }
+      if (!v.videoWidth) throw unplayable();
       source = v;
     } else {
       const img = new Image();
@@ -238,22 +293,50 @@ function setupDrivers(app) {
       app.saliency_frame(new Uint8Array(sctx.getImageData(0, 0, sampler.width, sampler.height).data.buffer));
       lastFeed = now;
     }
-    if (overlay.hidden) return;
+    // The overlay shows only while a driver with something to draw plays: no empty box.
+    box.hidden = !(d === "cutscene" || d === "livelink" || (d === "tracker" && stimulus) || (d === "saliency" && sampler));
+    if (box.hidden) { legend("", () => {}); return; }
     octx.fillStyle = "#000";
     octx.fillRect(0, 0, overlay.width, overlay.height);
-    if (d === "cutscene") drawCurves(octx, overlay, JSON.parse(app.cutscene_curves()));
+    // A cut-scene's channels, or a Live Link take's eye and blink channels, as curves with a playhead.
+    const c = d === "cutscene" ? JSON.parse(app.cutscene_curves()) : d === "livelink" ? JSON.parse(app.live_link_curves()) : null;
+    if (c) {
+      drawCurves(octx, overlay, c);
+      legend(`${d} ${c.curves.map((k) => k.name).join()}`, (el) => c.curves.forEach((k, i) => {
+        const item = document.createElement("span");
+        item.className = "key";
+        item.style.setProperty("--swatch", CURVE_COLORS[i % CURVE_COLORS.length]);
+        item.textContent = k.name;
+        el.appendChild(item);
+      }));
+    }
     if (d === "tracker") {
+      legend("tracker", (el) => { el.textContent = "green ring: the recorded gaze on the stimulus"; });
       const p = app.tracker_pixel();
       if (stimulus) octx.drawImage(stimulus, 0, 0, overlay.width, overlay.height);
       if (p.length && stimulus) dot(octx, p[0] / stimulus.naturalWidth * overlay.width, p[1] / stimulus.naturalHeight * overlay.height, "#0f0");
     }
     if (d === "saliency" && sampler) {
+      legend("saliency", (el) => {
+        const bar = document.createElement("span");
+        bar.className = "colorbar";
+        bar.style.background = `linear-gradient(to right, ${[0, 0.25, 0.5, 0.75, 1].map((v) => `rgb(${saliencyColor(v * 255)})`).join(", ")})`;
+        const scale = document.createElement("span");
+        scale.append("saliency: low ", bar, " high");
+        el.append(scale, "green ring: the eyes' target");
+      });
+      // The image dimmed to grey, so that the colour map reads the same on any image.
+      octx.filter = "grayscale(1) brightness(0.5)";
       octx.drawImage(source, 0, 0, overlay.width, overlay.height);
+      octx.filter = "none";
       const [mw, mh] = app.saliency_map_size();
       const map = app.saliency_map();
       if (mw) {
         const img = octx.createImageData(mw, mh);
-        for (let i = 0; i < mw * mh; i++) { img.data[4 * i] = 255; img.data[4 * i + 3] = map[i] * 0.7; }
+        for (let i = 0; i < mw * mh; i++) {
+          const [r, g, b] = saliencyColor(map[i]);
+          img.data.set([r, g, b, Math.min(255, map[i] * 2.5)], 4 * i);
+        }
         const tmp = document.createElement("canvas");
         tmp.width = mw; tmp.height = mh;
         tmp.getContext("2d").putImageData(img, 0, 0);
@@ -265,6 +348,17 @@ function setupDrivers(app) {
   };
 }
 
+// The colour map of the saliency overlay: magma-like, dark purple to pale yellow, monotonic in lightness
+// (readable in grey too), for a map value 0..255: nine stops, close to matplotlib's "magma" (CC0).
+const MAGMA = [[0, 0, 4], [28, 16, 68], [79, 18, 123], [129, 37, 129], [181, 54, 122], [229, 80, 100],
+  [251, 135, 97], [254, 194, 135], [252, 253, 191]];
+function saliencyColor(v) {
+  const x = Math.max(0, Math.min(1, v / 255)) * (MAGMA.length - 1);
+  const k = Math.min(MAGMA.length - 2, Math.floor(x)), f = x - k;
+  return MAGMA[k].map((c, i) => Math.round(c + (MAGMA[k + 1][i] - c) * f));
+}
+state.saliencyColor = saliencyColor;
+
 function dot(ctx, x, y, color) {
   ctx.strokeStyle = color;
   ctx.lineWidth = 3;
@@ -273,27 +367,49 @@ function dot(ctx, x, y, color) {
   ctx.stroke();
 }
 
-// The cut-scene's curves, each normalized to its own range, with the playhead (the paper's second app).
+// A driver's curves (a cut-scene's channels, a Live Link take's eyes and blinks), each normalized to its own
+// range, over a time axis in seconds, with the playhead (the paper's second app). The legend under the
+// canvas names them in these colours.
+const CURVE_COLORS = ["#f66", "#6f6", "#69f", "#fd4", "#f6f", "#4ff", "#fa6", "#aaa"];
 function drawCurves(ctx, canvas, c) {
   if (!c) return;
-  const colors = ["#f66", "#6f6", "#69f", "#fd4", "#f6f", "#4ff", "#fa6", "#aaa"];
+  const axis = 22;                                   // pixels below the plot: ticks and their labels
+  const plot = { top: 8, bottom: canvas.height - axis - 4 };
+  const xAt = (t) => t / c.duration_s * canvas.width;
+  // Ticks at 1, 2 or 5 times a power of ten seconds, 4 to 10 of them.
+  const step = [1, 2, 5].map((m) => m * 10 ** Math.floor(Math.log10(c.duration_s / 5)))
+    .find((s) => c.duration_s / s <= 10) || c.duration_s / 5;
+  ctx.font = "12px system-ui, sans-serif";
+  ctx.textBaseline = "alphabetic";
+  ctx.strokeStyle = "#555";
+  ctx.fillStyle = "#ccc";
+  ctx.lineWidth = 1;
+  const ticks = [];
+  for (let t = 0; t <= c.duration_s + 1e-9; t += step) {
+    const x = Math.round(xAt(t)) + 0.5;
+    ctx.beginPath(); ctx.moveTo(x, plot.top); ctx.lineTo(x, plot.bottom + 4); ctx.stroke();
+    const label = `${+t.toFixed(2)}${ticks.length ? "" : " s"}`;
+    ctx.textAlign = x < 10 ? "left" : x > canvas.width - 10 ? "right" : "center";
+    ctx.fillText(label, x, canvas.height - 6);
+    ticks.push(label);
+  }
+  state.overlayTicks = ticks;
   c.curves.forEach((curve, k) => {
     const vs = curve.points.map((p) => p[1]);
     const lo = Math.min(...vs), hi = Math.max(...vs), span = hi - lo || 1;
-    ctx.strokeStyle = colors[k % colors.length];
-    ctx.lineWidth = 1.5;
+    ctx.strokeStyle = CURVE_COLORS[k % CURVE_COLORS.length];
+    ctx.lineWidth = 2;
     ctx.beginPath();
     curve.points.forEach(([t, v], i) => {
-      const x = t / c.duration_s * canvas.width, y = canvas.height - 10 - (v - lo) / span * (canvas.height - 30);
+      const x = xAt(t), y = plot.bottom - (v - lo) / span * (plot.bottom - plot.top);
       if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y);
     });
     ctx.stroke();
-    ctx.fillStyle = ctx.strokeStyle;
-    ctx.fillText(curve.name, 4, 12 + 11 * k);
   });
-  const x = c.time_s / c.duration_s * canvas.width;
+  const x = xAt(c.time_s);
   ctx.strokeStyle = "#fff";
-  ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, canvas.height); ctx.stroke();
+  ctx.lineWidth = 1.5;
+  ctx.beginPath(); ctx.moveTo(x, 0); ctx.lineTo(x, plot.bottom + 4); ctx.stroke();
 }
 
 // The drawing buffer follows the canvas's CSS size times the device's pixel ratio (capped at 2), scaled by the
