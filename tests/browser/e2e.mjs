@@ -98,8 +98,23 @@ async function firstVisit() {
   }
 }
 
+// The server binds its built-in characters after its first start; the first visit is measured once the
+// default one (`face`) is there, as a user who opens the page after the server's first start sees it.
+async function waitForFace() {
+  const deadline = Date.now() + 600000;
+  while (Date.now() < deadline) {
+    try {
+      const r = await fetch(`${base}/api/subjects/default/targets`);
+      if (r.ok && (await r.json()).targets.some((t) => t.id === "face" && t.report)) return;
+    } catch (e) { /* not up yet */ }
+    await new Promise((f) => setTimeout(f, 1000));
+  }
+  throw new Error("the server did not bind its default character `face` within 10 minutes");
+}
+
 try {
   {
+    await waitForFace();
     const v = await firstVisit();
     const total = v.all.reduce((s, e) => s + e.bytes, 0);
     const top = [...v.all].sort((a, b) => b.bytes - a.bytes).slice(0, 6)
