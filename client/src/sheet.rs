@@ -5,7 +5,7 @@
 use gazeskin_shared::model::{ApertureModel, EyeGeometry};
 use gazeskin_shared::pose::{PoseMaps, PoseMesh};
 use gazeskin_shared::{ActionUnit, Expression, Gaze};
-use glam::{Vec2, Vec3};
+use glam::{DMat3, DVec3, Vec2, Vec3};
 
 use crate::controls::Controls;
 use crate::headless::{Headless, HeadlessError};
@@ -236,43 +236,19 @@ fn parabola_residual(window: &[Vec2]) -> f32 {
             (q.dot(axis) as f64 / half, axis.perp_dot(q) as f64)
         })
         .collect();
-    // Normal equations of y = c0 + c1 t + c2 t^2.
-    let mut m = [[0.0f64; 4]; 3];
+    // Normal equations of y = c0 + c1 t + c2 t^2: (B^T B) c = B^T y.
+    let (mut normal, mut rhs) = (DMat3::ZERO, DVec3::ZERO);
     for &(t, y) in &local {
-        let basis = [1.0, t, t * t];
-        for r in 0..3 {
-            for c in 0..3 {
-                m[r][c] += basis[r] * basis[c];
-            }
-            m[r][3] += basis[r] * y;
-        }
+        let basis = DVec3::new(1.0, t, t * t);
+        normal += DMat3::from_cols(basis * basis.x, basis * basis.y, basis * basis.z);
+        rhs += basis * y;
     }
+    if normal.determinant().abs() < 1e-12 {
+        return 0.0;
+    }
+    let c = normal.inverse() * rhs;
     let (t, y) = local[window.len() / 2];
-    match solve3(m) {
-        Some(c) => (y - (c[0] + t * (c[1] + t * c[2]))).abs() as f32,
-        None => 0.0,
-    }
-}
-
-/// Solves a 3 x 3 system given as its augmented matrix (Gaussian elimination with partial pivoting); `None`
-/// when it is singular.
-fn solve3(mut m: [[f64; 4]; 3]) -> Option<[f64; 3]> {
-    for col in 0..3 {
-        let pivot = (col..3).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
-        if m[pivot][col].abs() < 1e-12 {
-            return None;
-        }
-        m.swap(col, pivot);
-        for r in 0..3 {
-            if r != col {
-                let (f, pivot_row) = (m[r][col] / m[col][col], m[col]);
-                for (x, p) in m[r][col..].iter_mut().zip(&pivot_row[col..]) {
-                    *x -= f * p;
-                }
-            }
-        }
-    }
-    Some([0, 1, 2].map(|i| m[i][3] / m[i][i]))
+    (y - (c.x + t * (c.y + t * c.z))).abs() as f32
 }
 
 #[cfg(test)]
