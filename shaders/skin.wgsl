@@ -3,7 +3,7 @@
 // Contract
 // - Inputs per vertex (client/src/gpu.rs `GpuVertex`): rest position and normal in the head frame (mm), UV,
 //   u~0 and u~ at rest (modeling-camera plane), delta (depth offset, mm), kappa/o (globe clearance, mm), b
-//   (blend), role and globe index, and the vertex's row of U~ as four vec4 (eight (x, y) pairs).
+//   (blend), role and globe index, and the vertex's row of U~ as six vec4 (twelve (x, y) pairs).
 // - Per frame (`Frame`, `GpuFrame` in client/src/gpu.rs, keep in sync): e = W g (computed on the CPU), the
 //   globe rotations (Fick) and centres, P^-1, the view-projection, the lights, the texture domains.
 // - Textures: skull depth (r32float, mm of modeling-camera depth over u), skull normal (rgba32float, unit
@@ -58,8 +58,8 @@ struct Frame {
     globe_rot: array<mat4x4<f32>, 2>,
     // xyz: centre of rotation (mm); w: unused.
     globe_center: array<vec4<f32>, 2>,
-    // e_0..e_7.
-    e: array<vec4<f32>, 2>,
+    // e_0..e_11 (MAX_COMPONENTS in `shared/src/pose.rs`).
+    e: array<vec4<f32>, 3>,
     // xyz: the viewer's position (mm, head frame).
     eye_pos: vec4<f32>,
     // xyz: direction towards the key light; w: intensity.
@@ -115,6 +115,8 @@ struct VertexIn {
     @location(7) basis1: vec4<f32>,
     @location(8) basis2: vec4<f32>,
     @location(9) basis3: vec4<f32>,
+    @location(10) basis4: vec4<f32>,
+    @location(11) basis5: vec4<f32>,
 };
 
 struct Posed {
@@ -240,6 +242,7 @@ fn pose(v: VertexIn) -> Posed {
 fn posed_u(v: VertexIn) -> vec2<f32> {
     let e0 = frame.e[0];
     let e1 = frame.e[1];
+    let e2 = frame.e[2];
     var u = v.u.xy;
     u = u + v.basis0.xy * e0.x;
     u = u + v.basis0.zw * e0.y;
@@ -249,6 +252,10 @@ fn posed_u(v: VertexIn) -> vec2<f32> {
     u = u + v.basis2.zw * e1.y;
     u = u + v.basis3.xy * e1.z;
     u = u + v.basis3.zw * e1.w;
+    u = u + v.basis4.xy * e2.x;
+    u = u + v.basis4.zw * e2.y;
+    u = u + v.basis5.xy * e2.z;
+    u = u + v.basis5.zw * e2.w;
     return u;
 }
 

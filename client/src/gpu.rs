@@ -49,8 +49,8 @@ pub struct GpuFrame {
     pub globe_rot: [[[f32; 4]; 4]; 2],
     /// Globe centres (xyz, mm).
     pub globe_center: [[f32; 4]; 2],
-    /// `e = W g`, eight values.
-    pub e: [[f32; 4]; 2],
+    /// `e = W g`, [`MAX_COMPONENTS`] values.
+    pub e: [[f32; 4]; MAX_COMPONENTS / 4],
     /// Viewer position (xyz, mm, head frame).
     pub eye_pos: [f32; 4],
     /// Direction towards the key light (xyz) and its intensity (w).
@@ -98,8 +98,8 @@ pub fn texture_entry(binding: u32, visibility: wgpu::ShaderStages, filterable: b
     }
 }
 
-/// The vertex buffer layout matching [`GpuVertex`] and `skin.wgsl`'s locations 0 to 9.
-pub const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 10] = wgpu::vertex_attr_array![
+/// The vertex buffer layout matching [`GpuVertex`] and `skin.wgsl`'s locations 0 to 11.
+pub const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 12] = wgpu::vertex_attr_array![
     0 => Float32x3,
     1 => Float32x3,
     2 => Float32x2,
@@ -110,6 +110,8 @@ pub const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 10] = wgpu::vertex_attr_arr
     7 => Float32x4,
     8 => Float32x4,
     9 => Float32x4,
+    10 => Float32x4,
+    11 => Float32x4,
 ];
 
 /// The vertex buffer layout.
@@ -312,12 +314,12 @@ mod tests {
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).unwrap();
         let (_, members) = wgsl_struct(&module, "VertexIn");
-        // GpuVertex's fields by VertexIn member; `basis` holds basis0..basis3, one vec4 each.
+        // GpuVertex's fields by VertexIn member; `basis` holds basis0..basis5, one vec4 each.
         let mut rust = fields!(GpuVertex { position, normal, uv, u, params, ids });
         let basis = std::mem::offset_of!(GpuVertex, basis);
         let vec4 = std::mem::size_of::<[f32; 4]>();
-        rust.extend([("basis0", basis, vec4), ("basis1", basis + vec4, vec4)]);
-        rust.extend([("basis2", basis + 2 * vec4, vec4), ("basis3", basis + 3 * vec4, vec4)]);
+        const NAMES: [&str; MAX_COMPONENTS / 2] = ["basis0", "basis1", "basis2", "basis3", "basis4", "basis5"];
+        rust.extend(NAMES.iter().enumerate().map(|(i, name)| (*name, basis + i * vec4, vec4)));
         assert_eq!(rust.last().map(|(_, o, s)| o + s), Some(std::mem::size_of::<GpuVertex>()), "GpuVertex is packed");
         assert_eq!(vertex_layout().array_stride as usize, std::mem::size_of::<GpuVertex>());
         let located: Vec<_> = members

@@ -729,7 +729,7 @@ pub fn frame_uniforms(
         camera_inv: mesh.camera.to_mat4().inverse().to_cols_array_2d(),
         globe_rot: [rot(pose.globe_rotation[0]), rot(pose.globe_rotation[1])],
         globe_center: [center(mesh.globe_centers_mm[0]), center(mesh.globe_centers_mm[1])],
-        e: [[pose.e[0], pose.e[1], pose.e[2], pose.e[3]], [pose.e[4], pose.e[5], pose.e[6], pose.e[7]]],
+        e: std::array::from_fn(|i| std::array::from_fn(|j| pose.e[4 * i + j])),
         eye_pos: model_inv.transform_point3(input.view.camera_position_mm()).extend(1.0).to_array(),
         key_light: to_head(KEY_LIGHT).extend(KEY_INTENSITY).to_array(),
         fill_light: to_head(FILL_LIGHT).extend(0.35).to_array(),

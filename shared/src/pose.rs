@@ -39,8 +39,10 @@ use crate::matrix::Matrix;
 use crate::target::{LidMarginLists, TargetModel, VertexRole};
 use crate::texture::{TextureInfo, TextureKind};
 
-/// Most principal components a pose supports (the shader packs U~ into four vec4 attributes).
-pub const MAX_COMPONENTS: usize = 8;
+/// Most principal components a pose supports (the shader packs U~ into six vec4 attributes). 12 since the
+/// default subject keeps each eye's closing (a wink) with 10; at 8 the components it could keep closed one
+/// eye 1.2 mm short of a blink.
+pub const MAX_COMPONENTS: usize = 12;
 
 /// Lid skin thickness (mm), `FACTS.md`: "about 0.5 mm thick at the lid"; the most clearance a covered vertex
 /// keeps over the globe.
