@@ -44,7 +44,9 @@ fn held_out_error_stays_under_the_stated_bound() {
 fn pca_keeps_few_components_and_the_papers_four_for_gaze_and_aperture() {
     let (_, model) = default_subject();
     let p = &model.report.pca;
-    assert!((4..=8).contains(&p.n_components), "{p:?}");
+    // Few: the renderer takes at most 12 (`MAX_COMPONENTS`). The default subject keeps 10 (7 before its
+    // capture had winks; with 8 a wink is lost, BENCHMARKS.md "Winks").
+    assert!((4..=gazeskin_shared::pose::MAX_COMPONENTS as u32).contains(&p.n_components), "{p:?}");
     assert_eq!(model.reduced.n_components(), p.n_components as usize);
     // The paper: 4 components are enough for gaze and aperture alone.
     assert!(p.gaze_aperture_only_explained_at_4 > 0.995, "{p:?}");

@@ -58,7 +58,7 @@ enum Command {
         #[arg(long)]
         reduced_out: Option<PathBuf>,
         /// Fraction of the variance of M L g the principal components must explain.
-        #[arg(long, default_value_t = 0.995)]
+        #[arg(long, default_value_t = FitConfig::default().variance_threshold)]
         variance: f64,
         /// Ridge weight on standardized inputs, or `auto` for cross-validation.
         #[arg(long, default_value = "auto")]
@@ -157,7 +157,7 @@ fn main() -> Result<()> {
         Command::Fit { capture, out, reduced_out, variance, ridge, held_out_every } => {
             let ridge = parse_ridge(&ridge)?;
             if !(variance > 0.0 && variance <= 1.0) {
-                bail!("--variance is {variance}; it must be in (0, 1], for example 0.995");
+                bail!("--variance is {variance}; it must be in (0, 1], for example 0.999");
             }
             let config = FitConfig { variance_threshold: variance, ridge, held_out_every, ..FitConfig::default() };
             fit(&capture, &out, reduced_out.as_deref(), &config)

@@ -4,3 +4,4 @@
 mod character;
 mod closure;
 mod transfer;
+mod wink;

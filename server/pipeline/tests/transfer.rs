@@ -101,10 +101,12 @@ const ICT_LANDMARKS: &str =
 const ICT_MARGINS: &str = r#"{"eye_corners": {"left_outer": 3721, "left_inner": 3742, "right_inner": 1528, "right_outer": 1507},
     "lid_margins": {"left_upper": [3751, 3756], "left_lower": [3725, 3732], "right_upper": [1542, 1537], "right_lower": [1518, 1511]}}"#;
 
-/// What the fold repair leaves on ICT's head: none of its 250-odd folds with the lids shut, and at most a
-/// dozen with the eyes open (the lid tucked into its crease when looking up).
+/// What the fold repair leaves on ICT's head: none of its 250-odd folds with the lids shut, and at most 20
+/// with the eyes open (the lid tucked into its crease when looking up): 11 with its corner landmarks and 18
+/// with the corners it finds since the subject keeps each eye's closing (10 components, and the repair keeps
+/// them; 8 with the landmarks before, with 7 components).
 fn assert_fold_repair_keeps_the_blink(r: &gazeskin_shared::target::TransferReport) {
-    assert!(r.n_folding_before > 100 && r.n_folding_shut == 0 && r.n_folding <= 12, "{r:?}");
+    assert!(r.n_folding_before > 100 && r.n_folding_shut == 0 && r.n_folding <= 20, "{r:?}");
 }
 
 #[test]
@@ -377,8 +379,9 @@ fn transferred_skin_slides_on_the_target_and_does_not_fold() {
         // its corners alone keeps 31 with the eyes open, over the 13 states: at the top of its upper margins,
         // where looking up tucks the lid into its crease; removing them drew the margins in and left its shut
         // eyes 1.48 mm open with 2.5 to 5.2 % of the globes showing (now 0.29 mm and 0.4 %). A trade, held
-        // here at its measured size; the others keep none.
-        let allowed = if mesh == "ict-facekit/generic_neutral_mesh.obj" { 40 } else { 0 };
+        // here at its measured size (43 since the subject keeps each eye's closing and the repair keeps it,
+        // 31 before); the others keep none.
+        let allowed = if mesh == "ict-facekit/generic_neutral_mesh.obj" { 48 } else { 0 };
         assert!(lid_flips <= allowed, "{mesh}: {lid_flips} lid triangles flip over the sweep (at most {allowed})");
         // The bound: 0.1 mm. The depth map is exact on the target's triangles (rasterized); what remains is
         // the bilinear blend of texels across edges and the vertices' depth offsets (measured at 256 texels:

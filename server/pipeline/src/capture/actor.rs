@@ -40,6 +40,10 @@ const DEG: f32 = std::f32::consts::PI / 180.0;
 /// Samples the tracker takes along each lid margin.
 const MARGIN_SAMPLES: usize = 61;
 
+/// The closing factors of a blink's 7 frames: fast closing, a closed frame, slower opening (Trutoiu et al.
+/// 2011).
+const BLINK_CLOSING: [f32; 7] = [0.85, 0.55, 0.25, 0.05, 0.0, 0.3, 0.7];
+
 /// Settings of one capture session.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ActorConfig {
@@ -59,8 +63,11 @@ pub struct ActorConfig {
     pub screen_distance_mm: f32,
     /// Random-gaze frames besides the target grid.
     pub n_random_gaze_frames: usize,
-    /// Number of blinks (7 frames each).
+    /// Number of blinks (7 frames each), both eyes closing together.
     pub n_blinks: usize,
+    /// Number of winks (7 frames each): one eye closes as in a blink while the other stays open, the left and
+    /// the right eye in turn.
+    pub n_winks: usize,
 }
 
 impl ActorConfig {
@@ -88,8 +95,8 @@ impl ActorConfig {
         if !(self.screen_distance_mm.is_finite() && (100.0..=5000.0).contains(&self.screen_distance_mm)) {
             return Err(format!("screen_distance_mm is {}; it must be between 100 and 5000", self.screen_distance_mm));
         }
-        if self.n_random_gaze_frames > 10_000 || self.n_blinks > 1_000 {
-            return Err("at most 10000 random gaze frames and 1000 blinks".to_string());
+        if self.n_random_gaze_frames > 10_000 || self.n_blinks > 1_000 || self.n_winks > 1_000 {
+            return Err("at most 10000 random gaze frames, 1000 blinks and 1000 winks".to_string());
         }
         Ok(())
     }
@@ -107,6 +114,7 @@ impl Default for ActorConfig {
             screen_distance_mm: 650.0,
             n_random_gaze_frames: 120,
             n_blinks: 12,
+            n_winks: 12,
         }
     }
 }
@@ -761,10 +769,10 @@ impl VirtualActor {
             let g = random_gaze(&mut rng);
             out.push((FrameKind::Gaze, state_at(g)));
         }
-        // Blinks: fast closing, a closed frame, slower opening (Trutoiu et al. 2011).
+        // Blinks, both eyes together.
         for _ in 0..self.config.n_blinks {
             let g = random_gaze(&mut rng);
-            for c in [0.85, 0.55, 0.25, 0.05, 0.0, 0.3, 0.7] {
+            for c in BLINK_CLOSING {
                 out.push((FrameKind::Blink, ActorState { gaze: g, closing: [c, c], aus: [0.0; 6] }));
             }
         }
@@ -787,6 +795,19 @@ impl VirtualActor {
                     let aus = e.to_action_units(intensity);
                     out.push((FrameKind::Pose, ActorState { gaze: g, closing: [1.0; 2], aus }));
                 }
+            }
+        }
+        // Winks, last and from their own stream of gaze targets (so the frames before them do not depend on
+        // their number): one eye closes as in a blink, the other stays open. Without them every closure of
+        // the capture was both eyes' at once, and the fitted model could not tell one eye's from the other's:
+        // a wink came out as two half-closed eyes.
+        let mut wink_rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x3A17_0000);
+        for w in 0..self.config.n_winks {
+            let g = random_gaze(&mut wink_rng);
+            for c in BLINK_CLOSING {
+                let mut closing = [1.0; 2];
+                closing[w % 2] = c;
+                out.push((FrameKind::Blink, ActorState { gaze: g, closing, aus: [0.0; 6] }));
             }
         }
         out
@@ -993,6 +1014,29 @@ mod tests {
     }
 
     #[test]
+    fn a_wink_closes_one_eye_and_leaves_the_other_and_its_skin_as_at_rest() {
+        let a = actor();
+        let rest = a.truth(&ActorState::REST);
+        let wink = a.truth(&ActorState { closing: [0.0, 1.0], ..ActorState::REST });
+        let (up, low) = wink.apertures_mm[0];
+        assert!(up.abs() < 0.3 && low.abs() < 0.3, "the shut eye's apertures {up} {low}");
+        assert_eq!(wink.apertures_mm[1], rest.apertures_mm[1]);
+        assert_eq!(wink.margins[Lid::RightUpper.idx()], rest.margins[Lid::RightUpper.idx()]);
+        // The skin on the open eye's side of the midline (6 mm, where the two eyes' skin fields blend) stays.
+        for (w, r) in wink.skin_mm.iter().zip(&rest.skin_mm) {
+            if r.x < -6.0 {
+                assert!(w.distance(*r) < 1e-5, "{r} moved to {w}");
+            }
+        }
+        // The script's winks shut the left and the right eye in turn, the other one open.
+        let winks: Vec<[f32; 2]> =
+            a.script().iter().filter(|(_, s)| s.closing[0] != s.closing[1]).map(|(_, s)| s.closing).collect();
+        assert_eq!(winks.len(), 7 * a.config().n_winks);
+        assert!(winks.iter().all(|c| c.contains(&1.0)));
+        assert!(winks.iter().any(|c| c[0] == 0.0) && winks.iter().any(|c| c[1] == 0.0));
+    }
+
+    #[test]
     fn no_skin_triangle_turns_over_at_the_extremes() {
         // A blink shears the lid skin beside each canthus; the canthal spokes keep every triangle there from
         // turning over (before them, one at the right outer canthus did at full closure).
@@ -1012,6 +1056,8 @@ mod tests {
         for au in ActionUnit::ALL {
             states.push(with_au(au, 1.0));
         }
+        states.push(ActorState { closing: [0.0, 1.0], ..ActorState::REST });
+        states.push(ActorState { closing: [1.0, 0.0], ..ActorState::REST });
         for (k, st) in states.iter().enumerate() {
             let x = a.truth(st).skin_mm;
             for t in mesh.triangles.chunks_exact(3) {
@@ -1071,15 +1117,15 @@ mod tests {
 
     #[test]
     fn capture_is_deterministic_valid_and_has_the_stated_noise() {
-        let cfg = ActorConfig { n_random_gaze_frames: 10, n_blinks: 2, ..ActorConfig::default() };
+        let cfg = ActorConfig { n_random_gaze_frames: 10, n_blinks: 2, n_winks: 2, ..ActorConfig::default() };
         let a = VirtualActor::new(cfg.clone()).unwrap();
         let c1 = a.capture();
         c1.validate().unwrap();
         assert_eq!(c1, VirtualActor::new(cfg.clone()).unwrap().capture());
         let other = VirtualActor::new(ActorConfig { seed: 2, ..cfg.clone() }).unwrap().capture();
         assert_ne!(c1.frames[0].skin_u, other.frames[0].skin_u);
-        // 143 grid + 10 random + 2 blinks x 7 + 72 AU poses + 24 expressions.
-        assert_eq!(c1.frames.len(), 143 + 10 + 14 + 72 + 24);
+        // 143 grid + 10 random + 2 blinks x 7 + 72 AU poses + 24 expressions + 2 winks x 7.
+        assert_eq!(c1.frames.len(), 143 + 10 + 14 + 72 + 24 + 14);
         // Noise: tracked skin minus the projected truth has the configured standard deviation.
         let (kind, state) = a.script()[0];
         assert_eq!(kind, FrameKind::Gaze);

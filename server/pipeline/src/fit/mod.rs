@@ -65,7 +65,10 @@ pub enum Ridge {
 pub struct FitConfig {
     /// Frame i is held out for the report when `i % held_out_every == 2 % held_out_every`; must be >= 2.
     pub held_out_every: usize,
-    /// Fraction of the variance of `M L g` the principal components must explain, in (0, 1].
+    /// Fraction of the variance of `M L g` the principal components must explain, in (0, 1]. The default,
+    /// 0.999, keeps each eye's own closing: one eye's closure apart from the other's (a wink) carries about
+    /// a thousandth of the default subject's variance, and at 0.995 a wink came out with the shut eye
+    /// 1.2 mm open and the open one 1 mm narrower.
     pub variance_threshold: f64,
     /// Ridge weight of the eyelid shape and skin motion fits.
     pub ridge: Ridge,
@@ -75,7 +78,7 @@ pub struct FitConfig {
 
 impl Default for FitConfig {
     fn default() -> Self {
-        FitConfig { held_out_every: 5, variance_threshold: 0.995, ridge: Ridge::Auto, max_components: 16 }
+        FitConfig { held_out_every: 5, variance_threshold: 0.999, ridge: Ridge::Auto, max_components: 16 }
     }
 }
 
@@ -190,9 +193,7 @@ pub fn fit_with_progress(
     };
     let g = DMatrix::from_fn(train.len(), GAZE_LEN, |i, j| train[i].g[j] as f64);
     let lids_in = DMatrix::from_fn(train.len(), capture.n_lid_coords(), |i, j| train[i].lids[j] as f64);
-    let weights = frame_weights(&train);
-    let (lids, lambda_lids) =
-        fit_lid_shape(capture.n_control_points, (&g, &lids_in, &weights), penalty, &mut progress)?;
+    let (lids, lambda_lids) = fit_lid_shape(capture.n_control_points, (&g, &lids_in, &train), penalty, &mut progress)?;
 
     progress.at(FitStage::SkinMotion, 0.0)?;
     let skin_out = DMatrix::from_fn(train.len(), 2 * capture.n_vertices(), |i, j| train[i].skin_u[j] as f64);
@@ -201,6 +202,7 @@ pub fn fit_with_progress(
     let skin_in = DMatrix::from_fn(train.len(), n_l + SKIN_AU_INPUTS, |i, j| {
         if j < n_l { lids_in[(i, j)] } else { train[i].g[AU_OFFSET + j - n_l] as f64 }
     });
+    let weights = frame_weights(&train, &Eye::BOTH);
     let skin_fit = progress.ridge(FitStage::SkinMotion, (0.0, 1.0), (&skin_in, &skin_out, &weights), penalty)?;
     check_finite(&skin_fit, "skin motion")?;
     let skin_motion = SkinMotionModel { u_c: to_f32(&skin_fit.intercept), m: transposed(&skin_fit.coef) };
@@ -239,21 +241,26 @@ pub fn fit_with_progress(
 /// Weight of a closed frame in the eyelid shape and skin motion fits, against 1 for every other frame.
 /// A linear model cannot follow the lids exactly everywhere (they close multiplicatively, along the
 /// globe); without this weight the fit spreads its miss evenly and a closed eye kept a slit of a few tenths
-/// of a millimetre at eccentric gaze. A closed eye is the pose a viewer checks most closely.
-const CLOSED_FRAME_WEIGHT: f64 = 8.0;
+/// of a millimetre at eccentric gaze. A closed eye is the pose a viewer checks most closely. 32 rather than
+/// 8 since the capture has winks: at 8 the full model left 0.39 mm open at some closed poses (with every
+/// component kept, the reduced path as much), at 32 about 0.1 mm, for 0.03 mm more eyelid error over all
+/// frames (BENCHMARKS.md, "Winks").
+const CLOSED_FRAME_WEIGHT: f64 = 32.0;
 
 /// Both apertures of an eye under this sum (mm) make its frame a closed one.
 const CLOSED_APERTURE_MM: f32 = 1.0;
 
-/// The weight of each frame: [`CLOSED_FRAME_WEIGHT`] where both eyes are closed, else 1.
-fn frame_weights(frames: &[&CaptureFrame]) -> DVector<f64> {
+/// The weight of each frame: [`CLOSED_FRAME_WEIGHT`] where one of `eyes` is closed, else 1. Each eye's lid
+/// fit weighs the frames its own eye is closed in (a wink's shut eye as a blink's); the skin fit, whose
+/// vertices belong to either eye, those where either is.
+fn frame_weights(frames: &[&CaptureFrame], eyes: &[Eye]) -> DVector<f64> {
     DVector::from_iterator(
         frames.len(),
         frames.iter().map(|f| {
             let g = gaze_of(f);
-            let closed = Eye::BOTH
+            let closed = eyes
                 .iter()
-                .all(|&eye| g.upper_aperture_mm(eye).abs() + g.lower_aperture_mm(eye).abs() < CLOSED_APERTURE_MM);
+                .any(|&eye| g.upper_aperture_mm(eye).abs() + g.lower_aperture_mm(eye).abs() < CLOSED_APERTURE_MM);
             if closed { CLOSED_FRAME_WEIGHT } else { 1.0 }
         }),
     )
@@ -275,11 +282,11 @@ fn lid_inputs(eye: Eye) -> Vec<usize> {
     cols
 }
 
-/// The eyelid shape model `l = l0 + L g`, fitted per eye on [`lid_inputs`] (L is zero in the other eye's
-/// columns); returns it with the larger of the two eyes' ridge weights.
+/// The eyelid shape model `l = l0 + L g`, fitted per eye on [`lid_inputs`] with [`frame_weights`] of that eye
+/// (L is zero in the other eye's columns); returns it with the larger of the two eyes' ridge weights.
 fn fit_lid_shape(
     n_control_points: u32,
-    (g, lids, weights): (&DMatrix<f64>, &DMatrix<f64>, &DVector<f64>),
+    (g, lids, frames): (&DMatrix<f64>, &DMatrix<f64>, &[&CaptureFrame]),
     penalty: Penalty<'_>,
     progress: &mut FitProgress<'_, '_>,
 ) -> Result<(LidShapeModel, f64), FitError> {
@@ -295,8 +302,9 @@ fn fit_lid_shape(
         let cols = lid_inputs(eye);
         let x = DMatrix::from_fn(g.nrows(), cols.len(), |i, j| g[(i, cols[j])]);
         let y = lids.columns(rows.start, per_eye).into_owned();
+        let weights = frame_weights(frames, &[eye]);
         let range = (eye.idx() as f32 * 0.5, eye.idx() as f32 * 0.5 + 0.5);
-        let fit = progress.ridge(FitStage::LidShape, range, (&x, &y, weights), penalty)?;
+        let fit = progress.ridge(FitStage::LidShape, range, (&x, &y, &weights), penalty)?;
         check_finite(&fit, "eyelid shape")?;
         for (j, &c) in cols.iter().enumerate() {
             for (k, r) in rows.clone().enumerate() {
@@ -339,7 +347,7 @@ fn check_config(config: &FitConfig) -> Result<(), FitError> {
     if !(t.is_finite() && t > 0.0 && t <= 1.0) {
         return Err(FitError::new(
             FitErrorKind::InvalidConfig,
-            format!("variance_threshold is {t}, it must be in (0, 1]; the default is 0.995"),
+            format!("variance_threshold is {t}, it must be in (0, 1]; the default is 0.999"),
         ));
     }
     if let Ridge::Fixed(lambda) = config.ridge

@@ -30,12 +30,12 @@ impl Probe {
 }
 
 /// Extreme states of the model the target must animate without folding (`e - e_rest`): primary gaze and gaze at 25 degrees each way (the four sides and the four
-/// diagonals, inside the capture's gaze grid), each open and fully closed; wide open; each action unit at full
-/// strength, looking ahead and 10 degrees up.
+/// diagonals, inside the capture's gaze grid), each open and fully closed; at primary gaze, a wink of each eye
+/// after the blink; wide open; each action unit at full strength, looking ahead and 10 degrees up.
 pub(crate) fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Vec<Probe>, TransferError> {
     let ev = subject.reduced_evaluator();
     let mut gazes = Vec::new();
-    let state = |h: f32, v: f32, c: f32, au: Option<gazeskin_shared::ActionUnit>| {
+    let state = |h: f32, v: f32, c: [f32; 2], au: Option<gazeskin_shared::ActionUnit>| {
         let mut g = Gaze::ZERO;
         for eye in Eye::BOTH {
             g.set_fick_radians(eye, h.to_radians(), v.to_radians(), 0.0);
@@ -43,7 +43,7 @@ pub(crate) fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Ve
         if let Some(au) = au {
             g.set_au(au, 1.0);
         }
-        subject.aperture.apply(&mut g, [c, c]);
+        subject.aperture.apply(&mut g, c);
         g
     };
     let mut directions = vec![(0.0, 0.0)];
@@ -51,14 +51,19 @@ pub(crate) fn probe_weights(subject: &SubjectModel, e_rest: &[f32]) -> Result<Ve
         directions.extend([(25.0 * h, 25.0 * v), (-25.0 * h, -25.0 * v)]);
     }
     for (h, v) in directions {
-        gazes.push((state(h, v, 1.0, None), false));
-        gazes.push((state(h, v, 0.0, None), true));
+        gazes.push((state(h, v, [1.0; 2], None), false));
+        gazes.push((state(h, v, [0.0; 2], None), true));
+        if (h, v) == (0.0, 0.0) {
+            // Each eye shut alone: with the blink, what released margin rows keep ([`blink_directions`]).
+            gazes.push((state(h, v, [0.0, 1.0], None), true));
+            gazes.push((state(h, v, [1.0, 0.0], None), true));
+        }
     }
-    gazes.push((state(0.0, 0.0, 1.2, None), false));
+    gazes.push((state(0.0, 0.0, [1.2; 2], None), false));
     for au in gazeskin_shared::ActionUnit::ALL {
         let closed = au == gazeskin_shared::ActionUnit::EyesClosed;
-        gazes.push((state(0.0, 0.0, 1.0, Some(au)), closed));
-        gazes.push((state(0.0, 10.0, 1.0, Some(au)), closed));
+        gazes.push((state(0.0, 0.0, [1.0; 2], Some(au)), closed));
+        gazes.push((state(0.0, 10.0, [1.0; 2], Some(au)), closed));
     }
     gazes
         .iter()
@@ -206,7 +211,8 @@ pub(crate) struct FoldSkin<'a> {
 /// which ends every fold at the cost of its vertices' relative motion. Rows marked fixed (the lid margins,
 /// bound to the subject's) are left alone by the smoothing and the first contraction; only folds that outlast
 /// both, in a state with the eyes open, draw them in, for at most [`RELEASED_PASSES`] more, and only in what
-/// leaves the blink (the first shut state) where it was: drawn in there, ICT's margins stopped 1.5 mm apart.
+/// leaves the blink and each eye's own closing (the first shut states) where they were: drawn in there, ICT's
+/// margins stopped 1.5 mm apart (in a wink, the shut eye's 1.3 mm).
 /// Triangles inside a fissure or at a canthus are not looked at in the shut states, where the closed lids
 /// cover them ([`inside_fissures`]). [`Untangled::folds_left`] counts what is left.
 pub(crate) fn untangle(u_t: &mut Matrix, skin: &FoldSkin, probes: &[Probe], smoothing_passes: usize) -> Untangled {
@@ -253,9 +259,9 @@ struct FoldState<'a> {
     hidden: Vec<bool>,
     /// Whether the probe states with the lids shut count.
     shut: bool,
-    /// The first shut probe's weights as a unit vector (zero without one): the blink, which released margin
-    /// rows keep.
-    blink: Vec<f32>,
+    /// An orthonormal basis of the first shut probes' weights: the blink and each eye's own closing, which
+    /// released margin rows keep.
+    blink: Vec<Vec<f32>>,
     neighbours: Vec<Vec<u32>>,
     /// Per vertex, the watched triangles around it.
     incident: Vec<Vec<u32>>,
@@ -271,11 +277,25 @@ struct FoldState<'a> {
     pull: Vec<(Vec<f32>, u32)>,
 }
 
-/// The weights of the first probe state with the lids shut, as a unit vector of `k` (zero without one).
-fn blink_direction(probes: &[Probe], k: usize) -> Vec<f32> {
-    let w = probes.iter().find(|p| p.closed).map(|p| p.weights.clone()).unwrap_or_else(|| vec![0.0; k]);
-    let norm = w.iter().map(|x| x * x).sum::<f32>().sqrt();
-    w.iter().map(|x| if norm > 0.0 { x / norm } else { 0.0 }).collect()
+/// An orthonormal basis (Gram-Schmidt) of the weights of the first three probe states with the lids shut
+/// ([`probe_weights`]: the blink, then a wink of each eye), the closing of each eye; empty without any. A
+/// direction that the ones before it nearly span (under a thousandth of its length left) is dropped.
+fn blink_directions(probes: &[Probe]) -> Vec<Vec<f32>> {
+    let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+    let mut basis: Vec<Vec<f32>> = Vec::new();
+    for p in probes.iter().filter(|p| p.closed).take(3) {
+        let mut w = p.weights.clone();
+        let norm = dot(&w, &w).sqrt();
+        for b in &basis {
+            let along = dot(&w, b);
+            w.iter_mut().zip(b).for_each(|(x, y)| *x -= along * y);
+        }
+        let left = dot(&w, &w).sqrt();
+        if left > 1e-3 * norm && left > 0.0 {
+            basis.push(w.iter().map(|x| x / left).collect());
+        }
+    }
+    basis
 }
 
 /// Twice the signed area of a triangle in the plane.
@@ -321,7 +341,7 @@ impl<'a> FoldState<'a> {
             tris,
             hidden,
             shut: true,
-            blink: blink_direction(probes, u_t.n_cols()),
+            blink: blink_directions(probes),
             neighbours,
             incident,
             at: vec![Vec2::ZERO; n * probes.len()],
@@ -498,10 +518,12 @@ impl<'a> FoldState<'a> {
                 .map(|(rc, x)| 0.5 * (x / count as f32 - u_t.get(2 * v + rc / k, rc % k)))
                 .collect();
             if fixed[v] {
-                // A released margin row gives way only in what leaves the blink alone.
+                // A released margin row gives way only in what leaves the blink and each eye's closing alone.
                 for row in step.chunks_exact_mut(k) {
-                    let along: f32 = row.iter().zip(&self.blink).map(|(a, b)| a * b).sum();
-                    row.iter_mut().zip(&self.blink).for_each(|(a, b)| *a -= along * b);
+                    for blink in &self.blink {
+                        let along: f32 = row.iter().zip(blink).map(|(a, b)| a * b).sum();
+                        row.iter_mut().zip(blink).for_each(|(a, b)| *a -= along * b);
+                    }
                 }
             }
             for (rc, d) in step.iter().enumerate() {
