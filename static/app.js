@@ -140,7 +140,14 @@ function setupControls(app, canvas) {
   canvas.addEventListener("pointermove", onPointer);
   canvas.addEventListener("pointerdown", onPointer);
   for (const el of document.querySelectorAll("input[name=mode], #gaze-h, #gaze-v, #distance")) el.addEventListener("input", fixation);
-  $("closing").addEventListener("input", () => app.set_closing(num("closing"), num("closing")));
+  // The closing factor closes both eyes, or one of them (the character's own left or right: a wink) while the
+  // other stays open.
+  const closing = () => {
+    const c = num("closing"), eyes = $("closing-eyes").value;
+    app.set_closing(eyes === "right" ? 1 : c, eyes === "left" ? 1 : c);
+  };
+  $("closing").addEventListener("input", closing);
+  $("closing-eyes").addEventListener("change", closing);
   // The action units and expressions come from the model's tables (gazeskin_shared::gaze, through the wasm
   // module), so the page offers exactly what the model applies.
   for (const au of JSON.parse(action_units_json())) {

@@ -179,6 +179,13 @@ struct RenderArgs {
     /// Closing factor c: 1 open, 0 closed.
     #[arg(long, default_value_t = 1.0)]
     closing: f32,
+    /// The left eye's (the character's own) closing factor, in place of --closing for it: a wink is
+    /// --closing-left 0.
+    #[arg(long)]
+    closing_left: Option<f32>,
+    /// The right eye's closing factor alone, in place of --closing for it.
+    #[arg(long)]
+    closing_right: Option<f32>,
     /// Action units as NUMBER=STRENGTH (e.g. 4=0.8), repeatable.
     #[arg(long = "au")]
     action_units: Vec<String>,
@@ -351,7 +358,7 @@ impl RenderConfig {
     /// Checks the arguments: action units, expression, driver and output.
     fn try_from_args(args: RenderArgs) -> Result<RenderConfig> {
         let mut controls = Controls {
-            closing: [args.closing; 2],
+            closing: [args.closing_left.unwrap_or(args.closing), args.closing_right.unwrap_or(args.closing)],
             head_rotation: glam::Quat::from_rotation_y(args.head_yaw_deg.to_radians()),
             ..Default::default()
         };
