@@ -114,6 +114,13 @@ fn the_faces_client_form_poses_within_a_hundredth_of_a_millimetre_of_its_full_do
         config: &TransferConfig::default(),
     };
     let out = transfer(&request, &mut Progress::silent()).expect("the face transfers");
+    // The skull maps cut to the moving skin's reach and sized by the lift error bound.
+    let sizing = &out.skull_maps;
+    eprintln!("face: skull maps {sizing:?}");
+    for t in &out.textures {
+        eprintln!("face: {} {}x{} {} bytes", t.info.kind.file_name(), t.info.width, t.info.height, t.png.len());
+    }
+    assert!(sizing.lift_error_mm <= gazeskin_pipeline::transfer::LIFT_ERROR_BOUND_MM, "{sizing:?}");
     // The sweep from primary gaze with 5 mm apertures, every action unit at full strength too.
     let mut rest = Gaze::ZERO;
     for eye in Eye::BOTH {

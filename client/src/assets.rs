@@ -1,4 +1,5 @@
-//! Turning downloaded bytes into a scene: the target document, its baked 16-bit PNG maps and its optional
+//! Turning downloaded bytes into a scene: the target document, its baked PNG maps (16-bit; the skull normal map
+//! 8-bit, widened to 16 as `gazeskin_shared::texture` says, or 16-bit in targets stored before) and its optional
 //! albedo and skin detail map (JPEG, or PNG in targets stored before), decoded with limits (the bytes come from
 //! the network).
 
@@ -48,7 +49,7 @@ fn decode_colour_image(name: &str, bytes: &[u8]) -> Result<image::DynamicImage, 
 pub struct MapFile {
     /// What the texels mean.
     pub info: TextureInfo,
-    /// The 16-bit PNG.
+    /// The PNG (16-bit, or 8-bit for the skull normal map).
     pub png: Vec<u8>,
 }
 

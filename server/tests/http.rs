@@ -139,7 +139,8 @@ async fn default_subject_is_built_and_served_with_caching() {
         .unwrap();
     check_error(bad, StatusCode::RANGE_NOT_SATISFIABLE, "range_not_satisfiable", "outside").await;
 
-    // Textures are 16-bit PNGs of the advertised size; the immutable URL caches for a year.
+    // Textures are 16-bit PNGs of the advertised size (the skull normal map 8-bit); the immutable URL caches for
+    // a year.
     for t in textures {
         let name = t["name"].as_str().unwrap();
         let resp = c.get(server.url(&format!("/api/subjects/default/textures/{name}"))).send().await.unwrap();
@@ -147,7 +148,8 @@ async fn default_subject_is_built_and_served_with_caching() {
         let png = resp.bytes().await.unwrap();
         let img = image::load_from_memory(&png).unwrap();
         assert_eq!(img.width() as u64, t["info"]["width"].as_u64().unwrap());
-        assert!(matches!(img.color(), image::ColorType::L16 | image::ColorType::Rgb16), "{:?}", img.color());
+        let bits = if name == "skull_normal.png" { image::ColorType::Rgb8 } else { image::ColorType::L16 };
+        assert_eq!(img.color(), bits, "{name}");
         let imm = c.get(server.url(t["immutable_url"].as_str().unwrap())).send().await.unwrap();
         assert_eq!(imm.headers()[header::CACHE_CONTROL], "public, max-age=31536000, immutable");
         let tag = imm.headers()[header::ETAG].clone();

@@ -1,7 +1,10 @@
 //! What the baked textures hold and how their texels map to physical values (paper section 6).
 //!
 //! The server bakes these at model build time; the client samples them in the vertex shader. Every baked map is
-//! a 16-bit PNG (grey or RGB), row 0 at the top; a character's colour and detail textures are 8-bit JPEGs
+//! a 16-bit PNG (grey or RGB), row 0 at the top, but the skull normal map, an 8-bit RGB PNG (16-bit in targets
+//! and subjects stored before): a decoder widens its 8-bit samples to 16 bits (`v * 257`, the image crate's
+//! `into_rgb16`), which the raw mapping below reads as the same values; a character's colour and detail
+//! textures are 8-bit JPEGs
 //! ([`TextureKind::media_type`]; targets stored before that have them as PNGs, [`TextureKind::legacy_file_name`]). A texel's raw value `p` in [0, 65535] stands for
 //! `value_min + (value_max - value_min) * p / 65535` in [`TextureInfo::unit`]s ([`TextureKind::max_raw`] is
 //! 255 instead for the 8-bit albedo), and texel centres sit at
@@ -11,7 +14,9 @@
 //! - [`TextureKind::SkullDepth`]: over the modeling-camera plane (u, mm), the modeling-camera depth of the
 //!   skull surface; with P it lifts a skin vertex at u to 3D (`ModelingCamera::unproject(u, depth)`).
 //! - [`TextureKind::SkullNormal`]: over the same plane, the skull's unit normal in physical space, three
-//!   channels (x, y, z), each in [-1, 1].
+//!   channels (x, y, z), each in [-1, 1]. A target's skull maps cover only what its moving skin reaches
+//!   (a sub-rectangle of the subject's, each map with its own domain and size; square over the subject's
+//!   whole skull domain in targets stored before).
 //! - [`TextureKind::GlobeDepth`]: the globe depth map D(g1, g2): over Fick longitude and latitude in the
 //!   globe's own frame (radians), the radius of the globe surface (mm) in that direction, cornea included.
 //! - [`TextureKind::Albedo`]: a character's colour texture (`albedo.jpg`, a baseline JPEG without chroma

@@ -1,5 +1,6 @@
 //! Texture baking at model build time (paper section 6, "Reconstructing 3D Geometry" and "GPU Computations"):
-//! the skull map, the skull normal map and the two globe depth maps D(g1, g2), as 16-bit PNGs.
+//! the skull map, the skull normal map and the two globe depth maps D(g1, g2), as PNGs (16-bit; the normal map
+//! 8-bit, [`stored_bits`]).
 //!
 //! The skull maps follow the paper: every skull vertex is projected with the modeling camera P to
 //! `(u, depth)`, and each texel centre of the u-plane domain gets the natural-neighbour (Sibson)
@@ -87,7 +88,8 @@ impl BakeConfig {
 pub struct BakedTexture {
     /// Shape, domain and value mapping.
     pub info: TextureInfo,
-    /// The encoded PNG (16-bit grey or RGB, row 0 at the top).
+    /// The encoded PNG (grey or RGB, row 0 at the top; 16 bits a channel, 8 for the normal map:
+    /// [`stored_bits`]).
     pub png: Vec<u8>,
 }
 
@@ -226,16 +228,16 @@ fn stop_if_cancelled(progress: &Progress) -> Result<(), BakeError> {
     progress.check().map_err(|_| cancelled())
 }
 
-/// [`encode_png16`] on a worker thread while this one checks `stop` every [`STOP_POLL`]: PNG encoding at the
+/// [`encode_map_png`] on a worker thread while this one checks `stop` every [`STOP_POLL`]: PNG encoding at the
 /// best compression takes most of a second for a 1024^2 map and cannot be interrupted, so on a stop this
 /// returns at once and leaves the worker to finish and drop its result.
 fn encode_png16_or_stop(info: &TextureInfo, texels: Vec<u16>, stop: &dyn Fn() -> bool) -> Result<Vec<u8>, BakeError> {
-    let (width, height, channels) = (info.width, info.height, info.channels);
+    let info = info.clone();
     let (tx, rx) = std::sync::mpsc::channel();
     let worker = std::thread::Builder::new()
         .name("bake-png".into())
         .spawn(move || {
-            let _ = tx.send(encode_png16(width, height, channels, &texels));
+            let _ = tx.send(encode_map_png(&info, &texels));
         })
         .map_err(|e| BakeError::new(BakeErrorKind::Encode, format!("cannot start a png encoding thread: {e}")))?;
     loop {
@@ -620,9 +622,23 @@ pub const MAX_NORMAL_RESOLUTION: u32 = 256;
 /// leaves a flat triangle's interior off by its sag (0.3 mm on the 10 mm triangles of a coarse face). The
 /// value range is set the way [`bake_skull_depth`] sets it.
 pub fn rasterize_surface_depth(camera: &ModelingCamera, surface: &TriMesh, fill: RawMap, resolution: u32) -> RawMap {
-    let mut info = TextureInfo { width: resolution.max(1), height: resolution.max(1), ..fill.0.clone() };
+    let domain = (fill.0.domain_min, fill.0.domain_max);
+    rasterize_surface_depth_over(camera, surface, &fill, domain, [resolution; 2])
+}
+
+/// [`rasterize_surface_depth`] over another rectangle `domain` (mm in u, inside `fill`'s or not: the fill is
+/// clamped at its border) at `size` = (width, height) texels.
+pub fn rasterize_surface_depth_over(
+    camera: &ModelingCamera,
+    surface: &TriMesh,
+    fill: &RawMap,
+    (domain_min, domain_max): ([f32; 2], [f32; 2]),
+    size: [u32; 2],
+) -> RawMap {
+    let (width, height) = (size[0].max(1), size[1].max(1));
+    let mut info = TextureInfo { width, height, domain_min, domain_max, ..fill.0.clone() };
     let (w, h) = (info.width as usize, info.height as usize);
-    let fill = gazeskin_shared::lift::DepthMap::try_new(fill.0, fill.1);
+    let fill = gazeskin_shared::lift::DepthMap::try_new(fill.0.clone(), fill.1.clone());
     let mut depth: Vec<f32> = (0..w * h)
         .map(|k| {
             let c = info.texel_center((k % w) as u32, (k / w) as u32);
@@ -658,6 +674,92 @@ pub fn rasterize_surface_depth(camera: &ModelingCamera, surface: &TriMesh, fill:
     info.value_max = hi + pad;
     let raw = depth.iter().map(|&d| info.raw_of(d)).collect();
     (info, raw)
+}
+
+/// The texels of `map` in columns `lo[0]..hi[0]` and rows `lo[1]..hi[1]` (row 0 at the top), with the domain
+/// of their cells: the same values at the same points, over less of the plane. Ranges are clamped to the map
+/// and hold at least one texel.
+pub fn crop_texels((info, texels): &RawMap, lo: [u32; 2], hi: [u32; 2]) -> RawMap {
+    let (i0, j0) = (lo[0].min(info.width - 1), lo[1].min(info.height - 1));
+    let (i1, j1) = (hi[0].clamp(i0 + 1, info.width), hi[1].clamp(j0 + 1, info.height));
+    let (c, w) = (info.channels as usize, info.width as usize);
+    let dx = (info.domain_max[0] - info.domain_min[0]) / info.width as f32;
+    let dy = (info.domain_max[1] - info.domain_min[1]) / info.height as f32;
+    let out = TextureInfo {
+        width: i1 - i0,
+        height: j1 - j0,
+        domain_min: [info.domain_min[0] + i0 as f32 * dx, info.domain_max[1] - j1 as f32 * dy],
+        domain_max: [info.domain_min[0] + i1 as f32 * dx, info.domain_max[1] - j0 as f32 * dy],
+        ..info.clone()
+    };
+    let rows = (j0 as usize..j1 as usize).flat_map(|j| &texels[c * (j * w + i0 as usize)..c * (j * w + i1 as usize)]);
+    (out, rows.copied().collect())
+}
+
+/// The columns and rows (`lo..hi`, as [`crop_texels`] takes them) of the texels of a map of `info` whose
+/// cells meet the u-plane rectangle `min..max` (mm), clamped to the map.
+pub fn texels_covering(info: &TextureInfo, min: Vec2, max: Vec2) -> ([u32; 2], [u32; 2]) {
+    let (w, h) = (info.width as f32, info.height as f32);
+    let fx = |x: f32| (x - info.domain_min[0]) / (info.domain_max[0] - info.domain_min[0]) * w;
+    let fy = |y: f32| (info.domain_max[1] - y) / (info.domain_max[1] - info.domain_min[1]) * h;
+    let lo = [fx(min.x).floor().clamp(0.0, w - 1.0) as u32, fy(max.y).floor().clamp(0.0, h - 1.0) as u32];
+    let hi = [fx(max.x).ceil().clamp(1.0, w) as u32, fy(min.y).ceil().clamp(1.0, h) as u32];
+    (lo, hi)
+}
+
+/// Bits per channel of the PNG a baked map of `kind` is stored as: 8 for the skull normal map (it only turns
+/// normals: 8 bits are within half a degree, and its 16-bit PNG was the larger part of its download), 16 for
+/// the depth maps. Decoders widen 8-bit samples to 16 bits (`v * 257`, as the image crate's `into_rgb16`
+/// does), so the raw scale of [`gazeskin_shared::texture`] reads both; maps stored before are 16-bit.
+pub fn stored_bits(kind: TextureKind) -> u8 {
+    if kind == TextureKind::SkullNormal { 8 } else { 16 }
+}
+
+/// Rounds raw 16-bit texels of `kind` to what its stored PNG keeps ([`stored_bits`]): for 8 bits the nearest
+/// multiple of 257, which is what a decoder widens the 8-bit sample back to.
+pub fn to_stored_precision(kind: TextureKind, texels: &mut [u16]) {
+    if stored_bits(kind) == 8 {
+        for t in texels {
+            *t = (((*t as u32 + 128) / 257) * 257) as u16;
+        }
+    }
+}
+
+/// A baked map as the PNG it is stored as: [`encode_png16`], or for the kinds [`stored_bits`] keeps at 8 bits
+/// an 8-bit PNG of the texels rounded to the nearest 8-bit sample.
+pub fn encode_map_png(info: &TextureInfo, texels: &[u16]) -> Result<Vec<u8>, BakeError> {
+    if stored_bits(info.kind) == 16 {
+        return encode_png16(info.width, info.height, info.channels, texels);
+    }
+    let color = match info.channels {
+        1 => ExtendedColorType::L8,
+        3 => ExtendedColorType::Rgb8,
+        c => {
+            return Err(BakeError::new(
+                BakeErrorKind::Encode,
+                format!("cannot encode {c} channels; baked textures have 1 (grey) or 3 (RGB)"),
+            ));
+        }
+    };
+    let expected = info.width as u64 * info.height as u64 * info.channels as u64;
+    if info.width == 0 || info.height == 0 || texels.len() as u64 != expected {
+        return Err(BakeError::new(
+            BakeErrorKind::Encode,
+            format!(
+                "{} texel values do not fill a {} x {} image of {} channels",
+                texels.len(),
+                info.width,
+                info.height,
+                info.channels
+            ),
+        ));
+    }
+    let bytes: Vec<u8> = texels.iter().map(|&t| ((t as u32 + 128) / 257) as u8).collect();
+    let mut png = Vec::new();
+    PngEncoder::new_with_quality(&mut png, CompressionType::Best, FilterType::Adaptive)
+        .write_image(&bytes, info.width, info.height, color)
+        .map_err(|e| BakeError::new(BakeErrorKind::Encode, format!("png encoding failed: {e}")))?;
+    Ok(png)
 }
 
 /// Projects and triangulates the skull once and scans the texels once for the maps asked for.
@@ -1237,6 +1339,66 @@ mod tests {
     }
 
     #[test]
+    fn the_normal_map_is_stored_at_8_bits_and_decodes_to_the_rounded_texels() {
+        let info = TextureInfo {
+            kind: TextureKind::SkullNormal,
+            width: 3,
+            height: 2,
+            channels: 3,
+            domain_min: [0.0, 0.0],
+            domain_max: [1.0, 1.0],
+            value_min: -1.0,
+            value_max: 1.0,
+            unit: String::new(),
+        };
+        let raw: Vec<u16> = (0..18u32).map(|k| (k * 3855 + 100) as u16).collect();
+        let mut rounded = raw.clone();
+        to_stored_precision(TextureKind::SkullNormal, &mut rounded);
+        // Half an 8-bit step (257 / 2 raw) at most, and every value an 8-bit sample widened by 257.
+        for (r, q) in raw.iter().zip(&rounded) {
+            assert!((*r as i32 - *q as i32).abs() <= 128 && q % 257 == 0, "{r} -> {q}");
+        }
+        let img = decode(&encode_map_png(&info, &raw).unwrap());
+        assert_eq!(img.color(), image::ColorType::Rgb8);
+        // What the client decodes (`into_rgb16`) is the rounded texels, so the server's figures see the same.
+        assert_eq!(img.into_rgb16().into_raw(), rounded);
+        // The depth maps stay 16-bit.
+        let depth = TextureInfo { kind: TextureKind::SkullDepth, channels: 1, ..info };
+        assert_eq!(decode(&encode_map_png(&depth, &raw[..6]).unwrap()).color(), image::ColorType::L16);
+    }
+
+    #[test]
+    fn a_crop_keeps_the_texels_and_the_points_they_stand_for() {
+        let info = TextureInfo {
+            kind: TextureKind::SkullDepth,
+            width: 8,
+            height: 4,
+            channels: 1,
+            domain_min: [-8.0, -2.0],
+            domain_max: [8.0, 2.0],
+            value_min: 0.0,
+            value_max: 1.0,
+            unit: String::new(),
+        };
+        let texels: Vec<u16> = (0..32).collect();
+        // Texels are 2 x 1 mm: [-3, -1.5] .. [2.5, 0.2] meets columns 2..6 and rows 1..4.
+        let (lo, hi) = texels_covering(&info, Vec2::new(-3.0, -1.5), Vec2::new(2.5, 0.2));
+        assert_eq!((lo, hi), ([2, 1], [6, 4]));
+        let (cut, values) = crop_texels(&(info.clone(), texels.clone()), lo, hi);
+        assert_eq!((cut.width, cut.height, cut.domain_min, cut.domain_max), (4, 3, [-4.0, -2.0], [4.0, 1.0]));
+        for j in 0..cut.height {
+            for i in 0..cut.width {
+                // The same texel centre, the same value.
+                let c = cut.texel_center(i, j);
+                assert_eq!(c, info.texel_center(i + 2, j + 1));
+                assert_eq!(values[(j * cut.width + i) as usize], texels[((j + 1) * 8 + i + 2) as usize]);
+            }
+        }
+        // Outside the map is clamped to it.
+        assert_eq!(texels_covering(&info, Vec2::splat(-100.0), Vec2::splat(100.0)), ([0, 0], [8, 4]));
+    }
+
+    #[test]
     fn a_cancelled_bake_stops_with_cancelled() {
         let model = fitted_model();
         let config = BakeConfig { resolution: 256, globe_resolution: 64, threads: 2 };
@@ -1278,14 +1440,17 @@ mod tests {
             bake_globe_depth(Eye::Left, &model.eyes[0].globe, 16).unwrap(),
             bake_globe_depth(Eye::Right, &model.eyes[1].globe, 16).unwrap(),
         ];
-        for (t, (info, raw)) in textures.iter().zip(direct) {
+        for (t, (info, mut raw)) in textures.iter().zip(direct) {
             assert_eq!(t.info, info);
             let img = decode(&t.png);
             assert_eq!((img.width(), img.height()), (info.width, info.height));
+            // As the client decodes them (`into_rgb16` widens the 8-bit normal map): the texels at the precision
+            // they are stored with.
             let decoded: Vec<u16> = match info.channels {
-                1 => img.as_luma16().unwrap().as_raw().clone(),
-                _ => img.as_rgb16().unwrap().as_raw().clone(),
+                1 => img.into_luma16().into_raw(),
+                _ => img.into_rgb16().into_raw(),
             };
+            to_stored_precision(info.kind, &mut raw);
             assert_eq!(decoded, raw, "{:?}", info.kind);
         }
         assert_eq!(BakeConfig::default(), BakeConfig { resolution: 1024, globe_resolution: 256, threads: 0 });

@@ -46,6 +46,7 @@ use gazeskin_shared::target::{LidMarginLists, TargetModel, TargetRestMesh, Trans
 pub use align::{AlignedMesh, Alignment, check_alignable};
 pub use analysis::MeshAnalysis;
 pub use landmarks::{EyeCorners, LANDMARKS_HINT, LandmarkSpec, Landmarks, LidMargins, MAX_MARGIN_VERTICES};
+pub use maps::{LIFT_ERROR_BOUND_MM, SkullMapSizing, TexelTrial};
 pub use quality::{ClosureFigures, closure_figures};
 pub use subject::{neutral_gaze, subject_eye_corners, subject_lid_margins};
 pub use untangle::Untangled;
@@ -164,6 +165,8 @@ pub struct TransferOutput {
     pub registered: Vec<bool>,
     /// The maps of `textures` decoded as the client decodes them.
     pub pose_maps: gazeskin_shared::pose::PoseMaps,
+    /// How the skull maps were cut to the moving skin's reach and sized, with their errors.
+    pub skull_maps: SkullMapSizing,
 }
 
 /// Binds `request.mesh` to `request.subject`; reports its stages (align, register, bind, untangle, bake) to
@@ -240,7 +243,9 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     let u0 = motion::rest_offset(&rest_u, &u_t, &e_rest);
 
     progress.step("bake", 0.0)?;
-    let maps = bake(subject, mesh, (&analysis, &region), &aligned.positions, (&eyes, &binding.roles), config)?;
+    let probes: Vec<Vec<f32>> = untangle::probe_weights(subject, &e_rest)?.into_iter().map(|p| p.weights).collect();
+    let reach = maps::reach(&rest_u, &u_t, &probes, &moving);
+    let maps = bake(subject, mesh, (&analysis, &region), &aligned.positions, (&eyes, &binding.roles), &reach, config)?;
     progress.step("bake", 1.0)?;
 
     let report = TransferReport {
@@ -288,7 +293,13 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
         .map_err(|e| err(TransferErrorKind::Internal, format!("closure figures: {e}")))?;
     (target.report.closure_visible_globe_fraction, target.report.closure_lid_gap_mm) =
         (closure.visible_globe_fraction, closure.lid_gap_mm);
-    Ok(TransferOutput { target, textures: maps.textures, registered: region.active, pose_maps: maps.pose_maps })
+    Ok(TransferOutput {
+        target,
+        textures: maps.textures,
+        registered: region.active,
+        pose_maps: maps.pose_maps,
+        skull_maps: maps.sizing,
+    })
 }
 
 /// The covered vertices of each lid margin, inner corner (nearest the midline) first, for the client's lashes.
@@ -302,19 +313,21 @@ fn lid_margin_lists(margins: Option<&LidMargins>, roles: &[VertexRole], position
     lists
 }
 
-/// The target's own skull map (from its visible skin) and globe maps, and the depth offsets of its vertices.
+/// The target's own skull map (from its visible skin, cut to where the moving skin goes: `reach`) and globe
+/// maps, and the depth offsets of its vertices.
 fn bake(
     subject: &SubjectModel,
     mesh: &TargetMesh,
     (analysis, region): (&MeshAnalysis, &region::Region),
     aligned: &[Vec3],
     (eyes, roles): (&[gazeskin_shared::model::EyeGeometry; 2], &[VertexRole]),
+    reach: &[(Vec2, Vec2)],
     config: &TransferConfig,
 ) -> Result<maps::TargetMaps, TransferError> {
     let domain = skull_domain(subject);
     let is_skin: Vec<bool> = (0..aligned.len()).map(|i| region.is_skin(analysis, i)).collect();
     let skull = maps::visible_skull(&subject.camera, aligned, &mesh.triangles, &is_skin, &analysis.is_eyeball, domain);
-    maps::bake_target_maps(&subject.camera, &skull, domain, eyes, aligned, roles, config)
+    maps::bake_target_maps(&subject.camera, &skull, domain, eyes, aligned, roles, reach, config)
 }
 
 /// The target's globes and where they come from: its own eyeballs, or the subject's seated behind its skin
