@@ -297,7 +297,7 @@ fn main() {
     };
     let model_gzm = put("model.gzm", encode_model(&subject.to_reduced()).expect("encode model"), "application/x");
     let target_gzt = put("target.gzt", encode_target(&target).expect("encode target"), "application/x");
-    // What the page downloads: the client form (format version 2).
+    // What the page downloads: the client form (format version 3).
     let client_gzt = put("client.gzt", encode_client_target(&target).expect("encode client form"), "application/x");
     let mut infos: Vec<TextureInfo> = Vec::new();
     let mut pngs = Vec::new();
@@ -622,7 +622,7 @@ fn main() {
     let client_mesh_br = brotli11(&encode_client_target(&stilled).expect("encode stilled client form")).len() as i64;
     println!();
     println!(
-        "client.gzt (format version 2) by part: mesh and framing {client_mesh_br}, model parts {} (brotli q11 of \
+        "client.gzt (format version 3) by part: mesh and framing {client_mesh_br}, model parts {} (brotli q11 of \
          the whole and of the same target with every vertex still); the full document's model parts above: {model_br}",
         client_br - client_mesh_br
     );
@@ -696,14 +696,16 @@ fn main() {
     let resize =
         |img: &image::DynamicImage, side: u32| img.resize_exact(side, side, image::imageops::FilterType::Triangle);
     let normal8 = encode_png(&image::DynamicImage::ImageRgb8(normal.to_rgb8()));
-    // The target's normal map is baked at most 256^2 (bake::MAX_NORMAL_RESOLUTION): 8 bits at that size.
-    let normal8_side = normal.width();
+    // The target's normal map is stored at 8 bits already (bake::stored_bits): re-encoding it changes nothing.
+    let normal8_side = format!("{}x{}", normal.width(), normal.height());
     let depth_512 = encode_png(&resize(&depth, 512));
     let (n_now, d_now) = (served_of("skull_normal.png"), served_of("skull_depth.png"));
     let est =
         |label: &str, now: u64, after: u64| println!("| {label} | {now} | {after} | {} |", now as i64 - after as i64);
-    est(&format!("skull normal map 8-bit RGB, {normal8_side}^2"), n_now, br9(&normal8));
-    est("skull depth map 16-bit, 512^2", d_now, br9(&depth_512));
+    est(&format!("skull normal map 8-bit RGB, {normal8_side} (as stored)"), n_now, br9(&normal8));
+    // For scale only: coarser depth maps miss the transfer's 0.05 mm lift error bound on the face
+    // (transfer::SkullMapSizing), so the transfer keeps the full map's texels.
+    est("skull depth map 16-bit resized to 512^2 (over the lift error bound)", d_now, br9(&depth_512));
     after_total += br9(&normal8) + br9(&depth_512);
     println!(
         "| both (model.gzm, client.gzt and the globe maps as now) | {overhead} | {} | {} |",

@@ -1,8 +1,9 @@
 //! A character mesh bound to a subject model (paper section 5): everything the client needs to animate a
 //! target with the subject's reduced model, as one MessagePack document (`gazeskin-target`). Version 1 is the
 //! full document the server keeps (f32 arrays, B and the extrapolation's neighbours: [`encode_target`]);
-//! version 2 is the client form the browser downloads (`client.rs`: only what the client reads, 16-bit
-//! quantized within a stated bound: [`encode_client_target`]). [`decode_target`] reads both.
+//! version 3 is the client form the browser downloads (`client.rs`: only what the client reads, 16-bit
+//! quantized within a stated bound, positions in fixed point: [`encode_client_target`]). [`decode_target`] reads
+//! all three (version 2, the client form stored before, has its positions as exact f32).
 //!
 //! Per target vertex i, in modeling-camera coordinates of the subject's camera P (the target is aligned into
 //! the subject's head frame first):
@@ -32,13 +33,17 @@ use crate::model::{EyeGeometry, ReducedModel};
 mod client;
 
 /// Format version of the client form ([`encode_client_target`]).
-pub const CLIENT_FORM_VERSION: u32 = 2;
+pub const CLIENT_FORM_VERSION: u32 = 3;
 
-/// Target documents: version 1 the full document, version 2 ([`CLIENT_FORM_VERSION`]) the client form.
+/// The client form's version before its positions were fixed point (exact f32): still read.
+pub const CLIENT_FORM_F32_POSITIONS_VERSION: u32 = 2;
+
+/// Target documents: version 1 the full document, version 3 ([`CLIENT_FORM_VERSION`]) the client form, version
+/// 2 the client form stored before.
 pub const TARGET_DOCUMENT: DocumentKind = DocumentKind {
     magic: "gazeskin-target",
     version: 1,
-    also_reads: &[CLIENT_FORM_VERSION],
+    also_reads: &[CLIENT_FORM_F32_POSITIONS_VERSION, CLIENT_FORM_VERSION],
     noun: "target",
     producer: "a target document from GET /api/subjects/{id}/targets/{target}/model",
 };
@@ -402,7 +407,7 @@ pub fn encode_target(target: &TargetModel) -> Result<Vec<u8>, FormatError> {
     encode_document(&TARGET_DOCUMENT, target)
 }
 
-/// Encodes the client form of a target (format version 2, `client.rs`): what the client reads, quantized; it
+/// Encodes the client form of a target (format version 3, `client.rs`): what the client reads, quantized; it
 /// decodes to a target without B and without the extrapolation's neighbours, and poses within 0.01 mm of
 /// `target`.
 pub fn encode_client_target(target: &TargetModel) -> Result<Vec<u8>, FormatError> {
@@ -410,12 +415,12 @@ pub fn encode_client_target(target: &TargetModel) -> Result<Vec<u8>, FormatError
     encode_document_version(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, &client::ClientTarget::from_target(target)?)
 }
 
-/// Decodes and validates a target document of either version; from the client form (version 2) B is empty
-/// and the extrapolation has no neighbours.
+/// Decodes and validates a target document of any version it reads; from the client form (versions 2 and 3) B
+/// is empty and the extrapolation has no neighbours.
 pub fn decode_target(bytes: &[u8]) -> Result<TargetModel, FormatError> {
-    let t: TargetModel = if document_version(&TARGET_DOCUMENT, bytes)? == CLIENT_FORM_VERSION {
-        decode_document_version::<client::ClientTarget>(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, bytes)?
-            .try_into_target()?
+    let version = document_version(&TARGET_DOCUMENT, bytes)?;
+    let t: TargetModel = if version == CLIENT_FORM_VERSION || version == CLIENT_FORM_F32_POSITIONS_VERSION {
+        decode_document_version::<client::ClientTarget>(&TARGET_DOCUMENT, version, bytes)?.try_into_target()?
     } else {
         decode_document(&TARGET_DOCUMENT, bytes)?
     };
@@ -464,7 +469,25 @@ mod tests {
         let client = decode_target(&encode_client_target(&target).unwrap()).unwrap();
         assert!(client.binding.cols.is_empty() && client.extrapolation.neighbors.is_empty());
         assert!(client.mesh.triangles == target.mesh.triangles, "the triangles travel exactly");
-        assert!(client.mesh.positions_mm == target.mesh.positions_mm, "and the positions");
+        // Positions within half a 2^-10 mm step (and f32 rounding of the offset), the lid margins' exactly.
+        for (a, b) in client.mesh.positions_mm.iter().zip(&target.mesh.positions_mm) {
+            assert!((a - b).abs() <= 0.5 / 1024.0 + 1e-5, "{a} vs {b}");
+        }
+        for &v in target.lid_margins.lids.iter().flatten() {
+            let v = 3 * v as usize;
+            assert_eq!(client.mesh.positions_mm[v..v + 3], target.mesh.positions_mm[v..v + 3]);
+        }
+    }
+
+    #[test]
+    fn a_client_form_of_version_2_with_f32_positions_still_decodes() {
+        let (target, _) = synthetic::target(9, 3);
+        let old = client::tests::with_f32_positions(client::ClientTarget::from_target(&target).unwrap(), &target);
+        let bytes = encode_document_version(&TARGET_DOCUMENT, CLIENT_FORM_F32_POSITIONS_VERSION, &old).unwrap();
+        let decoded = decode_target(&bytes).unwrap();
+        assert_eq!(decoded.mesh.positions_mm, target.mesh.positions_mm, "version 2 carries them exactly");
+        let new = decode_target(&encode_client_target(&target).unwrap()).unwrap();
+        assert_eq!(decoded.reduced.u.n_rows(), new.reduced.u.n_rows());
     }
 
     #[test]
@@ -479,8 +502,8 @@ mod tests {
     #[test]
     fn an_unknown_version_says_which_it_reads_and_how_to_rebuild() {
         let (target, _) = synthetic::target(5, 2);
-        let future = encode_document_version(&TARGET_DOCUMENT, 3, &target).unwrap();
-        check_rejected(&future, FormatErrorKind::UnsupportedVersion, "reads version 1 and 2; rebuild it");
+        let future = encode_document_version(&TARGET_DOCUMENT, 4, &target).unwrap();
+        check_rejected(&future, FormatErrorKind::UnsupportedVersion, "reads version 1 and 2 and 3; rebuild it");
         // A full body labelled as the client form is malformed, not accepted.
         let mislabelled = encode_document_version(&TARGET_DOCUMENT, CLIENT_FORM_VERSION, &target).unwrap();
         check_rejected(&mislabelled, FormatErrorKind::Malformed, "corrupt");

@@ -1,15 +1,17 @@
-//! The client form of a target document (format version 2): what the client reads of a target and no more,
-//! its large arrays quantized.
+//! The client form of a target document (format version 3; version 2, still read, had exact f32 positions):
+//! what the client reads of a target and no more, its large arrays quantized.
 //!
 //! Left out of it: B and the extrapolation's neighbours and weights (the server folded them into U~ and u~0;
 //! the client never reads them), and every per-vertex model array of the vertices that do not move by u~
 //! (still skin and the globes; a lash vertex takes its anchor's). Kept for the moving vertices (covered and
 //! extrapolated, in vertex order): u~0, U~ and the depth offsets as [`Quantized`] columns, 16 bits each with
 //! its own offset and step. The rest u~ is not sent: it is the projection of the rest position (the transfer
-//! computes it so), and only the residual, zero up to f32 rounding, travels. The mesh's normals and texture
-//! coordinates are quantized the same way; positions (f32 in byte planes) and triangles (varint deltas) stay
-//! exact: lashes grown along the lid margins turn positions' errors over a millimetre into errors over a
-//! lash's length.
+//! computes it so), and only the residual, zero up to f32 rounding, travels; u~0 is sent against the rest u~
+//! the client decodes, so the positions' steps move rest u~ by at most 0.0005 mm (where the skull normal is
+//! transported from) and u~0 not at all. The mesh's normals and texture coordinates are quantized the same
+//! way; positions are fixed point at 2^-10 mm, delta-coded in vertex order ([`FixedPositions`]), but for the lid
+//! margins' vertices, which stay exact f32: lashes grown along the lid margins turn positions' errors into
+//! errors over a lash's length (16-bit positions moved them 0.012 mm). Triangles (varint deltas) stay exact.
 //!
 //! Error bound, per value: half its column's step. For the face (U~ columns of a few mm per unit of e, u~0
 //! within the eye region's 100 mm) that is under 0.002 mm per value; `shared/src/target.rs`'s tests hold the
@@ -31,9 +33,13 @@ use crate::target::VertexRole;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct ClientMesh {
     n_vertices: u32,
-    /// Exact f32 (mm) as [`f32_planes`]: the x, y and z columns.
+    /// Version 2: exact f32 (mm) as [`f32_planes`], the x, y and z columns; empty in version 3, which has
+    /// `positions`.
     #[serde(with = "serde_bytes")]
     positions_mm: Vec<u8>,
+    /// Version 3: the positions as [`FixedPositions`].
+    #[serde(default)]
+    positions: Option<FixedPositions>,
     /// x, y and z columns; renormalized when decoded.
     normals: Vec<Quantized>,
     /// u and v columns, or none.
@@ -69,6 +75,114 @@ mod f32_planes {
         let plane = |c: usize, b: usize| &bytes[(4 * c + b) * n..(4 * c + b + 1) * n];
         let col = |c: usize| (0..n).map(|i| f32::from_be_bytes([0, 1, 2, 3].map(|b| plane(c, b)[i]))).collect();
         Some((0..n_cols).map(col).collect())
+    }
+}
+
+/// Step (mm) of the fixed-point positions of version 3: 2^-10 mm, so a position is within 0.0005 mm of the
+/// f32 it was made from (0.00085 mm in 3D), a twelfth of the client form's 0.01 mm bound.
+const POSITION_STEP_MM: f32 = 1.0 / 1024.0;
+
+/// Positions (version 3) as fixed-point codes: per column (x, y, z) `code = round((x - min) / step)`,
+/// each code minus the one of the vertex before (mesh order keeps neighbours close, so most differences are a
+/// few hundred steps), zigzag-coded (0, -1, 1, ... as 0, 1, 2, ...), as four byte planes per column, most
+/// significant first (the upper planes are nearly all zero, which brotli removes). The vertices of
+/// `exact_vertices` (the lid margins and the lash anchors: lashes are grown from the margins, which turns a
+/// position's error into an error over a lash's length) then take their exact f32 from `exact_mm`
+/// ([`f32_planes`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct FixedPositions {
+    /// Per column, the value of code 0 (mm).
+    min: [f32; 3],
+    /// The value of one code step (mm), a power of two.
+    step: f32,
+    /// The zigzag-coded code differences, 3 columns of 4 byte planes.
+    #[serde(with = "serde_bytes")]
+    deltas: Vec<u8>,
+    /// Vertices whose positions travel exactly, ascending.
+    exact_vertices: Vec<u32>,
+    /// Their x, y and z as [`f32_planes`].
+    #[serde(with = "serde_bytes")]
+    exact_mm: Vec<u8>,
+}
+
+impl FixedPositions {
+    /// The positions of `n` vertices (`of(i)`), with `exact` travelling exactly.
+    fn encode(n: usize, of: impl Fn(usize) -> Vec3, exact: &[u32]) -> FixedPositions {
+        let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        for i in 0..n {
+            (lo, hi) = (lo.min(of(i)), hi.max(of(i)));
+        }
+        if n == 0 {
+            (lo, hi) = (Vec3::ZERO, Vec3::ZERO);
+        }
+        // The step, doubled until every code difference fits 31 bits (a mesh 2,000 km across).
+        let mut step = POSITION_STEP_MM;
+        while ((hi - lo).max_element() / step) as f64 >= (1u64 << 30) as f64 {
+            step *= 2.0;
+        }
+        let mut codes = vec![[0i64; 3]; n];
+        for (i, c) in codes.iter_mut().enumerate() {
+            let d = of(i) - lo;
+            *c = [d.x, d.y, d.z].map(|v| (f64::from(v) / f64::from(step)).round() as i64);
+        }
+        let mut deltas = Vec::with_capacity(12 * n);
+        for col in 0..3 {
+            let mut prev = 0i64;
+            let zigzag: Vec<u32> = codes
+                .iter()
+                .map(|c| {
+                    let d = c[col] - prev;
+                    prev = c[col];
+                    ((d << 1) ^ (d >> 63)) as u32
+                })
+                .collect();
+            for b in 0..4 {
+                deltas.extend(zigzag.iter().map(|z| z.to_be_bytes()[b]));
+            }
+        }
+        let exact_vertices: Vec<u32> = exact.to_vec();
+        let exact_mm = f32_planes::encode(exact_vertices.len(), 3, |k, c| of(exact_vertices[k] as usize)[c]);
+        FixedPositions { min: lo.to_array(), step, deltas, exact_vertices, exact_mm }
+    }
+
+    /// The positions of `n` vertices, or why they cannot be read.
+    fn decode(&self, n: usize) -> Result<Vec<Vec3>, FormatError> {
+        let shape =
+            |what: String| FormatError::new(FormatErrorKind::Shape, format!("target field mesh.positions.{what}"));
+        if !(self.step.is_finite() && self.step > 0.0 && self.min.iter().all(|v| v.is_finite())) {
+            return Err(FormatError::new(
+                FormatErrorKind::NonFinite,
+                "target field mesh.positions: a non-finite or non-positive step or offset".to_string(),
+            ));
+        }
+        if self.deltas.len() != 12 * n {
+            return Err(shape(format!(
+                "deltas: {} bytes, expected {} (3 columns of 4 planes)",
+                self.deltas.len(),
+                12 * n
+            )));
+        }
+        let mut out = vec![Vec3::ZERO; n];
+        for col in 0..3 {
+            let plane = |b: usize| &self.deltas[(4 * col + b) * n..(4 * col + b + 1) * n];
+            let mut code = 0i64;
+            for (i, p) in out.iter_mut().enumerate() {
+                let z = u32::from_be_bytes([0, 1, 2, 3].map(|b| plane(b)[i]));
+                code += i64::from(z >> 1) ^ -i64::from(z & 1);
+                p[col] = self.min[col] + code as f32 * self.step;
+            }
+        }
+        let m = self.exact_vertices.len();
+        let exact = f32_planes::decode(&self.exact_mm, m, 3)
+            .ok_or_else(|| shape(format!("exact_mm: {} bytes for {m} vertices", self.exact_mm.len())))?;
+        for (k, &v) in self.exact_vertices.iter().enumerate() {
+            let p = out.get_mut(v as usize).ok_or_else(|| shape(format!("exact_vertices: vertex {v} of {n}")))?;
+            *p = Vec3::new(exact[0][k], exact[1][k], exact[2][k]);
+        }
+        if out.iter().any(|p| !p.is_finite()) {
+            return Err(FormatError::new(FormatErrorKind::NonFinite, "target field mesh.positions: non-finite value"));
+        }
+        Ok(out)
     }
 }
 
@@ -183,7 +297,22 @@ impl ClientTarget {
         let m = &t.mesh;
         let moving: Vec<usize> = (0..n).filter(|&i| moves(t.roles[i])).collect();
         let all: Vec<usize> = (0..n).collect();
+        let mut exact: Vec<u32> = t.lid_margins.lids.iter().flatten().chain(&t.lashes.anchors).copied().collect();
+        exact.sort_unstable();
+        exact.dedup();
+        let positions = FixedPositions::encode(n, |i| Vec3::from_slice(&m.positions_mm[3 * i..]), &exact);
+        // Rest u~ travels as its residual against the projection of the exact position (all but zero); the
+        // client adds it to the projection of the position it decodes, within 0.0005 mm of it, and u~0 travels
+        // against that decoded rest u~, so u~0 itself is not moved by the positions' steps.
         let rest = |i: usize| camera_project(&t.camera, Vec3::from_slice(&m.positions_mm[3 * i..]));
+        let rest_u_residual = columns(2, &moving, |i, c| t.rest_u[2 * i + c] - rest(i)[c]);
+        let decoded = positions.decode(n)?;
+        let residual = |c: usize| rest_u_residual[c].try_to_f32("rest_u_residual", moving.len());
+        let (rx, ry) = (residual(0)?, residual(1)?);
+        let mut decoded_rest = vec![Vec2::ZERO; n];
+        for (j, &i) in moving.iter().enumerate() {
+            decoded_rest[i] = camera_project(&t.camera, decoded[i]) + Vec2::new(rx[j], ry[j]);
+        }
         let k = t.reduced.n_components();
         let basis = (0..k)
             .flat_map(|c| {
@@ -199,7 +328,8 @@ impl ClientTarget {
             camera: t.camera,
             mesh: ClientMesh {
                 n_vertices: m.n_vertices,
-                positions_mm: f32_planes::encode(n, 3, |i, c| m.positions_mm[3 * i + c]),
+                positions_mm: Vec::new(),
+                positions: Some(positions),
                 normals: columns(3, &all, |i, c| m.normals[3 * i + c]),
                 uvs: if m.uvs.is_empty() { Vec::new() } else { columns(2, &all, |i, c| m.uvs[2 * i + c]) },
                 triangles: index_codes::encode(&m.triangles),
@@ -207,8 +337,8 @@ impl ClientTarget {
                 file_to_head: m.file_to_head,
             },
             roles: t.roles.clone(),
-            rest_u_residual: columns(2, &moving, |i, c| t.rest_u[2 * i + c] - rest(i)[c]),
-            u0_from_rest: columns(2, &moving, |i, c| t.reduced.u0[2 * i + c] - t.rest_u[2 * i + c]),
+            rest_u_residual,
+            u0_from_rest: columns(2, &moving, |i, c| t.reduced.u0[2 * i + c] - decoded_rest[i][c]),
             basis,
             depth_offset_mm: Quantized::from_f32(&moving.iter().map(|&i| t.depth_offset_mm[i]).collect::<Vec<_>>()),
             w: t.reduced.w.clone(),
@@ -255,13 +385,19 @@ impl ClientTarget {
         let read = |what: &str, cols: &[Quantized], len: usize| -> Result<Vec<Vec<f32>>, FormatError> {
             cols.iter().enumerate().map(|(c, q)| q.try_to_f32(&format!("target field {what}[{c}]"), len)).collect()
         };
-        let positions = f32_planes::decode(&m.positions_mm, n, 3).ok_or_else(|| {
-            shape(format!(
-                "mesh.positions_mm: {} bytes, expected {} (3 columns of 4-byte values)",
-                m.positions_mm.len(),
-                12 * n
-            ))
-        })?;
+        let positions: Vec<Vec<f32>> = match &m.positions {
+            Some(fixed) => {
+                let p = fixed.decode(n)?;
+                (0..3).map(|c| p.iter().map(|v| v[c]).collect()).collect()
+            }
+            None => f32_planes::decode(&m.positions_mm, n, 3).ok_or_else(|| {
+                shape(format!(
+                    "mesh.positions_mm: {} bytes, expected {} (3 columns of 4-byte values)",
+                    m.positions_mm.len(),
+                    12 * n
+                ))
+            })?,
+        };
         if positions.iter().flatten().any(|x| !x.is_finite()) {
             return Err(FormatError::new(
                 FormatErrorKind::NonFinite,
@@ -360,14 +496,27 @@ pub(super) mod tests {
         let mut b = good.clone();
         b.roles.pop();
         out.push(("roles", FormatErrorKind::Shape, b));
+        let fixed = |f: &dyn Fn(&mut FixedPositions)| {
+            let mut b = good.clone();
+            f(b.mesh.positions.as_mut().expect("version 3 has fixed positions"));
+            b
+        };
+        out.push(("mesh.positions.deltas: ", FormatErrorKind::Shape, fixed(&|p| _ = p.deltas.pop())));
+        out.push(("mesh.positions: a non-finite", FormatErrorKind::NonFinite, fixed(&|p| p.step = f32::NAN)));
+        out.push((
+            "exact_vertices: vertex 4000000000",
+            FormatErrorKind::Shape,
+            fixed(&|p| p.exact_vertices[0] = 4e9 as u32),
+        ));
+        out.push(("mesh.positions.exact_mm", FormatErrorKind::Shape, fixed(&|p| _ = p.exact_mm.pop())));
         let mut b = good.clone();
-        b.mesh.positions_mm.pop();
-        out.push(("mesh.positions_mm: ", FormatErrorKind::Shape, b));
-        let mut b = good.clone();
+        b.mesh.positions = None;
+        out.push(("mesh.positions_mm: 0 bytes", FormatErrorKind::Shape, b));
+        let mut b = with_f32_positions(good.clone(), &good.clone().try_into_target().expect("good"));
         b.mesh.positions_mm = {
             // The first x as +inf: its four bytes sit one plane apart.
             let n = good.mesh.n_vertices as usize;
-            let mut p = good.mesh.positions_mm.clone();
+            let mut p = b.mesh.positions_mm.clone();
             for (k, byte) in f32::INFINITY.to_be_bytes().into_iter().enumerate() {
                 p[k * n] = byte;
             }
@@ -390,6 +539,30 @@ pub(super) mod tests {
         b.mesh.triangles = index_codes::encode(&[0, 1, 1 << 30]);
         out.push(("mesh.triangles", FormatErrorKind::OutOfRange, b));
         out
+    }
+
+    /// `form` as version 2 wrote it: `target`'s positions as exact f32 planes, rest u~ against them.
+    pub(crate) fn with_f32_positions(mut form: ClientTarget, target: &TargetModel) -> ClientTarget {
+        let n = target.n_vertices();
+        let p = &target.mesh.positions_mm;
+        form.mesh.positions = None;
+        form.mesh.positions_mm = f32_planes::encode(n, 3, |i, c| p[3 * i + c]);
+        let moving: Vec<usize> = (0..n).filter(|&i| moves(target.roles[i])).collect();
+        let rest = |i: usize| camera_project(&target.camera, Vec3::from_slice(&p[3 * i..]));
+        form.rest_u_residual = columns(2, &moving, |i, c| target.rest_u[2 * i + c] - rest(i)[c]);
+        form
+    }
+
+    #[test]
+    fn fixed_positions_round_trip_within_half_a_step_and_keep_the_exact_ones() {
+        let p: Vec<Vec3> =
+            (0..50).map(|i| Vec3::new(i as f32 * 0.37 - 9.0, (i * i) as f32 * 0.013, -80.123 + i as f32)).collect();
+        let f = FixedPositions::encode(p.len(), |i| p[i], &[3, 17]);
+        let q = f.decode(p.len()).unwrap();
+        for (a, b) in p.iter().zip(&q) {
+            assert!(a.abs_diff_eq(*b, 0.5 / 1024.0 + 1e-5), "{a} vs {b}");
+        }
+        assert_eq!((q[3], q[17]), (p[3], p[17]));
     }
 
     #[test]
