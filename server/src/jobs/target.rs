@@ -23,8 +23,8 @@ use crate::store::{
 /// Artifact name of the target document (the full form, format version 1: B and the extrapolation too).
 pub const TARGET_MODEL: &str = "target.gzt";
 
-/// Artifact name of the target's client form (format version 2: what the client reads, quantized), the one
-/// the page downloads.
+/// Artifact name of the target's client form (format version 3, 2 in targets stored before: what the client
+/// reads, quantized), the one the page downloads.
 pub const CLIENT_TARGET_MODEL: &str = "client.gzt";
 
 /// Media type of a target document.
