@@ -98,7 +98,8 @@ async function loadTarget(app, targetId) {
   const subject = await getJson(`/api/subjects/${subjectId}`);
   const target = await getJson(`/api/subjects/${subjectId}/targets/${targetId}`);
   const model = subject.artifacts.find((a) => a.name === "model.gzm");
-  // The client form (format version 3, or 2 stored before: quantized, no B) where the server stored one, else the full document.
+  // The client form (format version 3, or 2 stored before: quantized, no B) where the server stored one, else
+  // the full document.
   const targetModel = target.artifacts.find((a) => a.name === "client.gzt")
     || target.artifacts.find((a) => a.name === "target.gzt");
   const images = target.artifacts.filter((a) => a.name.endsWith(".png") || a.name.endsWith(".jpg"));
