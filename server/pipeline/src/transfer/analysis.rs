@@ -1,6 +1,8 @@
 //! What a transfer needs to know of an uploaded mesh, found once: its eyeball parts and the parts that ride
 //! on them, the lid shells, its connected components, and the eye corners and lid margins it shows.
 
+use glam::Vec3;
+
 use gazeskin_shared::target::VertexRole;
 
 use super::fissure::{corners_from_eye_holes, corners_from_eyeballs};
@@ -77,6 +79,18 @@ impl MeshAnalysis {
             component_of,
             eye_hole_corners,
             fissures,
+        }
+    }
+
+    /// Marks the lid shells (tear film, occlusion: [`lid_shells`]) over the globes placed where a mesh without
+    /// eyeball parts has its eyes (`globes`: centre and sclera radius in the file's coordinates, mm), which the
+    /// analysis could not look for before the alignment placed them.
+    pub(crate) fn mark_shells_over(&mut self, mesh: &TargetMesh, globes: [(Vec3, f32); 2]) {
+        for (center_mm, radius_mm) in globes {
+            let globe = EyeballFit { part: usize::MAX, center_mm, radius_mm, rms_mm: 0.0 };
+            for v in lid_shells(mesh, &globe).into_iter().flatten() {
+                self.is_shell[v as usize] = true;
+            }
         }
     }
 

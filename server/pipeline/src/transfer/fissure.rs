@@ -82,19 +82,14 @@ pub(crate) fn corners_from_eyeballs(
     mesh: &TargetMesh,
     eyeballs: &[EyeballFit; 2],
 ) -> Option<([u32; 4], Option<LidMargins>)> {
-    let p = &mesh.positions_mm;
     let is_skin = skin_around(mesh, eyeballs)?;
     let skin = |v: u32| is_skin[v as usize];
     let mut out = [0u32; 4];
     let mut margins = LidMargins::default();
     for (k, e) in eyeballs.iter().enumerate() {
-        let view = FrontView::of(mesh, e, &skin);
+        let view = FrontView::of(mesh, &EyeSurface::Part(e), &skin);
         let fissure = view.fissure()?;
-        let nearest_skin = |target: Vec3| {
-            (0..p.len() as u32).filter(|&v| skin(v)).min_by(|&a, &b| {
-                p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target))
-            })
-        };
+        let nearest_skin = |target: Vec3| nearest_vertex_where(mesh, &skin, target);
         // The skin vertex nearest to the front-most surface seen in cell (x, y).
         let skin_at = |x: usize, y: usize| view.surface_at(x, y).and_then(nearest_skin);
         let (mut lo, mut hi) = (fissure.corner(fissure.c0, &skin_at)?, fissure.corner(fissure.c1, &skin_at)?);
@@ -120,6 +115,110 @@ pub(crate) fn corners_from_eyeballs(
     }
     let enough = margins.lists().iter().all(|(_, _, list)| list.len() >= MIN_FOUND_MARGIN_VERTICES);
     Some((out, enough.then_some(margins)))
+}
+
+/// The lid margins of a mesh without eyeball parts, seen from the front over the globes placed where its eyes
+/// go (`globes`: centre and sclera radius in the file's coordinates, mm, left eye first), as
+/// [`corners_from_eyeballs`] finds them over eyeball parts: an eye hole shows the globe through it, and skin
+/// that folds into a socket behind the lids (ICT-FaceKit's face without its eyeballs, a pocket) lies behind
+/// the globe's front there. The skin is the mesh's large components. `widths` are the distances (mm, along
+/// x) between each eye's corners. `None` when [`fissure_over_globe`] finds no fissure for an eye or a lid gets
+/// fewer than [`MIN_FOUND_MARGIN_VERTICES`]. With the margins, the globes as they were settled in the fissures.
+pub(crate) fn margins_over_globes(
+    mesh: &TargetMesh,
+    globes: [(Vec3, f32); 2],
+    widths: [f32; 2],
+) -> Option<(LidMargins, [(Vec3, f32); 2])> {
+    let n = mesh.positions_mm.len();
+    let size_of = component_sizes(n, &mesh.triangles);
+    let large = (n / 5).min(2000);
+    let skin = |v: u32| size_of[v as usize] >= large;
+    let mut margins = LidMargins::default();
+    let mut settled = globes;
+    for (k, globe) in globes.into_iter().enumerate() {
+        let FissureOverGlobe { upper, lower, globe } = fissure_over_globe(mesh, &skin, globe, widths[k])?;
+        settled[k] = globe;
+        if k == 0 {
+            (margins.left_upper, margins.left_lower) = (upper, lower);
+        } else {
+            (margins.right_upper, margins.right_lower) = (upper, lower);
+        }
+    }
+    let enough = margins.lists().iter().all(|(_, _, list)| list.len() >= MIN_FOUND_MARGIN_VERTICES);
+    enough.then_some((margins, settled))
+}
+
+/// One eye's upper and lower margin vertices seen over a globe placed where the alignment puts the subject's
+/// (`(centre, radius)`, file coordinates, mm), and the globe as settled: centred behind the fissure seen over
+/// it and grown to reach its corners (`width` apart), as an eyeball fills its fissure (a smaller sphere leaves
+/// the lid's inner surface, curling into the socket, in front of it), at the depth where the fissure's outline
+/// holds still ([`settled_globe`]). `None` when no fissure shows, or it spans less than [`MIN_FISSURE_SPAN`]
+/// of `width`, or is less than [`MIN_OPEN_SHARE`] open (a globe poking through skin that covers the eye, as
+/// MediaPipe's does, is no fissure).
+fn fissure_over_globe(
+    mesh: &TargetMesh,
+    skin: &dyn Fn(u32) -> bool,
+    (center_mm, radius_mm): (Vec3, f32),
+    width: f32,
+) -> Option<FissureOverGlobe> {
+    let first = FrontView::of(mesh, &EyeSurface::Globe { center_mm, radius_mm }, skin);
+    let mid = first.fissure()?.middle(&first.grid);
+    let grown = radius_mm.max(0.5 * width + 0.5);
+    let center_mm = settled_globe(mesh, skin, mid.extend(center_mm.z + radius_mm - grown), grown);
+    let view = FrontView::of(mesh, &EyeSurface::Globe { center_mm, radius_mm: grown }, skin);
+    let fissure = view.fissure()?;
+    let cell_mm = (view.grid.max.x - view.grid.min.x) / view.grid.width as f32;
+    let span = (fissure.c1 - fissure.c0 + 1) as f32 * cell_mm;
+    if span < MIN_FISSURE_SPAN * width || view.open_share(&fissure) < MIN_OPEN_SHARE {
+        return None;
+    }
+    let skin_at = |x: usize, y: usize| view.surface_at(x, y).and_then(|q| nearest_vertex_where(mesh, skin, q));
+    let (upper, lower) = fissure.margins(&skin_at);
+    Some(FissureOverGlobe { upper, lower, globe: (center_mm, grown) })
+}
+
+/// What [`fissure_over_globe`] finds for one eye.
+struct FissureOverGlobe {
+    /// Upper margin vertices.
+    upper: Vec<u32>,
+    /// Lower margin vertices.
+    lower: Vec<u32>,
+    /// The globe as settled: centre and radius (file coordinates, mm).
+    globe: (Vec3, f32),
+}
+
+/// Depth steps (mm) over which [`settled_globe`] moves a placed globe, each way.
+const SETTLE_STEPS: i32 = 12;
+
+/// Step (mm) of [`settled_globe`].
+const SETTLE_STEP_MM: f32 = 0.5;
+
+/// A globe placed near where an eye goes (`center`, `radius`, mm), moved along z to where the fissure seen over
+/// it holds still: too far forward it pokes through the lids and the fissure grows with every step, too far back
+/// the lids' inner surfaces or a socket hide it and it shrinks, while between the two the fissure is the opening
+/// the lids' rims bound. The least relative change of the fissure's area between neighbouring depths wins.
+fn settled_globe(mesh: &TargetMesh, skin: &dyn Fn(u32) -> bool, center: Vec3, radius: f32) -> Vec3 {
+    let at = |step: i32| center + Vec3::Z * (step as f32 * SETTLE_STEP_MM);
+    let area: Vec<f32> = (-SETTLE_STEPS..=SETTLE_STEPS)
+        .map(|step| {
+            let view = FrontView::of(mesh, &EyeSurface::Globe { center_mm: at(step), radius_mm: radius }, skin);
+            view.fissure().map_or(0.0, |f| f.cells.len() as f32)
+        })
+        .collect();
+    let change = |i: usize| {
+        let d = (area[i + 1] - area[i - 1]).abs();
+        if area[i] > 0.0 { d / area[i] } else { f32::INFINITY }
+    };
+    let best = (1..area.len() - 1).min_by(|&a, &b| change(a).total_cmp(&change(b)));
+    best.map_or(center, |i| at(i as i32 - SETTLE_STEPS))
+}
+
+/// The vertex of `mesh` nearest to `target` of those `keep` takes.
+fn nearest_vertex_where(mesh: &TargetMesh, keep: &dyn Fn(u32) -> bool, target: Vec3) -> Option<u32> {
+    let p = &mesh.positions_mm;
+    (0..p.len() as u32)
+        .filter(|&v| keep(v))
+        .min_by(|&a, &b| p[a as usize].distance_squared(target).total_cmp(&p[b as usize].distance_squared(target)))
 }
 
 /// Per vertex, whether it is skin that can hide an eyeball: of the mesh's large components, not an eyeball.
@@ -149,10 +248,29 @@ pub(crate) fn eyes_shut(mesh: &TargetMesh, eyeballs: &[EyeballFit; 2]) -> bool {
     let Some(is_skin) = skin_around(mesh, eyeballs) else { return false };
     let skin = |v: u32| is_skin[v as usize];
     eyeballs.iter().any(|e| {
-        let view = FrontView::of(mesh, e, &skin);
+        let view = FrontView::of(mesh, &EyeSurface::Part(e), &skin);
         let cell_mm = (view.grid.max.y - view.grid.min.y) / view.grid.height as f32;
         view.fissure().is_none_or(|f| (f.rows_in((f.c0 + f.c1) / 2).len() as f32) * cell_mm < MIN_OPEN_MM)
     })
+}
+
+/// What a [`FrontView`] sees as the eye: an eyeball part of the mesh, or, in a mesh without eyeball parts, a
+/// sphere where its globe goes (centre and radius in the file's coordinates, mm).
+pub(crate) enum EyeSurface<'a> {
+    /// An eyeball part.
+    Part(&'a EyeballFit),
+    /// A globe's sclera sphere.
+    Globe { center_mm: Vec3, radius_mm: f32 },
+}
+
+impl EyeSurface<'_> {
+    /// Its centre and radius (mm).
+    fn sphere(&self) -> (Vec3, f32) {
+        match self {
+            EyeSurface::Part(e) => (e.center_mm, e.radius_mm),
+            EyeSurface::Globe { center_mm, radius_mm } => (*center_mm, *radius_mm),
+        }
+    }
 }
 
 /// One eyeball and the skin around it seen from the front (looking down -z): the front-most depth (z) per
@@ -160,29 +278,46 @@ pub(crate) fn eyes_shut(mesh: &TargetMesh, eyeballs: &[EyeballFit; 2]) -> bool {
 struct FrontView {
     grid: CellGrid,
     front: Vec<(f32, bool)>,
+    /// The front-most skin depth per cell, the eye left out.
+    skin_front: Vec<f32>,
 }
 
 impl FrontView {
-    fn of(mesh: &TargetMesh, e: &EyeballFit, skin: &dyn Fn(u32) -> bool) -> FrontView {
+    fn of(mesh: &TargetMesh, eye: &EyeSurface, skin: &dyn Fn(u32) -> bool) -> FrontView {
         let p = &mesh.positions_mm;
-        let half = 1.6 * e.radius_mm;
+        let (centre, radius) = eye.sphere();
+        let half = 1.6 * radius;
         let n = ((2.0 * half / 0.2).ceil() as usize).clamp(16, 512);
-        let min = Vec2::new(e.center_mm.x - half, e.center_mm.y - half);
+        let min = Vec2::new(centre.x - half, centre.y - half);
         let grid = CellGrid { min, max: min + Vec2::splat(2.0 * half), width: n, height: n, rows_down: false };
         let mut front = vec![(f32::NEG_INFINITY, false); n * n];
+        if let EyeSurface::Globe { .. } = eye {
+            for (k, cell) in front.iter_mut().enumerate() {
+                let rho = grid.center(k % n, k / n).distance(centre.truncate());
+                if rho < radius {
+                    *cell = (centre.z + (radius * radius - rho * rho).sqrt(), true);
+                }
+            }
+        }
+        let mut skin_front = vec![f32::NEG_INFINITY; n * n];
         let mut raster = |t: &[u32; 3], is_eye: bool| {
             let Some(tri) = PlaneTriangle::new(t.map(|v| (p[v as usize].truncate(), p[v as usize].z))) else { return };
             grid.rasterize(&tri, 1e-4, |k, z| {
                 if z > front[k].0 {
                     front[k] = (z, is_eye);
                 }
+                if !is_eye {
+                    skin_front[k] = skin_front[k].max(z);
+                }
             });
         };
-        for t in mesh.part_triangles(e.part) {
-            raster(t, true);
+        if let EyeSurface::Part(e) = eye {
+            for t in mesh.part_triangles(e.part) {
+                raster(t, true);
+            }
         }
         let near = |v: u32| {
-            let d = p[v as usize].truncate() - e.center_mm.truncate();
+            let d = p[v as usize].truncate() - centre.truncate();
             d.x.abs() <= half + 5.0 && d.y.abs() <= half + 5.0
         };
         for t in &mesh.triangles {
@@ -190,7 +325,26 @@ impl FrontView {
                 raster(t, false);
             }
         }
-        FrontView { grid, front }
+        FrontView { grid, front, skin_front }
+    }
+
+    /// The share of `fissure`'s cells where the skin seen with the eye left out lies more than
+    /// [`OPENING_DEPTH_MM`] behind the skin just past the fissure's top and bottom in its column (the lids'
+    /// rims), or is absent: an opening (an eye hole, a socket) rather than skin an eye pokes through.
+    fn open_share(&self, fissure: &Fissure) -> f32 {
+        let n = self.grid.width;
+        let mut open = 0usize;
+        for col in fissure.c0..=fissure.c1 {
+            let rows = fissure.rows_in(col);
+            let (Some(&bottom), Some(&top)) = (rows.first(), rows.last()) else { continue };
+            let rim = |row: usize| (row < n).then(|| self.skin_front[row * n + col]).filter(|z| z.is_finite());
+            let Some(reference) = [rim(top + 1), rim(bottom.wrapping_sub(1))].into_iter().flatten().reduce(f32::min)
+            else {
+                continue;
+            };
+            open += rows.iter().filter(|&&row| reference - self.skin_front[row * n + col] > OPENING_DEPTH_MM).count();
+        }
+        open as f32 / fissure.cells.len().max(1) as f32
     }
 
     /// The front-most surface point seen in cell (x, y), if any.
@@ -246,6 +400,13 @@ impl Fissure {
         let mut rows: Vec<usize> = self.cells.iter().filter(|&&i| i % self.n == col).map(|i| i / self.n).collect();
         rows.sort_unstable();
         rows
+    }
+
+    /// The middle of the fissure's extent in x and y (mm).
+    fn middle(&self, grid: &CellGrid) -> Vec2 {
+        let rows = self.cells.iter().map(|i| i / self.n);
+        let (r0, r1) = (rows.clone().min().unwrap_or(0), rows.max().unwrap_or(0));
+        0.5 * (grid.center(self.c0, r0) + grid.center(self.c1, r1))
     }
 
     /// A canthus: the skin at the middle of the fissure's cells in an extreme column.
@@ -304,6 +465,17 @@ fn past_caruncle(mesh: &TargetMesh, e: &EyeballFit, view: &FrontView, fissure: &
 /// How far past the inner end of the fissure seen in front of an eyeball [`corners_from_eyeballs`] looks for the
 /// end of a lid-attached shell (the caruncle is about 3 mm wide).
 const MAX_CARUNCLE_MM: f32 = 6.0;
+
+/// How far (mm) behind the lids' rims the skin seen in a fissure must lie for a cell to be open (see
+/// [`FrontView::open_share`]).
+const OPENING_DEPTH_MM: f32 = 3.0;
+
+/// Least share of a fissure found over a placed globe that must be open: skin that covers an eye (MediaPipe's
+/// face) lies right behind a globe that pokes through it.
+const MIN_OPEN_SHARE: f32 = 0.5;
+
+/// Least share of the way between an eye's corners that a fissure found over a placed globe spans.
+const MIN_FISSURE_SPAN: f32 = 0.6;
 
 /// Fewest margin vertices per lid that [`corners_from_eyeballs`] must find for its margins to be used.
 const MIN_FOUND_MARGIN_VERTICES: usize = 4;

@@ -87,7 +87,9 @@ pub(crate) fn bind_lashes(
     ];
     let mut pairs: Vec<(u32, u32)> = Vec::new();
     for (k, piece) in analysis.components.iter().enumerate() {
-        if region.skin_components.contains(&k) || piece.len() > MAX_PIECE_VERTICES {
+        // A piece of fewer than three vertices draws nothing: vertices no triangle uses (a mesh's eyeballs
+        // exported without their faces leave them).
+        if region.skin_components.contains(&k) || piece.len() > MAX_PIECE_VERTICES || piece.len() < 3 {
             continue;
         }
         if piece.iter().any(|&v| analysis.is_eyeball[v as usize] || analysis.is_shell[v as usize]) {

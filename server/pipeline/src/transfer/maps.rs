@@ -108,15 +108,33 @@ fn bake_err(e: BakeError) -> TransferError {
 /// would put the map over the fissures 170 mm behind the face, where closing lids would follow it. The
 /// eyeballs hide the socket behind them (ICT's, 30 mm back), so that the map spans each fissure from its
 /// margins.
+///
+/// A mesh without eyeball parts gets the globes it is given (`generated`: the subject's, seated in its
+/// fissures) as occluders instead: skin that folds into a socket behind its lids (ICT-FaceKit's face without
+/// its eyeballs) would otherwise put the map over each fissure at the socket's depth, and closing lids would
+/// sink into it behind the globe.
 pub(crate) fn visible_skull(
     camera: &ModelingCamera,
     aligned: &[Vec3],
     triangles: &[[u32; 3]],
     skin: &[bool],
-    eyeball: &[bool],
+    (eyeball, generated): (&[bool], Option<&[EyeGeometry; 2]>),
     domain: ([f32; 2], [f32; 2]),
 ) -> TriMesh {
-    let visible = visible_vertices(camera, aligned, triangles, skin, eyeball, domain);
+    let (mut occluding, mut with_globes) = (eyeball.to_vec(), triangles.to_vec());
+    let mut positions = aligned.to_vec();
+    if let Some(eyes) = generated {
+        for eye in eyes {
+            let (points, tris) = globe_surface(eye, positions.len() as u32);
+            positions.extend(points);
+            with_globes.extend(tris);
+        }
+        occluding.resize(positions.len(), true);
+    }
+    let mut skin_ext = skin.to_vec();
+    skin_ext.resize(positions.len(), false);
+    let mut visible = visible_vertices(camera, &positions, &with_globes, &skin_ext, &occluding, domain);
+    visible.truncate(aligned.len());
     let keep: Vec<bool> = (0..aligned.len()).map(|i| skin[i] && visible[i]).collect();
     let mut remap = vec![u32::MAX; aligned.len()];
     let mut positions = Vec::new();
@@ -166,6 +184,30 @@ fn reach_box(reach: &[(Vec2, Vec2)], (lo, hi): ([f32; 2], [f32; 2])) -> (Vec2, V
     }
     let m = Vec2::splat(CROP_MARGIN_MM);
     ((min - m).clamp(dlo, dhi), (max + m).clamp(dlo, dhi))
+}
+
+/// Latitude and longitude steps of the globe surfaces [`visible_skull`] rasterizes as occluders.
+const OCCLUDER_GLOBE_STEPS: (u32, u32) = (16, 32);
+
+/// A globe's surface (sclera and cornea, head frame) as triangles whose vertices are numbered from `base`.
+fn globe_surface(eye: &EyeGeometry, base: u32) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+    let (n_lat, n_lon) = OCCLUDER_GLOBE_STEPS;
+    let c = Vec3::from(eye.center_mm);
+    let mut points = Vec::new();
+    for a in 0..=n_lat {
+        let theta = std::f32::consts::PI * a as f32 / n_lat as f32;
+        for b in 0..=n_lon {
+            let phi = std::f32::consts::TAU * b as f32 / n_lon as f32;
+            let dir = Vec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+            points.push(c + eye.globe.surface_point(dir));
+        }
+    }
+    let row = n_lon + 1;
+    let tris = (0..n_lat)
+        .flat_map(|a| (0..n_lon).map(move |b| base + a * row + b))
+        .flat_map(|i| [[i, i + 1, i + row], [i + 1, i + row + 1, i + row]])
+        .collect();
+    (points, tris)
 }
 
 /// Bakes the target's maps from its `skull` (see [`visible_skull`]) and globes, and the depth offsets of its

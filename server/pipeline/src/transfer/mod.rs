@@ -176,8 +176,9 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     let TransferRequest { subject, mesh, landmarks, config, .. } = *request;
     progress.step("align", 0.0)?;
     let subject_corners = subject_eye_corners(subject)?;
-    let analysis = MeshAnalysis::of(mesh, landmarks);
+    let mut analysis = MeshAnalysis::of(mesh, landmarks);
     let alignment = align::align(subject, &subject_corners, mesh, &analysis, landmarks)?;
+
     let aligned = alignment.apply(mesh);
     progress.step("align", 1.0)?;
 
@@ -190,8 +191,19 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     // way between the corners, so B binds lid margin to lid margin and the target's lids move as the
     // subject's do rather than as the skin above or below them. Only B: made registration landmarks, they
     // would squeeze the target's lids onto the subject's and move the hidden skin of its lid crease with them.
-    let margins =
-        landmarks.and_then(|l| l.lid_margins.as_ref()).or(analysis.fissures.as_ref().and_then(|(_, m)| m.as_ref()));
+    let placed = subject_globes_in_file(subject, &alignment);
+    let over_globes = margins_over_subject_globes(mesh, &analysis, (placed, alignment.corner_vertices), landmarks);
+    if analysis.eyeballs.is_none() {
+        // Shells over the globes as placed and as settled in the fissures: their bands differ.
+        analysis.mark_shells_over(mesh, placed);
+        if let Some((_, settled)) = &over_globes {
+            analysis.mark_shells_over(mesh, *settled);
+        }
+    }
+    let margins = landmarks
+        .and_then(|l| l.lid_margins.as_ref())
+        .or(analysis.fissures.as_ref().and_then(|(_, m)| m.as_ref()))
+        .or(over_globes.as_ref().map(|(m, _)| m));
     let pins = bind::margin_pins(subject, margins, alignment.corner_vertices, &region, &tu)?;
     let corners = alignment.corner_vertices.map(|c| (c, subject_corners));
     let registered =
@@ -302,6 +314,36 @@ pub fn transfer(request: &TransferRequest, progress: &mut Progress) -> Result<Tr
     })
 }
 
+/// The lid margins of a mesh without eyeball parts whose landmarks do not list them, seen in front of the
+/// subject's globes where the alignment puts them ([`fissure::margins_over_globes`]): the rim of an eye hole,
+/// or where the skin turns into a socket behind the lids (`placed`: those globes in the file's coordinates,
+/// centre and radius in mm; `corners`: the alignment's). With them, the globes as settled in the fissures.
+fn margins_over_subject_globes(
+    mesh: &TargetMesh,
+    analysis: &MeshAnalysis,
+    (placed, corners): ([(Vec3, f32); 2], Option<[u32; 4]>),
+    landmarks: Option<&Landmarks>,
+) -> Option<(LidMargins, [(Vec3, f32); 2])> {
+    if analysis.eyeballs.is_some() || landmarks.is_some_and(|l| l.lid_margins.is_some()) {
+        return None;
+    }
+    let c = corners?;
+    let x = |v: u32| mesh.positions_mm[v as usize].x;
+    let widths = [(x(c[0]) - x(c[1])).abs(), (x(c[2]) - x(c[3])).abs()];
+    let found = fissure::margins_over_globes(mesh, placed, widths);
+    tracing::debug!(found = found.is_some(), "lid margins over the subject's globes");
+    found
+}
+
+/// The subject's globes where the alignment puts them in the file's coordinates: centre and sclera radius (mm).
+fn subject_globes_in_file(subject: &SubjectModel, alignment: &Alignment) -> [(Vec3, f32); 2] {
+    let head_to_file = alignment.file_to_head.inverse();
+    [0, 1].map(|k| {
+        let eye = &subject.eyes[k];
+        (head_to_file.transform_point3(Vec3::from(eye.center_mm)), eye.globe.sclera_radius_mm / alignment.scale)
+    })
+}
+
 /// The covered vertices of each lid margin, inner corner (nearest the midline) first, for the client's lashes.
 fn lid_margin_lists(margins: Option<&LidMargins>, roles: &[VertexRole], positions: &[Vec3]) -> LidMarginLists {
     let mut lists = LidMarginLists::default();
@@ -326,7 +368,15 @@ fn bake(
 ) -> Result<maps::TargetMaps, TransferError> {
     let domain = skull_domain(subject);
     let is_skin: Vec<bool> = (0..aligned.len()).map(|i| region.is_skin(analysis, i)).collect();
-    let skull = maps::visible_skull(&subject.camera, aligned, &mesh.triangles, &is_skin, &analysis.is_eyeball, domain);
+    let generated = analysis.eyeballs.is_none().then_some(eyes);
+    let skull = maps::visible_skull(
+        &subject.camera,
+        aligned,
+        &mesh.triangles,
+        &is_skin,
+        (&analysis.is_eyeball, generated),
+        domain,
+    );
     maps::bake_target_maps(&subject.camera, &skull, domain, eyes, aligned, roles, reach, config)
 }
 
@@ -340,19 +390,22 @@ fn globes_of(
     margins: Option<&LidMargins>,
 ) -> ([gazeskin_shared::model::EyeGeometry; 2], &'static str) {
     let (mut eyes, globes) = motion::target_globes(subject, analysis, alignment);
-    // Without lid margins nothing tells the skin in front of the globe from the socket behind it (ICT's face
-    // without its eyeballs folds into its sockets): seated behind all of it, the globes vanished.
+    // Without lid margins nothing tells where the fissures are (ICT's face without its eyeballs folds into its
+    // sockets, and its margins are found in front of the subject's globes): the globes stay where they are.
     let (Some(m), Some(c), None) = (margins, alignment.corner_vertices, &analysis.eyeballs) else {
         return (eyes, globes);
     };
-    // Skin in front of a generated globe: the region's skin, less the triangles across a fissure.
-    let mut in_front = vec![false; aligned.len()];
+    // Skin in front of a generated globe: the region's skin, less the triangles across a fissure, as seen from
+    // the front (not the socket behind the lids).
+    let mut skin = vec![false; aligned.len()];
     let spans = fissure_spans(mesh, margins, alignment.corner_vertices);
-    for t in mesh.triangles.iter().filter(|t| !spans.contains(*t)) {
+    let kept: Vec<[u32; 3]> = mesh.triangles.iter().copied().filter(|t| !spans.contains(t)).collect();
+    for t in &kept {
         for &v in t {
-            in_front[v as usize] = region.is_skin(analysis, v as usize);
+            skin[v as usize] = region.is_skin(analysis, v as usize);
         }
     }
+    let in_front = motion::seen_from_front(&eyes, aligned, &kept, &skin);
     let rims: [Vec<u32>; 2] = [
         [c[0], c[1]].iter().chain(&m.left_upper).chain(&m.left_lower).copied().collect(),
         [c[2], c[3]].iter().chain(&m.right_upper).chain(&m.right_lower).copied().collect(),

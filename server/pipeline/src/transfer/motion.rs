@@ -16,7 +16,7 @@ use super::bind::inner_outer;
 use super::landmarks::LidMargins;
 use super::subject::{neutral_gaze, subject_lid_margins};
 use super::{TransferConfig, TransferError, TransferErrorKind, err};
-use crate::geometry::smoothstep;
+use crate::geometry::{CellGrid, PlaneTriangle, smoothstep};
 
 /// The target's globes: its own eyeballs (moved by the alignment; a globe of the adult shape scaled to each
 /// fitted radius) when it has them, else the subject's. With the name the report gives the choice.
@@ -46,7 +46,7 @@ pub(crate) fn target_globes(
 const SEAT_CLEARANCE_MM: f32 = 0.5;
 
 /// Largest factor by which [`seat_globes`] scales a generated globe to fill its fissure.
-const MAX_GLOBE_SCALE: f32 = 1.25;
+const MAX_GLOBE_SCALE: f32 = 1.45;
 
 /// Seats generated globes (the subject's, for a mesh without eyeballs whose lid margins are known) in the
 /// target's fissures: each grows
@@ -59,6 +59,15 @@ const MAX_GLOBE_SCALE: f32 = 1.25;
 pub(crate) fn seat_globes(eyes: &mut [EyeGeometry; 2], aligned: &[Vec3], skin: &[bool], rims: [&[u32]; 2]) -> [f32; 2] {
     let mut moved = [0.0f32; 2];
     for (k, eye) in eyes.iter_mut().enumerate() {
+        // Centred behind its fissure: the middle of the rim's extent in x and y.
+        let (lo, hi) =
+            rims[k].iter().fold((Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY)), |(lo, hi), &v| {
+                (lo.min(aligned[v as usize].truncate()), hi.max(aligned[v as usize].truncate()))
+            });
+        if lo.x <= hi.x {
+            let mid = 0.5 * (lo + hi);
+            (eye.center_mm[0], eye.center_mm[1]) = (mid.x, mid.y);
+        }
         let c = Vec3::from(eye.center_mm);
         let reach =
             rims[k].iter().map(|&v| (aligned[v as usize].truncate() - c.truncate()).length()).fold(0.0, f32::max);
@@ -86,6 +95,43 @@ pub(crate) fn seat_globes(eyes: &mut [EyeGeometry; 2], aligned: &[Vec3], skin: &
         moved[k] = shift;
     }
     moved
+}
+
+/// How far (mm) behind the front-most skin at its place a skin vertex still counts as seen from the front: the
+/// lid turns steeply at its margin, so a margin vertex can lie a little behind its neighbours' triangles at the
+/// centre of its cell, while skin folding into a socket behind the lids lies millimetres behind them.
+const SEEN_DEPTH_MM: f32 = 1.0;
+
+/// Of the `skin` vertices (head frame, `aligned`), those seen from the front (looking down -Z) over each
+/// globe's silhouette, or lying outside every silhouette: skin hidden behind the lids (a socket the skin folds
+/// into, as ICT-FaceKit's face does behind its eyes) neither hides a globe nor pushes it back.
+pub(crate) fn seen_from_front(
+    eyes: &[EyeGeometry; 2],
+    aligned: &[Vec3],
+    triangles: &[[u32; 3]],
+    skin: &[bool],
+) -> Vec<bool> {
+    let mut seen = skin.to_vec();
+    for eye in eyes {
+        let c = Vec2::new(eye.center_mm[0], eye.center_mm[1]);
+        let half = Vec2::splat(MAX_GLOBE_SCALE * eye.globe.sclera_radius_mm + 1.0);
+        let grid = CellGrid::with_cell_size(c - half, c + half, 0.25, 512);
+        let mut front = vec![f32::NEG_INFINITY; grid.width * grid.height];
+        for t in triangles.iter().filter(|t| t.iter().all(|&v| skin[v as usize])) {
+            let tri = t.map(|v| (aligned[v as usize].truncate(), aligned[v as usize].z));
+            if let Some(tri) = PlaneTriangle::new(tri) {
+                grid.rasterize(&tri, 1e-4, |k, z| front[k] = front[k].max(z));
+            }
+        }
+        for (v, p) in aligned.iter().enumerate() {
+            if let Some(k) = grid.cell_of(p.truncate())
+                && skin[v]
+            {
+                seen[v] &= p.z >= front[k] - SEEN_DEPTH_MM;
+            }
+        }
+    }
+    seen
 }
 
 /// The movement extrapolation (paper section 5): every still vertex within `config.blend_mm` of covered skin
