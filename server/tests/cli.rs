@@ -27,7 +27,8 @@ fn capture_fit_and_report_through_files() {
     let reduced = dir.join("reduced.gzm");
     let (ok, out, err) = gazeskin(&["capture", "--out", cap.to_str().unwrap(), "--seed", "3"]);
     assert!(ok, "{err}");
-    assert!(out.contains("443 frames"), "{out}");
+    // 143 gaze grid + 120 random + 12 blinks and 12 winks x 7 + 72 AU poses + 24 expressions.
+    assert!(out.contains("527 frames"), "{out}");
     assert!(std::fs::read_to_string(&cap).unwrap().contains("\"magic\": \"gazeskin-capture\""));
     let (ok, out, err) = gazeskin(&[
         "fit",
